@@ -1,0 +1,338 @@
+"""All parameters of the system, in one place.
+
+Every number the maths uses lives here as a field of a frozen dataclass whose
+metadata carries the paper's symbol, the unit, a description and the allowed
+range. FMU variables, SSP parameter sets, docs and tests are generated from or
+checked against these fields; nothing else defines a default.
+
+Sources: Table I of the paper (both columns), engineering notes sections 1-5.
+
+=============  ==========  ======================================  ========
+identifier     symbol      meaning                                 source
+=============  ==========  ======================================  ========
+l1, l2         l_i         link lengths                            Table I
+d1, d2, d3     d_i         inertia constants of D(q)               eq 5, 8
+bl1, bl2       b_li        link (joint) viscous friction           Table I
+bm1, bm2       b_mi        motor viscous friction                  Table I
+k1, k2         k_i         joint stiffness                         Table I
+Im1, Im2       I_mi        rotor inertia                           Table I
+m, a2, side    -           payload block: mass, position, size     notes 1
+x_w            x_w         wall position (plane x = x_w)           notes 2
+kp, kf         kappa_p,f   sliding-surface gains                   eq 33-34
+phi_p, phi_f   phi_s       boundary-layer thickness                eq 63
+=============  ==========  ======================================  ========
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+
+INF = math.inf
+
+
+class ParameterError(ValueError):
+    """A parameter value outside its documented range."""
+
+
+@dataclass(frozen=True)
+class Range:
+    """An interval of allowed values; open or closed at either end."""
+
+    lo: float = -INF
+    hi: float = INF
+    lo_open: bool = False
+    hi_open: bool = False
+
+    def __contains__(self, value: float) -> bool:
+        above = value > self.lo if self.lo_open else value >= self.lo
+        below = value < self.hi if self.hi_open else value <= self.hi
+        return above and below
+
+    def __str__(self) -> str:
+        left = "(" if self.lo_open or self.lo == -INF else "["
+        right = ")" if self.hi_open or self.hi == INF else "]"
+        return f"{left}{self.lo:g}, {self.hi:g}{right}"
+
+
+POSITIVE = Range(0.0, INF, lo_open=True)
+NON_NEGATIVE = Range(0.0, INF)
+ANY = Range()
+
+
+def parameter(default: Any, symbol: str, unit: str, doc: str,
+              allowed: Range | tuple[str, ...] = ANY):
+    """A dataclass field with the metadata every parameter carries.
+
+    ``allowed`` is a :class:`Range` for numbers or a tuple of choices."""
+    return field(default=default, metadata={
+        "symbol": symbol, "unit": unit, "doc": doc, "allowed": allowed})
+
+
+def fail(owner: str, name: str, value: Any, allowed: Any, why: str = "") -> None:
+    """Raise the one error type for bad parameters, naming all a user needs."""
+    reason = f": {why}" if why else ""
+    raise ParameterError(
+        f"{owner}.{name} = {value!r} is outside the allowed range {allowed}{reason}")
+
+
+class Validated:
+    """Checks every field against its metadata, then the cross-field rules."""
+
+    def __post_init__(self) -> None:
+        owner = type(self).__name__
+        for f in dataclasses.fields(self):
+            value, allowed = getattr(self, f.name), f.metadata["allowed"]
+            if isinstance(allowed, Range):
+                if isinstance(value, bool) or not isinstance(value, (int, float)):
+                    fail(owner, f.name, value, allowed, "not a number")
+                if math.isnan(value) or value not in allowed:
+                    fail(owner, f.name, value, allowed, f.metadata["doc"])
+            elif value not in allowed:
+                fail(owner, f.name, value, allowed, f.metadata["doc"])
+        self.check()
+
+    def check(self) -> None:
+        """Rules that involve more than one field; override where needed."""
+
+
+def describe(cls) -> list[dict[str, Any]]:
+    """One row per parameter of ``cls``: name, default and its metadata."""
+    return [{"name": f.name, "default": f.default, **f.metadata}
+            for f in dataclasses.fields(cls)]
+
+
+# --- the robot (Table I) --------------------------------------------------
+
+@dataclass(frozen=True)
+class Robot(Validated):
+    """Two-link flexible-joint arm, eqs 1-8. Defaults: Table I, sine sweep."""
+
+    l1: float = parameter(0.400, "l_1", "m", "length of link 1", POSITIVE)
+    l2: float = parameter(0.350, "l_2", "m", "length of link 2", POSITIVE)
+    d1: float = parameter(2.087, "d_1", "kg m2", "inertia constant d1 of D(q)", POSITIVE)
+    d2: float = parameter(0.216, "d_2", "kg m2", "inertia constant d2 of D(q)", NON_NEGATIVE)
+    d3: float = parameter(0.084, "d_3", "kg m2", "inertia constant d3 of D(q)", POSITIVE)
+    bl1: float = parameter(2.041, "b_l1", "N m s/rad", "viscous friction of joint 1 (link side)", NON_NEGATIVE)
+    bl2: float = parameter(0.242, "b_l2", "N m s/rad", "viscous friction of joint 2 (link side)", NON_NEGATIVE)
+    bm1: float = parameter(1.254, "b_m1", "N m s/rad", "viscous friction of motor 1", NON_NEGATIVE)
+    bm2: float = parameter(0.119, "b_m2", "N m s/rad", "viscous friction of motor 2", NON_NEGATIVE)
+    k1: float = parameter(125.56, "k_1", "N m/rad", "stiffness of joint 1", POSITIVE)
+    k2: float = parameter(31.27, "k_2", "N m/rad", "stiffness of joint 2", POSITIVE)
+    Im1: float = parameter(0.1224, "I_m1", "kg m2", "rotor inertia of motor 1", POSITIVE)
+    Im2: float = parameter(0.0168, "I_m2", "kg m2", "rotor inertia of motor 2", POSITIVE)
+
+    def check(self) -> None:
+        # det D(q) = d1 d3 - d3^2 - d2^2 cos^2 q2 is smallest at cos^2 q2 = 1.
+        det_min = self.d1 * self.d3 - self.d3 ** 2 - self.d2 ** 2
+        if det_min <= 0:
+            fail("Robot", "d1", self.d1, f"(({self.d3 ** 2 + self.d2 ** 2:g})/d3, inf)",
+                 f"D(q) must be positive definite for every q2: "
+                 f"d1 d3 - d3^2 - d2^2 = {det_min:g} <= 0")
+
+    @classmethod
+    def sine_sweep(cls) -> Robot:
+        """Table I, sine-sweep identification: the nominal set."""
+        return cls()
+
+    @classmethod
+    def ideas(cls) -> Robot:
+        """Table I, I-DEAS solid model. It gives no dampings: those of the
+        sine sweep are kept, so the two sets differ in inertia and stiffness."""
+        return cls(d1=2.110, d2=0.223, d3=0.085, k1=198.49, k2=51.11,
+                   Im1=0.1226, Im2=0.017)
+
+    @classmethod
+    def named(cls, name: str) -> Robot:
+        """The Table I column called ``name``: 'sine_sweep' or 'ideas'."""
+        columns = {"sine_sweep": cls.sine_sweep, "ideas": cls.ideas}
+        if name not in columns:
+            fail("Robot", "column", name, tuple(columns), "a column of Table I")
+        return columns[name]()
+
+    def with_payload(self, payload: Payload) -> Robot:
+        """The arm carrying ``payload`` at the link-2 centre of mass (notes 1)."""
+        lo, hi = self.a2_consistent_range()
+        if payload.m > 0 and not lo < payload.a2 < hi:
+            fail("Payload", "a2", payload.a2, Range(lo, hi, True, True),
+                 "link 2 centre of mass must give I2 > 0 and a positive link-1 "
+                 "inertia for this robot")
+        dd1, dd2, dd3 = payload.inertia_increments(self.l1)
+        return dataclasses.replace(self, d1=self.d1 + dd1, d2=self.d2 + dd2,
+                                   d3=self.d3 + dd3)
+
+    def a2_consistent_range(self) -> tuple[float, float]:
+        """Link-2 centre-of-mass distances a2 for which eq 8 gives physical
+        links: I2 = d3 - d2 a2 / l1 > 0 and I1 + m1 a1^2 + m_r2 l1^2 =
+        d1 - d3 - d2 l1 / a2 > 0."""
+        lo = self.d2 * self.l1 / (self.d1 - self.d3) if self.d1 > self.d3 else INF
+        hi = self.d3 * self.l1 / self.d2 if self.d2 > 0 else INF
+        return lo, hi
+
+    @cached_property
+    def K(self) -> np.ndarray:
+        return np.diag([self.k1, self.k2])
+
+    @cached_property
+    def Im(self) -> np.ndarray:
+        return np.diag([self.Im1, self.Im2])
+
+    @cached_property
+    def Bl(self) -> np.ndarray:
+        return np.diag([self.bl1, self.bl2])
+
+    @cached_property
+    def Bm(self) -> np.ndarray:
+        return np.diag([self.bm1, self.bm2])
+
+    @cached_property
+    def reach(self) -> tuple[float, float]:
+        """Inner and outer radius of the workspace."""
+        return abs(self.l1 - self.l2), self.l1 + self.l2
+
+
+@dataclass(frozen=True)
+class Payload(Validated):
+    """A steel block at the centre of mass of link 2 (the paper's 0.98 kg).
+
+    Modelled as a cube of side ``side`` at distance ``a2`` from joint 2, so
+    dd1 = m (l1^2 + a2^2) + Ib, dd2 = m l1 a2, dd3 = m a2^2 + Ib, with
+    Ib = m side^2 / 6 (notes 1). m = 0 is no payload."""
+
+    m: float = parameter(0.98, "m_b", "kg", "payload mass", Range(0.0, 50.0))
+    a2: float = parameter(0.10, "a_2", "m", "distance of the payload (= link-2 centre of mass) from joint 2", POSITIVE)
+    side: float = parameter(0.05, "s_b", "m", "side of the cubic payload", NON_NEGATIVE)
+
+    def inertia_increments(self, l1: float) -> tuple[float, float, float]:
+        Ib = self.m * self.side ** 2 / 6.0
+        return (self.m * (l1 ** 2 + self.a2 ** 2) + Ib,
+                self.m * l1 * self.a2,
+                self.m * self.a2 ** 2 + Ib)
+
+
+NO_PAYLOAD = Payload(m=0.0)
+
+
+# --- the environment and the task ------------------------------------------
+
+CONTACT_MODELS = ("rigid", "compliant", "none")
+
+
+@dataclass(frozen=True)
+class Wall(Validated):
+    """The straight frictionless wall x = x_w with normal n = [1, 0] (notes 2).
+
+    ``model`` is 'rigid' (unilateral constraint), 'compliant' (spring-damper
+    k_w, c_w acting only while pressing) or 'none' (free motion; the task
+    then runs along the line x = x_w where the wall would be)."""
+
+    model: str = parameter("rigid", "-", "-", "contact model", CONTACT_MODELS)
+    x_w: float = parameter(0.50, "x_w", "m", "wall position: the plane x = x_w", ANY)
+    k_w: float = parameter(1.0e5, "k_w", "N/m", "stiffness of the compliant wall", POSITIVE)
+    c_w: float = parameter(50.0, "c_w", "N s/m", "damping of the compliant wall", NON_NEGATIVE)
+
+    n = np.array([1.0, 0.0])   # normal, from the robot into the wall
+    t = np.array([0.0, 1.0])   # tangent: the direction of P
+
+
+@dataclass(frozen=True)
+class Task(Validated):
+    """The contact task of notes section 3.
+
+    The end effector moves along the wall x = x_w from A = (x_w, y_A) to
+    B = (x_w, y_B) in ``T_move`` seconds and back in as long, with the
+    9th-order rest-to-rest profile, while the normal force rises from the
+    preload f0 to f_max during the first move and is then held."""
+
+    y_A: float = parameter(-0.20, "y_A", "m", "start and end point A along the wall", ANY)
+    y_B: float = parameter(0.20, "y_B", "m", "turning point B along the wall", ANY)
+    T_move: float = parameter(1.5, "T", "s", "duration of each of the two moves", POSITIVE)
+    f0: float = parameter(1.0, "f_0", "N", "preload: normal force at rest at A", NON_NEGATIVE)
+    f_max: float = parameter(12.0, "f_max", "N", "normal force held after the first move", NON_NEGATIVE)
+
+    @property
+    def duration(self) -> float:
+        return 2.0 * self.T_move
+
+
+# --- controller and sensors --------------------------------------------------
+
+@dataclass(frozen=True)
+class Gains(Validated):
+    """Sliding-mode controller gains (section 5, paper values).
+
+    Kd_p, Kd_f are the switching gains; NaN means 'compute the default from
+    the disturbance bound' (controller module)."""
+
+    kp: float = parameter(25.0, "kappa_p", "1/s", "position sliding-surface gain", POSITIVE)
+    kf: float = parameter(60.0, "kappa_f", "1/s", "force sliding-surface gain", POSITIVE)
+    phi_p: float = parameter(2.0, "phi_p", "m/s3", "position boundary-layer thickness", POSITIVE)
+    phi_f: float = parameter(5.0, "phi_f", "N s", "force boundary-layer thickness", POSITIVE)
+
+
+@dataclass(frozen=True)
+class Noise(Validated):
+    """Gaussian sensor noise, given as standard deviations (the paper's
+    N(0, 0.05) and N(0, 0.01) read as std). Seeded: same seed, same run."""
+
+    sigma_q: float = parameter(0.05, "sigma_q", "rad", "std of link-angle noise", NON_NEGATIVE)
+    sigma_qd: float = parameter(0.01, "sigma_qd", "rad/s", "std of link-velocity noise", NON_NEGATIVE)
+    sigma_qm: float = parameter(0.05, "sigma_qm", "rad", "std of motor-angle noise", NON_NEGATIVE)
+    sigma_qmd: float = parameter(0.01, "sigma_qmd", "rad/s", "std of motor-velocity noise", NON_NEGATIVE)
+    sigma_f: float = parameter(0.0, "sigma_f", "N", "std of force-sensor noise", NON_NEGATIVE)
+    seed: int = parameter(1, "-", "-", "seed of the noise generator", Range(0, 2 ** 32 - 1))
+
+
+NOISE_FREE = Noise(sigma_q=0.0, sigma_qd=0.0, sigma_qm=0.0, sigma_qmd=0.0, sigma_f=0.0)
+
+
+# --- numerics ------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Integration(Validated):
+    """How the plant integrates inside one communication step.
+
+    Sub-steps of the fixed-step integrator per step, and the Baumgarte
+    gains that keep the rigid contact constraint from drifting:
+    phi'' + 2 alpha phi' + beta^2 phi = 0."""
+
+    substeps: int = parameter(2, "-", "-", "integrator sub-steps per communication step", Range(1, 10000))
+    alpha: float = parameter(50.0, "alpha", "1/s", "Baumgarte velocity gain", NON_NEGATIVE)
+    beta: float = parameter(50.0, "beta", "1/s", "Baumgarte position gain", NON_NEGATIVE)
+
+
+# --- the whole set-up -----------------------------------------------------
+
+@dataclass(frozen=True)
+class Setup(Validated):
+    """Plant, environment and task together, with the checks that need them
+    all: the task must lie inside the workspace."""
+
+    robot: Robot = field(default_factory=Robot, metadata={"allowed": None})
+    payload: Payload = field(default_factory=lambda: NO_PAYLOAD, metadata={"allowed": None})
+    wall: Wall = field(default_factory=Wall, metadata={"allowed": None})
+    task: Task = field(default_factory=Task, metadata={"allowed": None})
+
+    def __post_init__(self) -> None:   # the parts validated themselves
+        self.check()
+
+    def check(self) -> None:
+        r_in, r_out = self.robot.reach
+        for name, y in (("y_A", self.task.y_A), ("y_B", self.task.y_B)):
+            r = math.hypot(self.wall.x_w, y)
+            if not r_in < r < r_out:
+                fail("Wall", "x_w", self.wall.x_w,
+                     Range(r_in, r_out, True, True),
+                     f"task point ({self.wall.x_w:g}, {y:g}) ({name}) is at "
+                     f"distance {r:g} m from the base, out of reach of the arm")
+        self.robot.with_payload(self.payload)
+
+    @cached_property
+    def plant_robot(self) -> Robot:
+        """The arm the plant simulates: Table I set plus payload."""
+        return self.robot.with_payload(self.payload)
