@@ -1,0 +1,124 @@
+"""Kinematics and dynamics: structure, and agreement with an independent
+Lagrangian derivation (tests/lagrangian.py)."""
+
+import numpy as np
+import pytest
+
+import lagrangian
+from fjr_fmu import model
+from fjr_fmu.jets import leibniz, sin_cos
+from fjr_fmu.parameters import Payload, Robot, Wall
+from fjr_fmu.plant import Plant
+
+ROBOTS = [Robot.sine_sweep(), Robot.ideas(), Robot().with_payload(Payload())]
+RNG = np.random.default_rng(20261212)
+
+
+def _random_physical_robot(rng):
+    """Random physical links, their eq-8 robot, and the sympy parameter tuples."""
+    phys = (rng.uniform(1, 5), rng.uniform(0.1, 0.3), rng.uniform(0.01, 0.1),
+            rng.uniform(0.5, 3), rng.uniform(0.05, 0.2), rng.uniform(0.005, 0.05),
+            rng.uniform(0.1, 1), rng.uniform(0.3, 0.5), rng.uniform(0.2, 0.4))
+    motor = tuple(rng.uniform(0.1, 1) * s for s in (150, 40, 0.12, 0.017, 2, 0.3, 1.2, 0.12))
+    d1, d2, d3 = lagrangian.eq8(phys)
+    robot = Robot(l1=phys[7], l2=phys[8], d1=d1, d2=d2, d3=d3,
+                  k1=motor[0], k2=motor[1], Im1=motor[2], Im2=motor[3],
+                  bl1=motor[4], bl2=motor[5], bm1=motor[6], bm2=motor[7])
+    return robot, phys, motor
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_D_symmetric_positive_definite_for_all_q2(robot):
+    for q2 in np.linspace(-np.pi, np.pi, 721):
+        Dq = model.D(robot, np.array([[0.3, q2]]))[0]
+        assert np.array_equal(Dq, Dq.T)
+        assert np.linalg.eigvalsh(Dq).min() > 0
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_D_dot_minus_2C_is_skew(robot):
+    for _ in range(50):
+        q, qd = RNG.uniform(-np.pi, np.pi, 2), RNG.uniform(-5, 5, 2)
+        D_dot = model.D(robot, np.stack([q, qd]))[1]
+        S = D_dot - 2 * model.C_matrix(robot, q, qd)
+        np.testing.assert_allclose(S, -S.T, atol=1e-13)
+        np.testing.assert_allclose(model.C_matrix(robot, q, qd) @ qd,
+                                   model.C(robot, np.stack([q, qd]))[0], atol=1e-13)
+
+
+def test_forward_dynamics_agree_with_the_lagrangian_on_100_random_states():
+    # Same equations by independent routes: agreement to rounding (1e-10).
+    fwd = lagrangian.forward_dynamics()
+    for _ in range(100):
+        robot, phys, motor = _random_physical_robot(RNG)
+        Y = np.concatenate([RNG.uniform(-np.pi, np.pi, 4), RNG.uniform(-3, 3, 4)])
+        tau, F = RNG.uniform(-10, 10, 2), RNG.uniform(-20, 20, 2)
+        expected = fwd(Y, phys, motor, tau, F)
+        qdd = model.link_acceleration(robot, Y[0:2], Y[4:6], Y[2:4], F)
+        qmdd = model.motor_acceleration(robot, Y[0:2], Y[2:4], Y[6:8], tau)
+        np.testing.assert_allclose(np.concatenate([qdd, qmdd]), expected, rtol=1e-10, atol=1e-10)
+        # The plant's hand-written right-hand side (free motion: F = 0).
+        free = Plant(robot, Wall(model="none"))
+        expected_free = fwd(Y, phys, motor, tau, (0.0, 0.0))
+        np.testing.assert_allclose(free.rhs(Y, tau, False)[4:], expected_free, rtol=1e-10, atol=1e-10)
+
+
+def test_inverse_dynamics_agree_with_the_lagrangian_on_100_random_jets():
+    inv = lagrangian.inverse_dynamics()
+    for _ in range(100):
+        robot, phys, motor = _random_physical_robot(RNG)
+        q = RNG.uniform(-2, 2, (5, 2)) * [[np.pi / 2], [1], [5], [20], [100]]
+        F = RNG.uniform(-20, 20, (3, 2)) * [[1], [10], [100]]
+        expected = inv(q, F, phys, motor)
+        np.testing.assert_allclose(model.inverse_dynamics(robot, q, F), expected,
+                                   rtol=1e-10, atol=1e-10 * np.abs(expected).max())
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_eq20_decomposition(robot):
+    # tau = M q'''' + N J^T F'' + h_p + h_f for any q'''' and F'' (linearity).
+    for _ in range(20):
+        q, F = RNG.normal(size=(5, 2)), RNG.normal(size=(3, 2))
+        h_p, h_f = model.h_p_h_f(robot, q, F)
+        JT = model.J(robot, q[:1])[0].T
+        rebuilt = model.M(robot, q) @ q[4] + model.N(robot) @ JT @ F[2] + h_p + h_f
+        np.testing.assert_allclose(rebuilt, model.inverse_dynamics(robot, q, F), atol=1e-11)
+        np.testing.assert_allclose(model.h_p_h_f(robot, q, 0 * F)[1], 0.0, atol=1e-15)
+
+
+def test_kinematic_jets_agree_with_the_jacobian():
+    robot = Robot()
+    for _ in range(20):
+        q = RNG.normal(size=(5, 2))
+        Xj, Jj = model.X(robot, q), model.J(robot, q)
+        np.testing.assert_allclose(Xj[1], Jj[0] @ q[1], atol=1e-13)
+        np.testing.assert_allclose(Xj[2], Jj[0] @ q[2] + Jj[1] @ q[1], atol=1e-13)
+        np.testing.assert_allclose(Xj[3], leibniz(Jj, q[1:], np.matmul)[2], atol=1e-12)
+
+
+def test_sin_cos_jets_of_a_known_function():
+    # u = t^2 at t = 0.7: (sin u)' = 2t cos u, (sin u)'' = 2 cos u - 4t^2 sin u.
+    t = 0.7
+    u = np.array([t * t, 2 * t, 2.0, 0.0])
+    s, c = sin_cos(u)
+    assert s[1] == pytest.approx(2 * t * np.cos(t * t))
+    assert s[2] == pytest.approx(2 * np.cos(t * t) - 4 * t * t * np.sin(t * t))
+    assert c[2] == pytest.approx(-2 * np.sin(t * t) - 4 * t * t * np.cos(t * t))
+
+
+def test_inverse_kinematics_elbow_up_at_A():
+    robot = Robot()
+    q = model.inverse_kinematics(robot, 0.5, -0.2)
+    np.testing.assert_allclose(np.degrees(q), [-62.3, 88.5], atol=0.05)   # notes 3
+    np.testing.assert_allclose(model.X(robot, q[None])[0], [0.5, -0.2], atol=1e-15)
+    with pytest.raises(ValueError, match="out of reach"):
+        model.inverse_kinematics(robot, 0.8, 0.0)
+
+
+def test_motor_jet_inverts_eq1():
+    # qm from q through eq 1 makes eq 1 hold: D q'' + C + Bl q' + J^T F = K (qm - q).
+    robot = Robot()
+    q, F = RNG.normal(size=(5, 2)), RNG.normal(size=(3, 2))
+    qm = model.motor_jet(robot, q, F)
+    qdd = model.link_acceleration(robot, q[0], q[1], qm[0], F[0])
+    np.testing.assert_allclose(qdd, q[2], atol=1e-12)
