@@ -122,3 +122,10 @@ def test_motor_jet_inverts_eq1():
     qm = model.motor_jet(robot, q, F)
     qdd = model.link_acceleration(robot, q[0], q[1], qm[0], F[0])
     np.testing.assert_allclose(qdd, q[2], atol=1e-12)
+
+
+def test_joint_jet_reproduces_the_cartesian_jet():
+    robot = Robot()
+    X_jet = np.array([[0.5, -0.1], [0.1, 0.6], [-2.0, 3.0], [10.0, -5.0], [100.0, 40.0]])
+    q0 = model.inverse_kinematics(robot, *X_jet[0])
+    np.testing.assert_allclose(model.X(robot, model.joint_jet(robot, q0, X_jet)), X_jet, atol=1e-11)

@@ -147,6 +147,20 @@ def motor_acceleration(robot: Robot, q: np.ndarray, qm: np.ndarray,
     return (tau - robot.Bm @ qmd - robot.K @ (qm - q)) / np.array([robot.Im1, robot.Im2])
 
 
+def joint_jet(robot: Robot, q: np.ndarray, X_jet: np.ndarray) -> np.ndarray:
+    """Jet of the link angles that make the end effector follow ``X_jet``,
+    starting from angles ``q`` with X(q) = X_jet[0]. Order by order,
+    X^(k) = J q^(k) + a_k with a_k the part without q^(k) (a_4 is the a_q of
+    eq 28), so q^(k) = J^-1 (X^(k) - a_k)."""
+    jet = np.zeros((len(X_jet), 2))
+    jet[0] = q
+    Jinv = np.linalg.inv(J(robot, jet[:1])[0])
+    for k in range(1, len(X_jet)):
+        a_k = X(robot, jet[:k + 1])[k]          # with q^(k) still zero
+        jet[k] = Jinv @ (X_jet[k] - a_k)
+    return jet
+
+
 def inverse_kinematics(robot: Robot, x: float, y: float) -> np.ndarray:
     """Link angles that put the end effector at (x, y), elbow up (q2 > 0)."""
     c2 = (x * x + y * y - robot.l1 ** 2 - robot.l2 ** 2) / (2 * robot.l1 * robot.l2)

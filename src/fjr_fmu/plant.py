@@ -144,7 +144,7 @@ class Plant:
         if self.wall.model == "compliant" or contact:
             return PlantState(Y, not contact)
         Y = self.plastic_impact(Y)
-        return PlantState(Y, self.contact_force(Y, True) >= 0.0)
+        return PlantState(Y, bool(self.contact_force(Y, True) >= 0.0))
 
     def plastic_impact(self, Y: np.ndarray) -> np.ndarray:
         """Remove the normal velocity with an impulse along J^T n:
@@ -183,8 +183,11 @@ def substep(plant: Plant, state: PlantState, tau: np.ndarray, h: float,
     while t < end:
         left = end - t
         Y1 = rk4(plant, Y, tau, contact, left)
-        if plant.guard(Y1, contact) <= 0.0:
+        g1 = plant.guard(Y1, contact)
+        if g1 <= 0.0:
             return PlantState(Y1, contact), events
+        if not np.isfinite(g1):
+            raise PlantError(f"plant state is no longer finite near t = {t:.9g} s")
         if len(events) == MAX_EVENTS_PER_STEP:
             raise PlantError(f"contact chatters: {len(events)} events within "
                              f"{h:g} s near t = {t:.9g} s")
@@ -210,6 +213,8 @@ def advance(plant: Plant, state: PlantState, tau, h: float) -> tuple[PlantState,
     torque ``tau`` held constant (zero-order hold). Returns the new state and
     the contact events inside the step (times relative to its start)."""
     tau = np.asarray(tau, dtype=float)
+    if tau.shape != (2,) or not np.all(np.isfinite(tau)):
+        raise PlantError(f"torque must be two finite numbers, got {tau.tolist()}")
     n = plant.integration.substeps
     events: list[Event] = []
     for i in range(n):
