@@ -104,3 +104,12 @@ def test_every_parameter_documents_symbol_unit_doc_and_range():
 def test_parameters_are_frozen():
     with pytest.raises(dataclasses.FrozenInstanceError):
         Robot().k1 = 1.0
+
+
+def test_readme_parameter_table_is_generated_from_the_code():
+    from pathlib import Path
+
+    from fjr_fmu.parameters import DOCUMENTED, markdown_table
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    assert markdown_table(DOCUMENTED) in readme, \
+        "README parameter table is stale: paste `python -m fjr_fmu.parameters`"

@@ -107,6 +107,19 @@ def describe(cls) -> list[dict[str, Any]]:
             for f in dataclasses.fields(cls)]
 
 
+def markdown_table(classes) -> str:
+    """The README's parameter table, generated from the field metadata."""
+    rows = ["| parameter | symbol | default | unit | allowed | meaning |",
+            "|---|---|---|---|---|---|"]
+    for cls in classes:
+        for row in describe(cls):
+            allowed = row["allowed"]
+            allowed = ", ".join(allowed) if isinstance(allowed, tuple) else str(allowed)
+            rows.append(f"| `{cls.__name__}.{row['name']}` | {row['symbol']} | "
+                        f"{row['default']!r} | {row['unit']} | {allowed} | {row['doc']} |")
+    return "\n".join(rows)
+
+
 # --- the robot (Table I) --------------------------------------------------
 
 @dataclass(frozen=True)
@@ -336,3 +349,9 @@ class Setup(Validated):
     def plant_robot(self) -> Robot:
         """The arm the plant simulates: Table I set plus payload."""
         return self.robot.with_payload(self.payload)
+
+
+DOCUMENTED = (Robot, Payload, Wall, Task, Gains, Noise, Integration)
+
+if __name__ == "__main__":
+    print(markdown_table(DOCUMENTED))
