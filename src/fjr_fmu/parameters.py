@@ -277,15 +277,17 @@ class Task(Validated):
 
 @dataclass(frozen=True)
 class Gains(Validated):
-    """Sliding-mode controller gains (section 5, paper values).
-
-    Kd_p, Kd_f are the switching gains; NaN means 'compute the default from
-    the disturbance bound' (controller module)."""
+    """Sliding-mode controller gains (section 5, paper values for kp, kf,
+    phi_p, phi_f). The switching gains Kd_p, Kd_f default to the bound of
+    eq 52 for the paper's uncertainty, the 0.98 kg block
+    (:func:`fjr_fmu.controller.switching_gains`; a test keeps them there)."""
 
     kp: float = parameter(25.0, "kappa_p", "1/s", "position sliding-surface gain", POSITIVE)
     kf: float = parameter(60.0, "kappa_f", "1/s", "force sliding-surface gain", POSITIVE)
     phi_p: float = parameter(2.0, "phi_p", "m/s3", "position boundary-layer thickness", POSITIVE)
-    phi_f: float = parameter(5.0, "phi_f", "N s", "force boundary-layer thickness", POSITIVE)
+    phi_f: float = parameter(5.0, "phi_f", "N/s", "force boundary-layer thickness", POSITIVE)
+    Kd_p: float = parameter(730.0, "K_d,p", "m/s4", "position switching gain (0: no switching term)", NON_NEGATIVE)
+    Kd_f: float = parameter(400.0, "K_d,f", "N/s2", "force switching gain (0: no switching term)", NON_NEGATIVE)
 
 
 @dataclass(frozen=True)
@@ -302,6 +304,41 @@ class Noise(Validated):
 
 
 NOISE_FREE = Noise(sigma_q=0.0, sigma_qd=0.0, sigma_qm=0.0, sigma_qmd=0.0, sigma_f=0.0)
+
+
+ESTIMATOR_MODES = ("transform", "lqe")
+
+
+@dataclass(frozen=True)
+class Estimation(Validated):
+    """State estimation (section 5.3). ``transform``: experiment 1, the
+    inverse of T on noise-free link and motor measurements. ``lqe``:
+    experiment 2, Kalman filters on q'''' = v + w (per joint) and f'' = w.
+
+    q_f1, q_f2 (the paper's Qf) are the spectral densities of w: how far the
+    true q'''' may stray from the commanded v (model mismatch). r_q, r_qd,
+    r_f (Rf) are the sensor noise std the filter assumes; r_q and r_qd
+    default to the Noise defaults. The prior std of q'', q''' (and f') is
+    the spread of the unknown initial state beyond the first measurement."""
+
+    mode: str = parameter("lqe", "-", "-", "estimator: transform (exp 1) or lqe (exp 2)", ESTIMATOR_MODES)
+    q_f1: float = parameter(0.1, "Q_f1", "rad2/s7", "process-noise density on q1''''", POSITIVE)
+    q_f2: float = parameter(0.1, "Q_f2", "rad2/s7", "process-noise density on q2''''", POSITIVE)
+    r_q: float = parameter(0.05, "R_q", "rad", "link-angle noise std assumed by the filter", POSITIVE)
+    r_qd: float = parameter(0.01, "R_qd", "rad/s", "link-velocity noise std assumed by the filter", POSITIVE)
+    prior_qdd: float = parameter(10.0, "-", "rad/s2", "prior std of the initial q''", POSITIVE)
+    prior_qddd: float = parameter(100.0, "-", "rad/s3", "prior std of the initial q'''", POSITIVE)
+    q_force: float = parameter(1.0e6, "Q_ff", "N2/s3", "process-noise density on f''", POSITIVE)
+    r_f: float = parameter(0.01, "R_f", "N", "force noise std assumed by the f, f' filter", POSITIVE)
+    prior_fd: float = parameter(10.0, "-", "N/s", "prior std of the initial f'", POSITIVE)
+
+
+@dataclass(frozen=True)
+class Sampling(Validated):
+    """The 1 kHz digital controller: sample time = communication step."""
+
+    h: float = parameter(1.0e-3, "h", "s", "sample time of sensors, estimator and controller",
+                         Range(0.0, 1.0, lo_open=True))
 
 
 # --- numerics ------------------------------------------------------------------
@@ -351,7 +388,7 @@ class Setup(Validated):
         return self.robot.with_payload(self.payload)
 
 
-DOCUMENTED = (Robot, Payload, Wall, Task, Gains, Noise, Integration)
+DOCUMENTED = (Robot, Payload, Wall, Task, Gains, Noise, Estimation, Sampling, Integration)
 
 if __name__ == "__main__":
     print(markdown_table(DOCUMENTED))

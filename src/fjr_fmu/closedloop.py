@@ -1,0 +1,79 @@
+"""The in-process closed loop: sensors -> estimator -> controller -> plant at
+1 kHz with the timing of notes section 6.
+
+At t_k = k h (k from an integer counter) the sensors sample the plant, the
+estimator predicts with v_(k-1) and corrects with y(t_k), the controller
+computes tau_k and v_k from x_hat(t_k), and the plant integrates over
+[t_k, t_k+1) with tau_k held. This is the reference the co-simulation must
+equal, and the performance baseline.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from . import model
+from .controller import Controller
+from .estimator import make_estimator
+from .plant import Plant, advance, initial_state
+from .scenarios import Scenario
+from .sensors import Sensors
+
+
+class Loop:
+    """The four parts of the loop and the sample counter: one step at a time."""
+
+    def __init__(self, sc: Scenario):
+        self.scenario = sc
+        self.plant = Plant.from_setup(sc.setup, sc.integration)
+        self.state = initial_state(sc.setup)
+        self.sensors = Sensors(sc.noise)
+        self.estimator = make_estimator(sc.estimation, sc.controller_robot, sc.setup.wall, sc.sampling.h)
+        self.controller = Controller(sc.controller_robot, sc.setup.wall, sc.setup.task,
+                                     sc.gains, sc.sampling.h)
+        self.k = 0
+        self.v = None
+
+    def sample(self) -> dict:
+        """Sense, estimate and control at t_k; the record of this sample."""
+        t = self.k * self.scenario.sampling.h
+        f = self.plant.contact_force(self.state.Y, self.state.contact)
+        y = self.sensors.measure(self.state.Y, f)
+        est = self.estimator.update(y, self.v)
+        out = self.controller.update(t, est.x, y.f, est.fd)
+        self.v = out.v
+        return record(self.plant, self.state, f, y, est, out, t)
+
+    def step(self, tau) -> None:
+        """Integrate the plant over [t_k, t_k+1) with tau held."""
+        self.state, _ = advance(self.plant, self.state, tau, self.scenario.sampling.h)
+        self.k += 1
+
+
+def record(plant, state, f, y, est, out, t) -> dict:
+    Xj = model.X(plant.robot, np.stack([state.q, state.qd]))
+    return {"time": t, "q": state.q, "qd": state.qd, "qm": state.qm, "qmd": state.qmd,
+            "x": Xj[0, 0], "y": Xj[0, 1], "xd": Xj[1, 0], "yd": Xj[1, 1],
+            "f": f, "contact": float(state.contact),
+            "q_meas": y.q, "qd_meas": y.qd, "qm_meas": y.qm, "qmd_meas": y.qmd, "f_meas": y.f,
+            "q_hat": est.x[0], "qd_hat": est.x[1], "qdd_hat": est.x[2], "qddd_hat": est.x[3],
+            "f_hat": est.f, "fd_hat": est.fd,
+            "tau": out.tau, "v": out.v, "P_d": out.P_d, "f_d": out.f_d,
+            "S_p": out.S_p, "S_f": out.S_f, "e_P": out.e_P, "e_f": out.e_f}
+
+
+def simulate(sc: Scenario, progress: Callable[[int, int], None] | None = None) -> dict:
+    """Run the scenario over its task; arrays of every recorded signal at
+    t_0 .. t_N (the controller also runs at t_N; its torque is not applied)."""
+    loop = Loop(sc)
+    n = sc.steps
+    rows = []
+    for k in range(n + 1):
+        rows.append(loop.sample())
+        if k < n:
+            loop.step(rows[-1]["tau"])
+        if progress:
+            progress(k, n)
+    return {key: np.array([r[key] for r in rows]) for key in rows[0]}

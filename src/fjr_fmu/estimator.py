@@ -1,0 +1,171 @@
+"""Estimation of the linearised state x = [q, q', q'', q'''] (section 5.3).
+
+=============  =======================================================  ======
+identifier     meaning                                                  paper
+=============  =======================================================  ======
+x_hat          estimate of [q, q', q'', q'''], shape (4, 2) (a jet)     eq 21
+v              commanded q'''' from the controller, drives prediction   eq 55
+A, B           integrator chain, exact zero-order-hold discretisation   eq 54
+C              measured orders (q, q' for the arm; f for the force)     eq 56
+Qd, R          process noise (Van Loan) and measurement covariances      -
+L, P           Kalman gain and error covariance                         eq 58-59
+=============  =======================================================  ======
+
+Two modes, as the paper's two experiments:
+
+- ``transform`` (experiment 1): link and motor positions and velocities and
+  the contact force are measured noise-free; q'' and q''' follow from the
+  inverse of T (eq 19) with the controller's model, and f' from the rigid
+  wall: in contact n.X''' = 0 fixes f' (see :func:`transform`).
+- ``lqe`` (experiment 2): only q, q' (noisy) and f are measured. A Kalman
+  filter on the quadruple-integrator chain q'''' = v (eqs 54-58, with the
+  process-noise term G Qf G^T that eq 59 misses; G = B) estimates x. It
+  starts from the first measurement (q, q' from it, q'' = q''' = 0 with the
+  prior spread below) and runs the time-varying Riccati recursion, which
+  converges to the steady-state discrete gain.
+
+f' in experiment 2 (the paper is silent): a second Kalman filter on the
+chain f'' = w (white), measuring f, gives f and f'. It needs no model and
+no motor measurement; its lag on f' is that of a filter of bandwidth
+(q_f / r_f)^(1/4)-ish, far above the force loop's kf = 60 /s.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+import scipy.linalg as sl
+
+from . import model
+from .parameters import Estimation, Robot, Wall
+from .sensors import Measurement
+
+
+class Estimate(NamedTuple):
+    x: np.ndarray      # [q, q', q'', q'''] (4, 2)
+    f: float           # normal contact force
+    fd: float          # its time derivative
+
+
+def chain_matrices(order: int, h: float, q_psd: float) -> tuple[np.ndarray, ...]:
+    """Exact discretisation of the integrator chain x^(order) = u + w, white
+    w of spectral density q_psd, u held over the sample (eq 54 per joint).
+
+    The chain is nilpotent, so e^(A s) is a finite Taylor sum and
+    e^(A s) G = [s^(n-1)/(n-1)!, ..., s, 1]: with a = n-1-i, b = n-1-j,
+
+        A_ij = h^(j-i) / (j-i)!,  B_i = h^(a+1) / (a+1)!,
+        Qd_ij = q int_0^h s^a s^b / (a! b!) ds = q h^(a+b+1) / ((a+b+1) a! b!).
+
+    (Van Loan's expm form gives the same up to a cancellation that costs
+    digits in Qd's smallest entries.)"""
+    n = order
+    i, j = np.indices((n, n))
+    A = np.where(j >= i, h ** np.clip(j - i, 0, None) / _factorial(np.clip(j - i, 0, None)), 0.0)
+    a = n - 1 - np.arange(n)
+    B = (h ** (a + 1) / _factorial(a + 1))[:, None]
+    ai, bj = a[:, None], a[None, :]
+    Qd = q_psd * h ** (ai + bj + 1) / ((ai + bj + 1) * _factorial(ai) * _factorial(bj))
+    return A, B, Qd
+
+
+def _factorial(k: np.ndarray) -> np.ndarray:
+    return np.vectorize(math.factorial, otypes=[float])(k)
+
+
+class ChainKF:
+    """Kalman filter on one integrator chain, the estimate a jet (order, m)
+    holding m independent channels (the joints) with the same matrices."""
+
+    def __init__(self, order: int, measured: int, h: float, q_psd: float,
+                 r_std: np.ndarray, prior_std: np.ndarray):
+        self.A, self.B, self.Qd = chain_matrices(order, h, q_psd)
+        self.C = np.eye(order)[:measured]
+        self.R = np.diag(np.asarray(r_std, dtype=float) ** 2)
+        self.prior = np.diag(np.asarray(prior_std, dtype=float) ** 2)
+        self.x = None     # estimate, set by the first measurement
+        self.P = None
+
+    def steady_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Steady-state prior covariance (discrete Riccati) and Kalman gain."""
+        P = sl.solve_discrete_are(self.A.T, self.C.T, self.Qd, self.R)
+        return P, P @ self.C.T @ np.linalg.inv(self.C @ P @ self.C.T + self.R)
+
+    def update(self, y: np.ndarray, u: np.ndarray | None) -> np.ndarray:
+        """Predict with the input u held over the last sample (skipped at the
+        first call, which starts from y), then correct with y (measured, m)."""
+        if self.x is None:
+            self.x = np.zeros((self.A.shape[0], y.shape[1]))
+            self.x[:len(y)] = y
+            self.P = self.prior.copy()
+            self.P[:len(y), :len(y)] = self.R
+            return self.x
+        self.x = self.A @ self.x + np.outer(self.B[:, 0], u)
+        P = self.A @ self.P @ self.A.T + self.Qd
+        S = self.C @ P @ self.C.T + self.R
+        L = np.linalg.solve(S, self.C @ P).T
+        self.x = self.x + L @ (y - self.C @ self.x)
+        IKC = np.eye(len(P)) - L @ self.C
+        self.P = IKC @ P @ IKC.T + L @ self.R @ L.T      # Joseph form
+        self.gain = L
+        return self.x
+
+
+class LQE:
+    """Experiment 2: x_hat from noisy q, q' and v; f, f' from f."""
+
+    def __init__(self, est: Estimation, h: float):
+        self.arm = [ChainKF(4, 2, h, q, [est.r_q, est.r_qd],
+                            [est.r_q, est.r_qd, est.prior_qdd, est.prior_qddd])
+                    for q in (est.q_f1, est.q_f2)]
+        self.force = ChainKF(2, 1, h, est.q_force, [est.r_f], [est.r_f, est.prior_fd])
+
+    def update(self, y: Measurement, v_prev: np.ndarray | None) -> Estimate:
+        x = np.stack([kf.update(np.array([[y.q[j]], [y.qd[j]]]),
+                                None if v_prev is None else v_prev[j:j + 1])[:, 0]
+                      for j, kf in enumerate(self.arm)], axis=1)
+        f = self.force.update(np.array([[y.f]]), None if v_prev is None else np.zeros(1))
+        return Estimate(x, float(f[0, 0]), float(f[1, 0]))
+
+
+class Transform:
+    """Experiment 1: x from the full measured state through the inverse of T."""
+
+    def __init__(self, robot: Robot, wall: Wall):
+        self.robot, self.wall = robot, wall
+
+    def update(self, y: Measurement, v_prev=None) -> Estimate:
+        return transform(self.robot, self.wall, y)
+
+
+def transform(robot: Robot, wall: Wall, y: Measurement) -> Estimate:
+    """The inverse of T (eq 19) with the robot model ``robot``:
+
+        q''  = D^-1 (K (qm - q) - C - Bl q' - J^T F)                  (eq 1)
+        q''' = D^-1 (K (qm' - q') - [D' q'' + C' + Bl q'' + J'^T F + J^T F'])
+
+    The bracket is W' with q''' = 0. Pressing a rigid wall, f' is what keeps
+    n.X''' = n.(J q''' + a_3) = 0, a_3 = X''' at q''' = 0:
+    f' = (n J D^-1 r + n.a_3) / (n J D^-1 J^T n), r = K (qm' - q') - W'|_(q'''=0, F'=0).
+    Off the wall (f <= 0) or without one, f' = 0."""
+    n = wall.n
+    F = n * y.f
+    qdd = model.link_acceleration(robot, y.q, y.qd, y.qm, F)
+    x = np.stack([y.q, y.qd, qdd, np.zeros(2)])
+    Dq = model.D(robot, x[:1])[0]
+    r = robot.K @ (y.qmd - y.qd) - model.W(robot, x, np.stack([F, 0 * F]))[1]
+    fd = 0.0
+    if wall.model != "none" and y.f > 0:
+        JTn = model.J(robot, x[:1])[0].T @ n
+        Dinv_JTn = np.linalg.solve(Dq, JTn)
+        a3 = model.X(robot, x)[3] @ n
+        fd = float((Dinv_JTn @ r + a3) / (JTn @ Dinv_JTn))
+    x[3] = np.linalg.solve(Dq, r - model.J(robot, x[:1])[0].T @ (n * fd))
+    return Estimate(x, y.f, fd)
+
+
+def make_estimator(est: Estimation, robot: Robot, wall: Wall, h: float):
+    """The estimator ``est.mode`` names, with the controller's robot model."""
+    return Transform(robot, wall) if est.mode == "transform" else LQE(est, h)
