@@ -20,6 +20,7 @@ from .estimator import make_estimator
 from .plant import Plant, advance, initial_state
 from .scenarios import Scenario
 from .sensors import Sensors
+from .trajectory import X_d
 
 
 class Loop:
@@ -77,3 +78,13 @@ def simulate(sc: Scenario, progress: Callable[[int, int], None] | None = None) -
         if progress:
             progress(k, n)
     return {key: np.array([r[key] for r in rows]) for key in rows[0]}
+
+
+def tracking_errors(sc: Scenario, r: dict) -> dict:
+    """Max |desired - actual| on the true plant: P (position along the path,
+    m), V (its rate, m/s), f (normal force, N), and x, xd (the other
+    coordinate, position-controlled in free motion); max |tau| (N m)."""
+    Xd = np.array([X_d(sc.setup.task, sc.setup.wall.x_w, t)[:2] for t in r["time"]])
+    return {"P": np.abs(Xd[:, 0, 1] - r["y"]).max(), "V": np.abs(Xd[:, 1, 1] - r["yd"]).max(),
+            "f": np.abs(r["f_d"] - r["f"]).max(), "x": np.abs(Xd[:, 0, 0] - r["x"]).max(),
+            "xd": np.abs(Xd[:, 1, 0] - r["xd"]).max(), "tau": np.abs(r["tau"]).max(axis=0)}

@@ -1,0 +1,26 @@
+"""The in-process closed loop of every scenario: tracking figures and wall
+time (the performance baseline the co-simulation will be compared with).
+Run: python bench/closed_loop.py [SCENARIO ...]"""
+
+import sys
+import time
+
+from fjr_fmu.closedloop import simulate, tracking_errors
+from fjr_fmu.scenarios import SCENARIOS
+
+
+def main(names):
+    print("| scenario | max P err (mm) | max P' err (mm/s) | max f err (N) | max abs tau (N m) | wall time (s) |")
+    print("|---|---|---|---|---|---|")
+    for name in names or SCENARIOS:
+        sc = SCENARIOS[name]
+        t0 = time.perf_counter()
+        r = simulate(sc)
+        wall = time.perf_counter() - t0
+        e = tracking_errors(sc, r)
+        print(f"| {name} | {e['P'] * 1e3:.4g} | {e['V'] * 1e3:.4g} | {e['f']:.3g} | "
+              f"{e['tau'][0]:.3g}, {e['tau'][1]:.3g} | {wall:.2f} |")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

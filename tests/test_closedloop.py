@@ -1,0 +1,104 @@
+"""The in-process closed loop against the paper's figures (section 6)."""
+
+import dataclasses
+from functools import lru_cache
+
+import numpy as np
+import pytest
+
+from fjr_fmu import model
+from fjr_fmu.closedloop import simulate, tracking_errors
+from fjr_fmu.parameters import Noise, Task
+from fjr_fmu.scenarios import SCENARIOS, scenario
+
+# The paper's simulation figures (Figs 6-8) and experimental bounds (6.2).
+SIM_P, SIM_V, SIM_F = 0.25e-3, 1.25e-3, 0.006
+EXP_P, EXP_V = 4e-3, 0.04
+
+
+@lru_cache(maxsize=None)
+def run(name):
+    return simulate(SCENARIOS[name])
+
+
+def errors(name):
+    return tracking_errors(SCENARIOS[name], run(name))
+
+
+@pytest.mark.slow
+def test_exp1_meets_the_paper_simulation_figures():
+    e = errors("exp1")
+    assert e["P"] <= SIM_P and e["V"] <= SIM_V and e["f"] <= SIM_F, e
+
+
+@pytest.mark.slow
+def test_exp1_stays_in_the_boundary_layer_after_the_first_tenth_of_a_second():
+    sc, r = SCENARIOS["exp1"], run("exp1")
+    late = r["time"] > 0.1
+    assert np.abs(r["S_p"][late]).max() <= sc.gains.phi_p
+    assert np.abs(r["S_f"][late]).max() <= sc.gains.phi_f
+
+
+@pytest.mark.slow
+def test_free_motion_tracks_both_coordinates():
+    e = errors("free")
+    assert e["P"] <= SIM_P and e["V"] <= SIM_V, e
+    assert e["x"] <= SIM_P and e["xd"] <= SIM_V, e
+    assert np.all(run("free")["f"] == 0.0) and np.all(run("free")["contact"] == 0.0)
+
+
+@pytest.mark.slow
+def test_payload_stays_within_the_paper_experimental_bounds():
+    e = errors("exp1-payload")
+    assert e["P"] <= EXP_P and e["V"] <= EXP_V and e["f"] <= SIM_F, e
+
+
+@pytest.mark.slow
+def test_the_switching_term_buys_accuracy_under_the_payload():
+    with_smc, without = errors("exp1-payload"), errors("exp1-payload-nosmc")
+    assert without["P"] > 2 * with_smc["P"], (with_smc, without)
+    assert without["f"] > 5 * with_smc["f"], (with_smc, without)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_no_lift_off_in_any_scenario(name):
+    r = run(name)
+    assert np.all(np.isfinite(r["tau"]))
+    if SCENARIOS[name].setup.wall.model != "none":
+        assert r["f"].min() > 0 and np.all(r["contact"] == 1.0)
+
+
+@pytest.mark.slow
+def test_exp2_tracks_within_the_experimental_bounds_from_a_noisy_start():
+    r = run("exp2")
+    np.testing.assert_array_equal(r["q_hat"][0], r["q_meas"][0])   # starts from y(t_0)
+    assert abs(r["q_hat"][0] - r["q"][0]).max() > 1e-3               # which is wrong
+    e = errors("exp2")
+    assert e["P"] <= EXP_P and e["V"] <= EXP_V, e
+
+
+@pytest.mark.slow
+def test_exp2_motor_estimates_converge_within_a_second():
+    # Figs 14-15: qm, qm' reconstructed from x_hat through eq 1 with the
+    # controller's model; within 5 % of the signal's range after 1 s.
+    sc, r = SCENARIOS["exp2"], run("exp2")
+    n = sc.setup.wall.n
+    jets = [model.motor_jet(sc.controller_robot,
+                            np.stack([r["q_hat"][k], r["qd_hat"][k], r["qdd_hat"][k], r["qddd_hat"][k]]),
+                            np.stack([n * r["f_meas"][k], n * r["fd_hat"][k]]))
+            for k in range(len(r["time"]))]
+    late = r["time"] >= 1.0
+    for i, name in enumerate(("qm", "qmd")):
+        estimate = np.array([j[i] for j in jets])
+        spread = np.ptp(r[name], axis=0)
+        assert np.all(np.abs(estimate - r[name])[late] <= 0.05 * spread), name
+
+
+def test_same_seed_same_run_other_seed_other_run():
+    exp2 = scenario("exp2")
+    short = exp2.replace(setup=dataclasses.replace(exp2.setup, task=Task(T_move=0.05)))
+    a, b = simulate(short), simulate(short)
+    c = simulate(short.replace(noise=Noise(seed=2)))
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+    assert not np.array_equal(a["q_meas"], c["q_meas"])
