@@ -127,3 +127,15 @@ def test_noise_is_seeded_and_has_the_given_std():
 
 def test_filter_defaults_assume_the_default_noise():
     assert (Estimation().r_q, Estimation().r_qd) == (Noise().sigma_q, Noise().sigma_qd)
+
+
+def test_lqe_crossover_is_below_the_position_bandwidth():
+    # Criterion b of section 5.3: the return ratio crosses over below the
+    # bandwidth w_b; the position loop's (d/dt + kp)^4 puts it at kp = 25 rad/s.
+    from fjr_fmu.parameters import Gains
+    for kf in LQE(Estimation(), 1e-3).arm:
+        w_c = kf.crossover_frequency()
+        assert 5.0 < w_c < Gains().kp, w_c
+    # and a filter tuned for speed (large Qf) crosses over above it
+    fast = LQE(Estimation(q_f1=1e4, q_f2=1e4), 1e-3).arm[0]
+    assert fast.crossover_frequency() > Gains().kp

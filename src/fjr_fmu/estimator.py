@@ -93,6 +93,20 @@ class ChainKF:
         P = sl.solve_discrete_are(self.A.T, self.C.T, self.Qd, self.R)
         return P, P @ self.C.T @ np.linalg.inv(self.C @ P @ self.C.T + self.R)
 
+    def crossover_frequency(self, w_max: float = 1e4) -> float:
+        """Frequency (rad/s) where the largest singular value of the return
+        ratio falls through 1 (criterion b of section 5.3). The paper's
+        L(s) = C (sI - A)^-1 K_f in its sampled form, with the steady-state
+        gain: L(z) = C (zI - A)^-1 A L at z = e^(j w h)."""
+        _, L = self.steady_state()
+        h = self.A[0, 1]
+        w = np.logspace(-2, np.log10(min(w_max, np.pi / h)), 4000)
+        n = len(self.A)
+        gain = [np.linalg.svd(self.C @ np.linalg.solve(np.exp(1j * wi * h) * np.eye(n) - self.A,
+                                                       self.A @ L), compute_uv=False)[0] for wi in w]
+        below = np.nonzero(np.array(gain) < 1.0)[0]
+        return float(w[below[0]]) if len(below) else float("inf")
+
     def update(self, y: np.ndarray, u: np.ndarray | None) -> np.ndarray:
         """Predict with the input u held over the last sample (skipped at the
         first call, which starts from y), then correct with y (measured, m)."""
