@@ -54,6 +54,19 @@ def test_payload_stays_within_the_paper_experimental_bounds():
 
 
 @pytest.mark.slow
+def test_payload_with_a_model_free_estimate_meets_the_simulation_figures():
+    # The eq 19 transform reads q'', q''' through the nominal model; under
+    # the payload that error keeps S out of the layer (eq 71). Estimated
+    # without the model, the same controller holds S inside it.
+    sc, r = SCENARIOS["exp1-payload-lqe"], run("exp1-payload-lqe")
+    e = errors("exp1-payload-lqe")
+    assert e["P"] <= SIM_P and e["V"] <= SIM_V and e["f"] <= SIM_F, e
+    late = r["time"] > 0.1
+    assert np.abs(r["S_p"][late]).max() <= sc.gains.phi_p
+    assert np.abs(r["S_f"][late]).max() <= sc.gains.phi_f
+
+
+@pytest.mark.slow
 def test_the_switching_term_buys_accuracy_under_the_payload():
     with_smc, without = errors("exp1-payload"), errors("exp1-payload-nosmc")
     assert without["P"] > 2 * with_smc["P"], (with_smc, without)

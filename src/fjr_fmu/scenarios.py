@@ -7,6 +7,8 @@ exp1                   paper's simulation: noise-free, transform estimator,
                        nominal plant = controller model
 exp1-payload           plant carries the 0.98 kg block, controller nominal
 exp1-payload-nosmc     the same with Kd = 0: what the switching term buys
+exp1-payload-lqe       the same plant, x estimated without the model: the LQE
+                       on the noise-free q, q' (what eq 19's model error costs)
 exp1-mismatch          controller uses the I-DEAS column, plant the sine sweep
 exp2                   the paper's full system: payload, sensor noise, LQE
 free                   no wall: both coordinates position-controlled
@@ -56,6 +58,9 @@ SCENARIOS = {s.name: s for s in [
     Scenario("exp1-payload", "plant with the 0.98 kg block, controller nominal", setup=_PAYLOAD),
     Scenario("exp1-payload-nosmc", "exp1-payload without the switching term (Kd = 0)",
              setup=_PAYLOAD, gains=Gains(Kd_p=0.0, Kd_f=0.0)),
+    Scenario("exp1-payload-lqe", "exp1-payload with the LQE on noise-free q, q' instead of eq 19",
+             setup=_PAYLOAD, estimation=Estimation(mode="lqe", q_f1=1e4, q_f2=1e4,
+                                                   r_q=1e-6, r_qd=1e-6)),
     Scenario("exp1-mismatch", "controller I-DEAS parameters, plant sine sweep",
              controller_robot=Robot.ideas()),
     Scenario("exp2", "payload, sensor noise, LQE estimator (the paper's full system)",
