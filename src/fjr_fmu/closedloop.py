@@ -54,15 +54,29 @@ class Loop:
 
 
 def record(plant, state, f, y, est, out, t) -> dict:
+    return {"time": t, **plant_signals(plant, state, f, y), **estimate_signals(est),
+            **controller_signals(out)}
+
+
+def plant_signals(plant, state, f, y) -> dict:
+    """What the plant shows: true state, end effector, force, sensor readings."""
     Xj = model.X(plant.robot, np.stack([state.q, state.qd]))
-    return {"time": t, "q": state.q, "qd": state.qd, "qm": state.qm, "qmd": state.qmd,
+    return {"q": state.q, "qd": state.qd, "qm": state.qm, "qmd": state.qmd,
             "x": Xj[0, 0], "y": Xj[0, 1], "xd": Xj[1, 0], "yd": Xj[1, 1],
             "f": f, "contact": float(state.contact),
-            "q_meas": y.q, "qd_meas": y.qd, "qm_meas": y.qm, "qmd_meas": y.qmd, "f_meas": y.f,
-            "q_hat": est.x[0], "qd_hat": est.x[1], "qdd_hat": est.x[2], "qddd_hat": est.x[3],
-            "f_hat": est.f, "fd_hat": est.fd,
-            "tau": out.tau, "v": out.v, "P_d": out.P_d, "f_d": out.f_d,
-            "S_p": out.S_p, "S_f": out.S_f, "e_P": out.e_P, "e_f": out.e_f}
+            "q_meas": y.q, "qd_meas": y.qd, "qm_meas": y.qm, "qmd_meas": y.qmd, "f_meas": y.f}
+
+
+def estimate_signals(est) -> dict:
+    return {"q_hat": est.x[0], "qd_hat": est.x[1], "qdd_hat": est.x[2], "qddd_hat": est.x[3],
+            "f_hat": est.f, "fd_hat": est.fd}
+
+
+def controller_signals(out) -> dict:
+    """The controller's outputs; S_p, e_P along the path (the last position
+    direction: the tangent, also in free motion)."""
+    return {"tau": out.tau, "v": out.v, "P_d": out.P_d, "f_d": out.f_d,
+            "S_p": float(out.S_p[-1]), "S_f": out.S_f, "e_P": float(out.e_P[-1]), "e_f": out.e_f}
 
 
 def simulate(sc: Scenario, progress: Callable[[int, int], None] | None = None) -> dict:

@@ -1,0 +1,145 @@
+"""Build the three FMUs from the sources, reproducibly.
+
+Each FMU carries its own copy of this package under a name that contains a
+hash of the sources (``fjr_fmu_<hash>``) and a slave module named likewise,
+so FMUs of different builds can share one Python process (pythonfmu loads
+all of them into one interpreter) and none picks up an installed fjr_fmu.
+
+pythonfmu writes the archive; this module then rewrites its
+modelDescription.xml where pythonfmu falls short (engineering notes 9):
+ModelStructure with the real output dependencies and the InitialUnknowns
+FMI 2.0 requires, units with UnitDefinitions, a GUID derived from the
+sources, no generation date; and it repacks the archive with sorted
+entries and fixed timestamps, so the same sources give the same bytes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+import shutil
+import tempfile
+import uuid
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+PACKAGE = Path(__file__).resolve().parent
+SLAVES_DIR = PACKAGE.parents[1] / "fmus"
+SLAVES = {"FjrPlant": "fjr_plant", "FjrEstimator": "fjr_estimator", "FjrController": "fjr_controller"}
+ZIP_DATE = (1980, 1, 1, 0, 0, 0)
+
+
+class BuildError(RuntimeError):
+    pass
+
+
+def source_hash() -> str:
+    """Hash of everything an FMU runs: the package and the slave scripts."""
+    digest = hashlib.sha256()
+    for path in sorted(PACKAGE.glob("*.py")) + sorted(SLAVES_DIR.glob("*.py")):
+        digest.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    return digest.hexdigest()[:12]
+
+
+def build_all(dest: str | Path = "build") -> list[Path]:
+    """Build FjrPlant.fmu, FjrEstimator.fmu, FjrController.fmu into ``dest``."""
+    if not SLAVES_DIR.is_dir():
+        raise BuildError(f"slave scripts not found in {SLAVES_DIR}: build from a source "
+                         f"checkout (pip install -e .)")
+    dest = Path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    return [build_one(identifier, dest) for identifier in SLAVES]
+
+
+def build_one(identifier: str, dest: Path) -> Path:
+    from pythonfmu.builder import FmuBuilder
+
+    digest = source_hash()
+    vendored = f"fjr_fmu_{digest}"
+    with tempfile.TemporaryDirectory(prefix="fjr_build_") as tmp:
+        tmp = Path(tmp)
+        shutil.copytree(PACKAGE, tmp / vendored, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+        script = tmp / f"{SLAVES[identifier]}_{digest}.py"
+        source = (SLAVES_DIR / f"{SLAVES[identifier]}.py").read_text()
+        script.write_text(re.sub(r"^(from|import) fjr_fmu\b", rf"\1 {vendored}", source, flags=re.M))
+        raw = tmp / "out"
+        FmuBuilder.build_FMU(script, dest=raw, project_files=[tmp / vendored],
+                             needsExecutionTool=False, canGetAndSetFMUstate=True,
+                             canSerializeFMUstate=True, canHandleVariableCommunicationStepSize=False)
+        component = _slave_class(tmp, script, identifier)
+        target = dest / f"{identifier}.fmu"
+        _repack(raw / f"{identifier}.fmu", target, component, digest)
+    return target
+
+
+def _slave_class(tmp: Path, script: Path, identifier: str):
+    import importlib.util
+    import sys
+    sys.path.insert(0, str(tmp))
+    try:
+        spec = importlib.util.spec_from_file_location(script.stem, script)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return getattr(module, identifier)
+    finally:
+        sys.path.remove(str(tmp))
+
+
+def _repack(raw: Path, target: Path, component, digest: str) -> None:
+    with zipfile.ZipFile(raw) as zin:
+        entries = {name: zin.read(name) for name in zin.namelist()}
+    entries["modelDescription.xml"] = model_description(
+        entries["modelDescription.xml"], component, digest)
+    tmp_target = target.with_suffix(".fmu.part")
+    with zipfile.ZipFile(tmp_target, "w", zipfile.ZIP_DEFLATED) as zout:
+        for name in sorted(entries):
+            info = zipfile.ZipInfo(name, ZIP_DATE)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            zout.writestr(info, entries[name])
+    tmp_target.replace(target)
+
+
+def model_description(xml: bytes, component, digest: str) -> bytes:
+    """pythonfmu's modelDescription.xml, completed (see module doc)."""
+    root = ET.fromstring(xml)
+    identifier = root.get("modelName")
+    root.set("guid", "{%s}" % uuid.uuid5(uuid.NAMESPACE_URL, f"fjr-cosim/{identifier}/{digest}"))
+    root.attrib.pop("generationDateAndTime", None)
+    root.set("description", component.description)
+    _add_units(root, component.units())
+    _write_structure(root, component.start_outputs_use_inputs)
+    ET.indent(root)
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+
+
+def _add_units(root, units: dict[str, str]) -> None:
+    for sv in root.iter("ScalarVariable"):
+        real = sv.find("Real")
+        if real is not None and sv.get("name") in units:
+            real.set("unit", units[sv.get("name")])
+    definitions = ET.Element("UnitDefinitions")
+    for unit in sorted(set(units.values())):
+        ET.SubElement(definitions, "Unit", name=unit)
+    children = list(root)
+    position = next(i for i, c in enumerate(children) if c.tag == "CoSimulation") + 1
+    root.insert(position, definitions)
+
+
+def _write_structure(root, start_uses_inputs: bool) -> None:
+    """Outputs depend on no input directly (they change only in doStep);
+    in initialisation mode they are computed from the input start values."""
+    variables = list(root.find("ModelVariables"))
+    index = {sv.get("name"): i + 1 for i, sv in enumerate(variables)}
+    outputs = [sv for sv in variables if sv.get("causality") == "output"]
+    inputs = " ".join(str(index[sv.get("name")]) for sv in variables
+                      if sv.get("causality") == "input") if start_uses_inputs else ""
+    structure = root.find("ModelStructure")
+    for child in list(structure):
+        structure.remove(child)
+    out = ET.SubElement(structure, "Outputs")
+    init = ET.SubElement(structure, "InitialUnknowns")
+    for sv in outputs:
+        ET.SubElement(out, "Unknown", index=str(index[sv.get("name")]), dependencies="")
+        ET.SubElement(init, "Unknown", index=str(index[sv.get("name")]), dependencies=inputs)

@@ -1,0 +1,210 @@
+"""The generic FMI 2.0 co-simulation layer shared by the three slaves.
+
+It knows nothing of the robot: a component declares its parameter groups
+(dataclasses of :mod:`fjr_fmu.parameters`, each field becoming the FMU
+parameter ``group.field`` with the field's default as start value), its
+inputs and outputs, and three hooks (``build``, ``outputs_at_start``,
+``advance``). This layer registers the variables, checks the communication
+points (t = t0 + k h from an integer counter) and the inputs, turns every
+failure into a logged error and ``status = 3`` (fmi2Error) instead of an
+exception, and saves and restores the complete state.
+
+Timing (engineering notes section 6): a sampled component (estimator,
+controller) computes, in the step from t_k, from its inputs at t_k, and
+holds the result as its output; its outputs never depend directly on its
+inputs, so Gauss-Seidel in the order estimator -> controller -> plant has
+no algebraic loop.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import pickle
+from typing import Any, ClassVar, NamedTuple
+
+from pythonfmu import Fmi2Slave
+from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
+from pythonfmu.variables import Integer, Real, String
+
+from .parameters import ParameterError
+
+STATUS = "status"      # local Integer: the fmi2Status of the last call (see shim)
+
+
+class Var(NamedTuple):
+    name: str
+    unit: str
+    doc: str
+    start: float | None = None
+
+
+def vector(name: str, unit: str, doc: str, start=None) -> list[Var]:
+    """``name[1]``, ``name[2]``: the structured, 1-based names of a 2-vector."""
+    return [Var(f"{name}[{i + 1}]", unit, f"{doc} {i + 1}",
+                None if start is None else float(start[i])) for i in range(2)]
+
+
+class ComponentError(RuntimeError):
+    """A failed FMI call; the message is what the logger shows."""
+
+
+class Component(Fmi2Slave):
+    """Base of the three slaves. Subclasses set the class attributes and
+    implement the hooks."""
+
+    description: ClassVar[str] = ""
+    groups: ClassVar[tuple[tuple[str, type], ...]] = ()
+    inputs: ClassVar[list[Var]] = []
+    outputs: ClassVar[list[Var]] = []
+    tunable: ClassVar[tuple[str, ...]] = ()          # groups that may change while running
+    step_size_group: ClassVar[str | None] = None     # group.h that fixes the step size
+    start_outputs_use_inputs: ClassVar[bool] = True  # outputs_at_start reads the inputs
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.values: dict[str, Any] = {}
+        for group, cls in self.groups:
+            default = cls()
+            for f in dataclasses.fields(cls):
+                self._register(f"{group}.{f.name}", getattr(default, f.name),
+                               Fmi2Causality.parameter,
+                               Fmi2Variability.tunable if group in self.tunable else Fmi2Variability.fixed,
+                               f"{f.metadata['doc']} [{f.metadata['unit']}]")
+        for v in self.inputs:
+            self._register(v.name, v.start, Fmi2Causality.input, Fmi2Variability.continuous,
+                           f"{v.doc} [{v.unit}]")
+        for v in self.outputs:
+            self._register(v.name, 0.0, Fmi2Causality.output, Fmi2Variability.continuous,
+                           f"{v.doc} [{v.unit}]")
+        self.values[STATUS] = 0
+        self.register_variable(Integer(STATUS, causality=Fmi2Causality.local,
+                                       variability=Fmi2Variability.discrete,
+                                       description="fmi2Status of the last call (0 ok, 3 error)",
+                                       getter=lambda: self.values[STATUS]))
+        self.t0, self.k, self.h, self.model = 0.0, 0, None, None
+
+    def _register(self, name, start, causality, variability, doc):
+        self.values[name] = start
+        kind = String if isinstance(start, str) else Integer if isinstance(start, int) \
+            and not isinstance(start, bool) else Real
+        getter = (lambda: self.values[name])
+        setter = (lambda value: self.values.__setitem__(name, value))
+        self.register_variable(kind(name, causality=causality, variability=variability,
+                                    description=doc, getter=getter, setter=setter))
+
+    # --- hooks --------------------------------------------------------------
+
+    def build(self, params: dict[str, Any]) -> Any:
+        """The maths objects from the parameter dataclasses (may raise)."""
+        raise NotImplementedError
+
+    def outputs_at_start(self) -> dict[str, float]:
+        """Output values in initialisation mode, from the input start values."""
+        raise NotImplementedError
+
+    def advance(self, t: float, h: float) -> dict[str, float]:
+        """One communication step from t; the outputs it leaves."""
+        raise NotImplementedError
+
+    # --- helpers for the hooks ----------------------------------------------
+
+    def group(self, name: str):
+        cls = dict(self.groups)[name]
+        return cls(**{f.name: self.values[f"{name}.{f.name}"] for f in dataclasses.fields(cls)})
+
+    def vec(self, name: str):
+        return [self.values[f"{name}[1]"], self.values[f"{name}[2]"]]
+
+    # --- FMI calls --------------------------------------------------------------
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self.t0 = float(start_time)
+
+    def exit_initialization_mode(self):
+        self._guard("initialisation", self._initialise)
+
+    def _initialise(self):
+        self.model = self.build({g: self.group(g) for g, _ in self.groups})
+        self.values.update(self.outputs_at_start())
+
+    def do_step(self, current_time, step_size, no_set_prior=None):
+        return self._guard(f"step at t = {current_time!r} s", self._step, current_time, step_size)
+
+    def _step(self, t, h):
+        if self.model is None:
+            raise ComponentError("doStep before initialisation finished")
+        if self.h is None:
+            self._check_step_size(h)
+            self.h = h
+        expected = self.t0 + self.k * self.h
+        if abs(h - self.h) > 1e-9 * self.h or abs(t - expected) > 1e-9 * max(1.0, abs(expected)):
+            raise ComponentError(f"unexpected communication point t = {t!r} s, h = {h!r} s: "
+                                 f"expected t = {expected!r} s, h = {self.h!r} s "
+                                 f"(fixed steps from t0 = {self.t0!r} s)")
+        bad = [v.name for v in self.inputs if not math.isfinite(self.values[v.name])]
+        if bad:
+            raise ComponentError(f"input {', '.join(bad)} is not finite "
+                                 f"({', '.join(repr(self.values[b]) for b in bad)})")
+        self.values.update(self.advance(t, h))
+        self.k += 1
+
+    def _check_step_size(self, h):
+        if self.step_size_group:
+            h_param = self.values[f"{self.step_size_group}.h"]
+            if abs(h - h_param) > 1e-9 * h_param:
+                raise ComponentError(f"step size {h!r} s differs from the sample time "
+                                     f"{self.step_size_group}.h = {h_param!r} s this "
+                                     f"component was designed for")
+
+    def _guard(self, what, fn, *args):
+        """Run an FMI call; a failure is logged as an error, never raised."""
+        try:
+            fn(*args)
+        except (ParameterError, ComponentError, ValueError, ArithmeticError, RuntimeError) as e:
+            self.values[STATUS] = int(Fmi2Status.error)
+            self.log(f"{self.instance_name}: {what} failed: {e}", Fmi2Status.error)
+            return False
+        self.values[STATUS] = int(Fmi2Status.ok)
+        return True
+
+    # --- state ------------------------------------------------------------------
+
+    def _get_fmu_state(self):
+        return copy.deepcopy({"values": self.values, "t0": self.t0, "k": self.k,
+                              "h": self.h, "model": self.model})
+
+    def _set_fmu_state(self, state):
+        state = copy.deepcopy(state)
+        self.values, self.t0, self.k = state["values"], state["t0"], state["k"]
+        self.h, self.model = state["h"], state["model"]
+
+    @staticmethod
+    def _fmu_state_to_bytes(state) -> bytes:
+        return pickle.dumps(state)
+
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes):
+        return pickle.loads(data)
+
+    # --- what the build needs -----------------------------------------------
+
+    @classmethod
+    def units(cls) -> dict[str, str]:
+        """Unit of every Real variable, by name."""
+        units = {f"{g}.{f.name}": f.metadata["unit"] for g, c in cls.groups
+                 for f in dataclasses.fields(c)}
+        units.update({v.name: v.unit for v in cls.inputs + cls.outputs})
+        return {k: u for k, u in units.items() if u != "-"}
+
+
+def flatten(signals: dict) -> dict[str, float]:
+    """Signal dict to FMI names: 2-vectors become name[1], name[2]."""
+    flat = {}
+    for name, value in signals.items():
+        if getattr(value, "shape", ()) == (2,):
+            flat[f"{name}[1]"], flat[f"{name}[2]"] = float(value[0]), float(value[1])
+        else:
+            flat[name] = float(value)
+    return flat
