@@ -28,6 +28,7 @@ PACKAGE = Path(__file__).resolve().parent
 SLAVES_DIR = PACKAGE.parents[1] / "fmus"
 SLAVES = {"FjrPlant": "fjr_plant", "FjrEstimator": "fjr_estimator", "FjrController": "fjr_controller"}
 ZIP_DATE = (1980, 1, 1, 0, 0, 0)
+SHIM = PACKAGE / "shim" / "fjr_shim.c"
 
 
 class BuildError(RuntimeError):
@@ -37,7 +38,7 @@ class BuildError(RuntimeError):
 def source_hash() -> str:
     """Hash of everything an FMU runs: the package and the slave scripts."""
     digest = hashlib.sha256()
-    for path in sorted(PACKAGE.glob("*.py")) + sorted(SLAVES_DIR.glob("*.py")):
+    for path in sorted(PACKAGE.glob("*.py")) + [SHIM] + sorted(SLAVES_DIR.glob("*.py")):
         digest.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
     return digest.hexdigest()[:12]
 
@@ -59,7 +60,7 @@ def build_one(identifier: str, dest: Path) -> Path:
     vendored = f"fjr_fmu_{digest}"
     with tempfile.TemporaryDirectory(prefix="fjr_build_") as tmp:
         tmp = Path(tmp)
-        shutil.copytree(PACKAGE, tmp / vendored, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+        shutil.copytree(PACKAGE, tmp / vendored, ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "shim"))
         script = tmp / f"{SLAVES[identifier]}_{digest}.py"
         source = (SLAVES_DIR / f"{SLAVES[identifier]}.py").read_text()
         script.write_text(re.sub(r"^(from|import) fjr_fmu\b", rf"\1 {vendored}", source, flags=re.M))
@@ -91,6 +92,10 @@ def _repack(raw: Path, target: Path, component, digest: str) -> None:
         entries = {name: zin.read(name) for name in zin.namelist()}
     entries["modelDescription.xml"] = model_description(
         entries["modelDescription.xml"], component, digest)
+    identifier = component.__name__
+    linux = f"binaries/linux64/{identifier}.so"
+    entries[f"binaries/linux64/{identifier}_pythonfmu.so"] = entries.pop(linux)
+    entries[linux] = compile_shim(identifier, _status_vr(entries["modelDescription.xml"]))
     tmp_target = target.with_suffix(".fmu.part")
     with zipfile.ZipFile(tmp_target, "w", zipfile.ZIP_DEFLATED) as zout:
         for name in sorted(entries):
@@ -143,3 +148,33 @@ def _write_structure(root, start_uses_inputs: bool) -> None:
     for sv in outputs:
         ET.SubElement(out, "Unknown", index=str(index[sv.get("name")]), dependencies="")
         ET.SubElement(init, "Unknown", index=str(index[sv.get("name")]), dependencies=inputs)
+
+
+def _status_vr(xml: bytes) -> int:
+    from .fmi import STATUS
+    sv = next(sv for sv in ET.fromstring(xml).iter("ScalarVariable") if sv.get("name") == STATUS)
+    return int(sv.get("valueReference"))
+
+
+def compile_shim(identifier: str, status_vr: int) -> bytes:
+    """The linux64 binary: fjr_shim.c compiled with the system C compiler."""
+    import os
+    import subprocess
+    import sysconfig
+
+    import fmpy
+    cc = os.environ.get("CC", "cc")
+    if shutil.which(cc) is None:
+        raise BuildError(f"no C compiler ({cc}) found: the FMU binary is a small C shim "
+                         f"(apt-get install gcc)")
+    libpython = sysconfig.get_config_var("INSTSONAME")
+    headers = Path(fmpy.__file__).parent / "c-code"
+    with tempfile.TemporaryDirectory(prefix="fjr_shim_") as tmp:
+        out = Path(tmp) / f"{identifier}.so"
+        cmd = [cc, "-shared", "-fPIC", "-O2", "-Wall", "-Werror", f"-I{headers}",
+               f'-DLIBPYTHON="{libpython}"', f'-DREAL_LIB="{identifier}_pythonfmu.so"',
+               f"-DSTATUS_VR={status_vr}", str(SHIM), "-o", str(out), "-ldl"]
+        done = subprocess.run(cmd, capture_output=True, text=True)
+        if done.returncode:
+            raise BuildError(f"compiling the FMU shim failed: {done.stderr.strip()}")
+        return out.read_bytes()
