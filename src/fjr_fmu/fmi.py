@@ -22,6 +22,7 @@ import copy
 import dataclasses
 import math
 import pickle
+from pathlib import Path
 from typing import Any, ClassVar, NamedTuple
 
 from pythonfmu import Fmi2Slave
@@ -48,6 +49,20 @@ def vector(name: str, unit: str, doc: str, start=None) -> list[Var]:
 
 class ComponentError(RuntimeError):
     """A failed FMI call; the message is what the logger shows."""
+
+
+def check_own_code(package: str, resources: str | None) -> None:
+    """An FMU must run the package copy it carries, not one installed on the
+    host. The copy's name holds the hash of its sources, and all pythonfmu
+    FMUs of a process share one sys.modules: the package in use is the
+    right code exactly when the FMU carries a package of that name."""
+    if resources is None:
+        return
+    home = Path(resources)
+    if not (home / package / "__init__.py").is_file():
+        carried = sorted(p.name for p in home.glob("fjr_fmu*") if p.is_dir())
+        raise ComponentError(f"this FMU runs the package {package!r}, but carries "
+                             f"{', '.join(carried) or 'no fjr_fmu package'} in {home}")
 
 
 class Component(Fmi2Slave):
@@ -126,6 +141,7 @@ class Component(Fmi2Slave):
         self._guard("initialisation", self._initialise)
 
     def _initialise(self):
+        check_own_code(__package__, self.resources)
         self.model = self.build({g: self.group(g) for g, _ in self.groups})
         self.values.update(self.outputs_at_start())
 

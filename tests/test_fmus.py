@@ -1,0 +1,331 @@
+"""The three FMUs: compliance, behaviour a host relies on, other hosts."""
+
+import dataclasses
+import os
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+import numpy as np
+import pytest
+from fmpy import read_model_description, simulate_fmu
+from fmpy.fmi1 import FMICallException
+from fmpy.validation import validate_fmu
+
+from fmu_host import Instance
+from fjr_fmu.build import build_all, source_hash
+from fjr_fmu.closedloop import simulate
+from fjr_fmu.controller import Controller
+from fjr_fmu.estimator import make_estimator
+from fjr_fmu.fmi import ComponentError, check_own_code
+from fjr_fmu.scenarios import SCENARIOS, component_groups, parameter_values
+from fjr_fmu.sensors import Measurement
+
+NAMES = ["FjrPlant", "FjrEstimator", "FjrController"]
+COMPONENT = {"FjrPlant": "plant", "FjrEstimator": "estimator", "FjrController": "controller"}
+H = 1e-3
+
+
+@pytest.fixture(scope="session")
+def fmus(tmp_path_factory):
+    out = tmp_path_factory.mktemp("fmus")
+    return {p.stem: p for p in build_all(out)}
+
+
+def _md_root(path):
+    with zipfile.ZipFile(path) as z:
+        return ET.fromstring(z.read("modelDescription.xml"))
+
+
+# --- compliance -------------------------------------------------------------
+
+@pytest.mark.parametrize("name", NAMES)
+def test_fmpy_validation_reports_nothing(fmus, name):
+    assert validate_fmu(str(fmus[name])) == []
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_model_description_is_valid_against_the_fmi2_xsd(fmus, name):
+    from lxml import etree
+    import fmpy
+    xsd = Path(fmpy.__file__).parent / "schema" / "fmi2" / "fmi2ModelDescription.xsd"
+    schema = etree.XMLSchema(etree.parse(str(xsd)))
+    with zipfile.ZipFile(fmus[name]) as z:
+        doc = etree.fromstring(z.read("modelDescription.xml"))
+    assert schema.validate(doc), schema.error_log
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_model_structure_lists_real_dependencies(fmus, name):
+    root = _md_root(fmus[name])
+    variables = list(root.find("ModelVariables"))
+    outputs = {str(i + 1) for i, v in enumerate(variables) if v.get("causality") == "output"}
+    inputs = {str(i + 1) for i, v in enumerate(variables) if v.get("causality") == "input"}
+    listed = root.find("ModelStructure/Outputs")
+    assert {u.get("index") for u in listed} == outputs
+    # No output depends directly on an input: no algebraic loop in the closed loop.
+    assert all(u.get("dependencies") == "" for u in listed)
+    initial = root.find("ModelStructure/InitialUnknowns")
+    assert {u.get("index") for u in initial} == outputs
+    deps = {d for u in initial for d in u.get("dependencies").split()}
+    assert deps == (set() if name == "FjrPlant" else inputs)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_every_parameter_starts_at_the_parameter_module_default(fmus, name):
+    md = read_model_description(str(fmus[name]))
+    starts = {v.name: v.start for v in md.modelVariables if v.causality == "parameter"}
+    expected = {k: v for k, v in parameter_values(SCENARIOS["exp1"])[COMPONENT[name]].items()}
+    # defaults of every group: take each dataclass's own default, not a scenario's
+    groups = component_groups(SCENARIOS["exp1"])[COMPONENT[name]]
+    expected = {f"{g}.{f.name}": f.default for g, obj in groups.items()
+                for f in dataclasses.fields(obj)}
+    assert set(starts) == set(expected)
+    for key, value in expected.items():
+        if isinstance(value, str):
+            assert starts[key] == value, key
+        else:   # pythonfmu writes 16 significant digits
+            assert float(starts[key]) == pytest.approx(value, rel=1e-15, abs=0), key
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_reals_carry_units_defined_in_unit_definitions(fmus, name):
+    root = _md_root(fmus[name])
+    defined = {u.get("name") for u in root.find("UnitDefinitions")}
+    used = {sv.find("Real").get("unit") for sv in root.iter("ScalarVariable")
+            if sv.find("Real") is not None and sv.find("Real").get("unit")}
+    assert used and used <= defined
+    units = {sv.get("name"): sv.find("Real").get("unit") for sv in root.iter("ScalarVariable")
+             if sv.find("Real") is not None}
+    assert units["robot.l1"] == "m" and units["robot.k1"] == "N m/rad"
+    signal, unit = {"FjrPlant": ("tau[1]", "N m"), "FjrEstimator": ("qddd_hat[1]", "rad/s3"),
+                    "FjrController": ("S_f", "N/s")}[name]
+    assert units[signal] == unit
+
+
+def test_builds_are_reproducible(fmus, tmp_path):
+    again = {p.stem: p for p in build_all(tmp_path)}
+    for name in NAMES:
+        assert again[name].read_bytes() == fmus[name].read_bytes(), name
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_each_fmu_carries_the_code_it_runs(fmus, name, tmp_path):
+    with zipfile.ZipFile(fmus[name]) as z:
+        names = z.namelist()
+    vendored = f"resources/fjr_fmu_{source_hash()}/"
+    assert any(n.startswith(vendored + "plant.py") for n in names)
+    assert f"binaries/linux64/{name}.so" in names and f"binaries/linux64/{name}_pythonfmu.so" in names
+    with zipfile.ZipFile(fmus[name]) as z:
+        z.extractall(tmp_path)
+    check_own_code(f"fjr_fmu_{source_hash()}", str(tmp_path / "resources"))
+    with pytest.raises(ComponentError, match="runs the package 'fjr_fmu', but carries fjr_fmu_"):
+        check_own_code("fjr_fmu", str(tmp_path / "resources"))      # an installed copy
+
+
+# --- standalone and behaviour -------------------------------------------------
+
+@pytest.mark.parametrize("name", NAMES)
+def test_standalone_three_seconds_with_input_start_values(fmus, name):
+    result = simulate_fmu(str(fmus[name]), stop_time=3.0, step_size=H, output_interval=H)
+    assert len(result) == 3001
+    for column in result.dtype.names[1:]:
+        assert np.all(np.isfinite(result[column])), column
+    if name == "FjrPlant":      # the input start value holds the arm at rest at A
+        np.testing.assert_allclose(result["y"], -0.2, atol=1e-12)
+        np.testing.assert_allclose(result["f"], 1.0, atol=1e-9)
+
+
+def _run(instance, steps, inputs=None, outputs=("q[1]", "q[2]", "f", "q_meas[1]")):
+    rows = []
+    for k in range(steps):
+        if inputs:
+            instance.set(inputs(k))
+        instance.step()
+        rows.append(instance.get(outputs))
+    return np.array(rows)
+
+
+def _push(k):
+    return {"tau[1]": 0.5 + 2.0 * np.sin(0.01 * k), "tau[2]": -0.1}
+
+
+def test_reset_gives_a_fresh_run_that_reproduces_the_first(fmus):
+    p = Instance(fmus["FjrPlant"]).initialize()
+    first = _run(p, 200, _push)
+    p.fmu.reset()
+    p.k = 0
+    p.initialize()
+    np.testing.assert_array_equal(_run(p, 200, _push), first)
+    p.free()
+
+
+@pytest.mark.parametrize("name, outputs", [
+    ("FjrPlant", ("q[1]", "q[2]", "f", "q_meas[1]")),
+    ("FjrEstimator", ("q_hat[1]", "qddd_hat[2]", "fd_hat")),
+])
+def test_state_save_and_restore_is_bit_identical(fmus, name, outputs):
+    parameters = {"estimation.mode": "lqe"} if name == "FjrEstimator" else {}
+    inputs = _push if name == "FjrPlant" else (
+        lambda k: {"q_meas[1]": -1.08 + 1e-3 * np.sin(k), "qd_meas[1]": 0.01 * k, "f_meas": 1 + 0.01 * k,
+                   "v[1]": 0.1 * k})
+    inst = Instance(fmus[name], parameters=parameters).initialize()
+    _run(inst, 100, inputs, outputs)
+    state = inst.fmu.getFMUstate()
+    blob = inst.fmu.serializeFMUstate(state)
+    k_saved = inst.k
+    ahead = _run(inst, 100, lambda k: inputs(k + k_saved), outputs)
+    inst.fmu.setFMUstate(state)
+    inst.k = k_saved
+    np.testing.assert_array_equal(_run(inst, 100, lambda k: inputs(k + k_saved), outputs), ahead)
+    inst.fmu.setFMUstate(inst.fmu.deSerializeFMUstate(blob))
+    inst.k = k_saved
+    np.testing.assert_array_equal(_run(inst, 100, lambda k: inputs(k + k_saved), outputs), ahead)
+    inst.fmu.freeFMUstate(state)
+    inst.free()
+
+
+def test_instances_in_one_process_are_independent(fmus):
+    solo = Instance(fmus["FjrPlant"], name="solo").initialize()
+    alone = _run(solo, 100, _push)
+    a = Instance(fmus["FjrPlant"], name="a").initialize()
+    b = Instance(fmus["FjrPlant"], name="b", parameters={"noise.seed": 7}).initialize()
+    rows_a, rows_b = [], []
+    for k in range(100):
+        a.set(_push(k))
+        b.set({"tau[1]": -1.0, "tau[2]": 0.3})
+        a.step()
+        b.step()
+        rows_a.append(a.get(("q[1]", "q[2]", "f", "q_meas[1]")))
+        rows_b.append(b.get(("q[1]", "q[2]", "f", "q_meas[1]")))
+    np.testing.assert_array_equal(np.array(rows_a), alone)
+    assert not np.allclose(np.array(rows_b), alone)
+    for inst in (solo, a, b):
+        inst.free()
+
+
+def test_nan_input_is_fmi2_error_with_a_message(fmus):
+    logs = []
+    c = Instance(fmus["FjrController"], logs=logs).initialize()
+    c.step()
+    c.set({"qdd_hat[2]": float("nan")})
+    with pytest.raises(FMICallException, match="status 3"):
+        c.step()
+    assert any(status == 3 and "qdd_hat[2] is not finite" in msg for status, msg in logs), logs
+
+
+def test_unexpected_communication_point_is_fmi2_error(fmus):
+    logs = []
+    e = Instance(fmus["FjrEstimator"], logs=logs).initialize()
+    e.step()
+    with pytest.raises(FMICallException, match="status 3"):
+        e.fmu.doStep(currentCommunicationPoint=0.5, communicationStepSize=H)
+    assert any("unexpected communication point t = 0.5" in msg for _, msg in logs), logs
+    logs.clear()
+    e2 = Instance(fmus["FjrEstimator"], logs=logs).initialize()
+    with pytest.raises(FMICallException, match="status 3"):
+        e2.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=2e-3)
+    assert any("sampling.h = 0.001" in msg for _, msg in logs), logs
+
+
+@pytest.mark.parametrize("name, parameter, value, fragment", [
+    ("FjrPlant", "robot.k1", -5.0, "Robot.k1 = -5.0 is outside the allowed range (0, inf)"),
+    ("FjrPlant", "wall.x_w", 0.9, "Wall.x_w = 0.9 is outside the allowed range"),
+    ("FjrEstimator", "estimation.mode", "kalman", "Estimation.mode = 'kalman'"),
+    ("FjrController", "gains.phi_p", 0.0, "Gains.phi_p = 0.0"),
+])
+def test_bad_parameters_fail_initialisation_naming_the_parameter(fmus, name, parameter, value, fragment):
+    logs = []
+    inst = Instance(fmus[name], parameters={parameter: value}, logs=logs)
+    with pytest.raises(FMICallException, match="fmi2ExitInitializationMode failed with status 3"):
+        inst.initialize()
+    assert any(fragment in msg for _, msg in logs), logs
+
+
+# --- the wrapper adds nothing ---------------------------------------------------
+
+@pytest.mark.slow
+def test_plant_fmu_in_the_in_process_loop_equals_the_in_process_loop(fmus):
+    # exp2: payload, sensor noise, LQE. The plant FMU replaces the plant and
+    # its sensors; estimator and controller are the in-process ones. 1e-12
+    # leaves room for nothing but rounding.
+    sc = SCENARIOS["exp2"]
+    reference = simulate(sc)
+    plant = Instance(fmus["FjrPlant"], parameters=parameter_values(sc)["plant"]).initialize()
+    estimator = make_estimator(sc.estimation, sc.controller_robot, sc.setup.wall, sc.sampling.h)
+    controller = Controller(sc.controller_robot, sc.setup.wall, sc.setup.task, sc.gains, sc.sampling.h)
+    names = ["q[1]", "q[2]", "f", "q_meas[1]", "q_meas[2]", "qd_meas[1]", "qd_meas[2]", "f_meas"]
+    v, rows, taus = None, [], []
+    for k in range(sc.steps + 1):
+        q1, q2, f, m1, m2, md1, md2, fm = plant.get(names)
+        y = Measurement(np.array([m1, m2]), np.array([md1, md2]), np.zeros(2), np.zeros(2), fm)
+        est = estimator.update(y, v)
+        out = controller.update(k * sc.sampling.h, est.x, fm, est.fd)
+        v = out.v
+        rows.append([q1, q2, f])
+        taus.append(out.tau)
+        if k < sc.steps:
+            plant.set({"tau[1]": out.tau[0], "tau[2]": out.tau[1]})
+            plant.step()
+    plant.free()
+    np.testing.assert_allclose(np.array(rows)[:, :2], reference["q"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.array(rows)[:, 2], reference["f"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.array(taus), reference["tau"], rtol=0, atol=1e-12)
+
+
+# --- other hosts ------------------------------------------------------------------
+
+@pytest.fixture(scope="session")
+def c_host(tmp_path_factory):
+    import fmpy
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.fail("the C host test needs a C compiler (cc)")
+    exe = tmp_path_factory.mktemp("c_host") / "host"
+    source = Path(__file__).parent / "c_host" / "host.c"
+    subprocess.run([cc, "-O1", "-Wall", "-Werror", f"-I{Path(fmpy.__file__).parent / 'c-code'}",
+                    str(source), "-o", str(exe), "-ldl"], check=True)
+    return exe
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_a_c_host_runs_each_fmu_and_matches_fmpy(fmus, name, c_host, tmp_path):
+    # Without the shim this fails with "undefined symbol: _Py_NoneStruct".
+    md = read_model_description(str(fmus[name]))
+    outputs = [v for v in md.modelVariables if v.causality == "output"][:6]
+    with zipfile.ZipFile(fmus[name]) as z:
+        z.extractall(tmp_path)
+    env = {"PATH": str(Path(sys.executable).parent)}      # a clean environment
+    done = subprocess.run([str(c_host), str(tmp_path / "binaries" / "linux64" / f"{name}.so"),
+                           (tmp_path / "resources").as_uri(), md.guid, "3000", repr(H)]
+                          + [str(v.valueReference) for v in outputs],
+                          capture_output=True, text=True, env=env, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    from_c = np.loadtxt(done.stdout.splitlines(), delimiter=",")
+    inst = Instance(fmus[name]).initialize()
+    from_fmpy = _run(inst, 3000, outputs=[v.name for v in outputs])
+    inst.free()
+    assert from_c.shape == (3000, len(outputs))
+    np.testing.assert_array_equal(from_c, from_fmpy)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_libcosim_steps_each_fmu(fmus, name):
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+    log_output_level(CosimLogLevel.ERROR)
+    execution = CosimExecution.from_step_size(step_size=int(H * 1e9))
+    index = execution.add_local_slave(CosimLocalSlave(fmu_path=str(fmus[name]), instance_name="x"))
+    observer = CosimObserver.create_last_value()
+    execution.add_observer(observer)
+    refs = {v.name.decode(): v.reference for v in execution.slave_variables(index)}
+    first_output = next(v.name for v in read_model_description(str(fmus[name])).modelVariables
+                        if v.causality == "output")
+    assert execution.simulate_until(target_time=int(0.5e9))
+    value = observer.last_real_values(index, [refs[first_output]])[0]
+    assert execution.status().current_time == int(0.5e9) and np.isfinite(value)
