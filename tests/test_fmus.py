@@ -329,3 +329,9 @@ def test_libcosim_steps_each_fmu(fmus, name):
     assert execution.simulate_until(target_time=int(0.5e9))
     value = observer.last_real_values(index, [refs[first_output]])[0]
     assert execution.status().current_time == int(0.5e9) and np.isfinite(value)
+
+
+def test_readme_interface_table_is_generated_from_the_slaves():
+    from fjr_fmu.build import interface_table
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    assert interface_table() in readme, "README FMU table is stale: paste fjr_fmu.build.interface_table()"

@@ -178,3 +178,28 @@ def compile_shim(identifier: str, status_vr: int) -> bytes:
         if done.returncode:
             raise BuildError(f"compiling the FMU shim failed: {done.stderr.strip()}")
         return out.read_bytes()
+
+
+def slave_classes() -> dict[str, type]:
+    """The three slave classes, imported from fmus/ against this package."""
+    import importlib.util
+    classes = {}
+    for identifier, module in SLAVES.items():
+        spec = importlib.util.spec_from_file_location(f"_fjr_slave_{module}", SLAVES_DIR / f"{module}.py")
+        loaded = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(loaded)
+        classes[identifier] = getattr(loaded, identifier)
+    return classes
+
+
+def interface_table() -> str:
+    """The README's table of FMU inputs and outputs, from the slaves."""
+    rows = ["| FMU | variable | causality | unit | meaning |", "|---|---|---|---|---|"]
+    for identifier, cls in slave_classes().items():
+        for causality, variables in (("input", cls.inputs), ("output", cls.outputs)):
+            for v in variables:
+                rows.append(f"| {identifier} | `{v.name}` | {causality} | {v.unit} | {v.doc} |")
+        groups = ", ".join(f"`{g}.*`" for g, _ in cls.groups)
+        rows.append(f"| {identifier} | {groups} | parameter | see Parameters | one per field of "
+                    f"the parameter groups |")
+    return "\n".join(rows)
