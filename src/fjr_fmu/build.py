@@ -53,6 +53,13 @@ def build_all(dest: str | Path = "build") -> list[Path]:
     return [build_one(identifier, dest) for identifier in SLAVES]
 
 
+def build_system(dest: str | Path = "build") -> Path:
+    """The three FMUs and system.ssp (with every scenario) into ``dest``."""
+    from .ssp_write import write_ssp
+    fmus = {p.stem: p for p in build_all(dest)}
+    return write_ssp(fmus, Path(dest) / "system.ssp", slave_classes())
+
+
 def build_one(identifier: str, dest: Path) -> Path:
     from pythonfmu.builder import FmuBuilder
 

@@ -90,21 +90,23 @@ class Component(Fmi2Slave):
         for v in self.inputs:
             self._register(v.name, v.start, Fmi2Causality.input, Fmi2Variability.continuous,
                            f"{v.doc} [{v.unit}]")
+        self._independent = list(self.values)       # parameters and inputs
         for v in self.outputs:
             self._register(v.name, 0.0, Fmi2Causality.output, Fmi2Variability.continuous,
-                           f"{v.doc} [{v.unit}]")
+                           f"{v.doc} [{v.unit}]", getter=self._output_getter(v.name))
         self.values[STATUS] = 0
         self.register_variable(Integer(STATUS, causality=Fmi2Causality.local,
                                        variability=Fmi2Variability.discrete,
                                        description="fmi2Status of the last call (0 ok, 3 error)",
                                        getter=lambda: self.values[STATUS]))
         self.t0, self.k, self.h, self.model = 0.0, 0, None, None
+        self.initialising, self._start_key = False, None
 
-    def _register(self, name, start, causality, variability, doc):
+    def _register(self, name, start, causality, variability, doc, getter=None):
         self.values[name] = start
         kind = String if isinstance(start, str) else Integer if isinstance(start, int) \
             and not isinstance(start, bool) else Real
-        getter = (lambda: self.values[name])
+        getter = getter or (lambda: self.values[name])
         setter = (lambda value: self.values.__setitem__(name, value))
         self.register_variable(kind(name, causality=causality, variability=variability,
                                     description=doc, getter=getter, setter=setter))
@@ -137,13 +139,33 @@ class Component(Fmi2Slave):
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.t0 = float(start_time)
 
+    def enter_initialization_mode(self):
+        self.initialising = True
+
     def exit_initialization_mode(self):
+        self.initialising = False
         self._guard("initialisation", self._initialise)
 
     def _initialise(self):
         check_own_code(__package__, self.resources)
         self.model = self.build({g: self.group(g) for g, _ in self.groups})
         self.values.update(self.outputs_at_start())
+
+    def _output_getter(self, name):
+        """In initialisation mode an output is computed from the current
+        parameters and inputs (FMI 2.0: initial = calculated), so a master
+        that propagates start values (libcosim does) sees real values."""
+        def get():
+            if self.initialising:
+                key = tuple(self.values[n] for n in self._independent)
+                if key != self._start_key:
+                    self._start_key = key
+                    try:
+                        self._initialise()
+                    except (ParameterError, ComponentError, ValueError, ArithmeticError, RuntimeError):
+                        pass         # reported by exitInitializationMode
+            return self.values[name]
+        return get
 
     def do_step(self, current_time, step_size, no_set_prior=None):
         return self._guard(f"step at t = {current_time!r} s", self._step, current_time, step_size)

@@ -1,0 +1,109 @@
+"""Write system.ssp: the closed loop of the three FMUs as an SSP 1.0 system.
+
+Layout: ``SystemStructure.ssd`` at the root, the FMUs under ``resources/``,
+one parameter set per scenario and component under
+``resources/<scenario>/<component>.ssv``. Every component binds every
+scenario's set (a named ``ssv:ParameterSet``); the default scenario is
+listed first, because libcosim applies each component's first binding.
+The components are listed in the Gauss-Seidel order of the notes
+(estimator, controller, plant). The step size stands both in our own
+reading of ``DefaultExperiment`` and in the OSP annotation libcosim reads.
+"""
+
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+from .scenarios import DEFAULT, SCENARIOS, parameter_values
+
+NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+}
+for _prefix, _uri in NS.items():
+    ET.register_namespace(_prefix, _uri)
+
+COMPONENTS = {"estimator": "FjrEstimator", "controller": "FjrController", "plant": "FjrPlant"}
+
+# (from component, output, to component, input) of the closed loop
+LOOP = ([("plant", f"{s}[{i}]", "estimator", f"{s}[{i}]")
+         for s in ("q_meas", "qd_meas", "qm_meas", "qmd_meas") for i in (1, 2)]
+        + [("plant", "f_meas", "estimator", "f_meas"), ("plant", "f_meas", "controller", "f_meas")]
+        + [("estimator", f"{s}[{i}]", "controller", f"{s}[{i}]")
+           for s in ("q_hat", "qd_hat", "qdd_hat", "qddd_hat") for i in (1, 2)]
+        + [("estimator", "fd_hat", "controller", "fd_hat")]
+        + [("controller", f"v[{i}]", "estimator", f"v[{i}]") for i in (1, 2)]
+        + [("controller", f"tau[{i}]", "plant", f"tau[{i}]") for i in (1, 2)])
+
+
+def _q(prefix: str, tag: str) -> str:
+    return f"{{{NS[prefix]}}}{tag}"
+
+
+def ssv(name: str, values: dict[str, object]) -> bytes:
+    """A parameter set: one ssv:Parameter per FMU parameter."""
+    root = ET.Element(_q("ssv", "ParameterSet"), version="1.0", name=name)
+    params = ET.SubElement(root, _q("ssv", "Parameters"))
+    for key, value in values.items():
+        p = ET.SubElement(params, _q("ssv", "Parameter"), name=key)
+        kind = "String" if isinstance(value, str) else "Integer" if isinstance(value, int) else "Real"
+        ET.SubElement(p, _q("ssv", kind), value=repr(float(value)) if kind == "Real" else str(value))
+    ET.indent(root)
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+
+
+def ssd(slaves: dict[str, type], stop_time: float, step_size: float) -> bytes:
+    """SystemStructure.ssd of the closed loop."""
+    root = ET.Element(_q("ssd", "SystemStructureDescription"), version="1.0", name="fjr-cosim")
+    system = ET.SubElement(root, _q("ssd", "System"), name="robot")
+    elements = ET.SubElement(system, _q("ssd", "Elements"))
+    order = [DEFAULT] + [s for s in SCENARIOS if s != DEFAULT]
+    for component, identifier in COMPONENTS.items():
+        el = ET.SubElement(elements, _q("ssd", "Component"), name=component,
+                           type="application/x-fmu-sharedlibrary",
+                           source=f"resources/{identifier}.fmu")
+        connectors = ET.SubElement(el, _q("ssd", "Connectors"))
+        cls = slaves[identifier]
+        for kind, variables in (("input", cls.inputs), ("output", cls.outputs)):
+            for v in variables:
+                c = ET.SubElement(connectors, _q("ssd", "Connector"), name=v.name, kind=kind)
+                ET.SubElement(c, _q("ssc", "Real"))
+        bindings = ET.SubElement(el, _q("ssd", "ParameterBindings"))
+        for scenario in order:
+            ET.SubElement(bindings, _q("ssd", "ParameterBinding"),
+                          source=f"resources/{scenario}/{component}.ssv")
+    connections = ET.SubElement(system, _q("ssd", "Connections"))
+    for a, out, b, inp in LOOP:
+        ET.SubElement(connections, _q("ssd", "Connection"), startElement=a, startConnector=out,
+                      endElement=b, endConnector=inp)
+    experiment = ET.SubElement(root, _q("ssd", "DefaultExperiment"), startTime="0",
+                               stopTime=repr(stop_time))
+    annotations = ET.SubElement(experiment, _q("ssd", "Annotations"))
+    annotation = ET.SubElement(annotations, _q("ssc", "Annotation"), type="com.opensimulationplatform")
+    algorithm = ET.SubElement(annotation, _q("osp", "Algorithm"))
+    ET.SubElement(algorithm, _q("osp", "FixedStepAlgorithm"), baseStepSize=repr(step_size))
+    ET.indent(root)
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+
+
+def write_ssp(fmus: dict[str, Path], target: Path, slaves: dict[str, type]) -> Path:
+    """system.ssp from the built FMUs; parameter values from the scenarios."""
+    default = SCENARIOS[DEFAULT]
+    target = Path(target)
+    part = target.with_suffix(".ssp.part")
+    with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr(zipfile.ZipInfo("SystemStructure.ssd", (1980, 1, 1, 0, 0, 0)),
+                   ssd(slaves, default.setup.task.duration, default.sampling.h))
+        for identifier, path in sorted(fmus.items()):
+            z.writestr(zipfile.ZipInfo(f"resources/{identifier}.fmu", (1980, 1, 1, 0, 0, 0)),
+                       Path(path).read_bytes())
+        for name, sc in SCENARIOS.items():
+            for component, values in parameter_values(sc).items():
+                z.writestr(zipfile.ZipInfo(f"resources/{name}/{component}.ssv", (1980, 1, 1, 0, 0, 0)),
+                           ssv(name, values))
+    part.replace(target)
+    return target
