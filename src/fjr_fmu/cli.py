@@ -1,30 +1,123 @@
-"""fjr-cosim: command-line entry. ``main(argv) -> exit code``; imports lazily."""
+"""fjr-cosim: build the FMUs and system.ssp, run an SSP system, validate files.
+
+``main(argv) -> exit code``; commands import what they need when they run.
+User mistakes give one line on stderr and a non-zero exit (``--debug``
+shows the traceback).
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
+# Signals of the robot system recorded by default when present (plots, summary).
+ROBOT_SIGNALS = ([f"plant.{s}[{i}]" for s in ("q", "qd", "qm", "qmd") for i in (1, 2)]
+                 + ["plant.x", "plant.y", "plant.xd", "plant.yd", "plant.f", "plant.contact"]
+                 + ["controller.P_d", "controller.f_d", "controller.S_p", "controller.S_f",
+                    "controller.e_P", "controller.e_f", "estimator.f_hat"])
 
-def main(argv: list[str] | None = None) -> int:
+
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="fjr-cosim", description=__doc__.splitlines()[0])
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = parser.add_subparsers(dest="command", required=True)
     build = sub.add_parser("build", help="build the three FMUs and system.ssp")
     build.add_argument("dest", nargs="?", default="build", help="output folder (default: build)")
-    args = parser.parse_args(argv)
+    run = sub.add_parser("run", help="co-simulate an SSP system")
+    run.add_argument("ssp", help="an .ssp archive or a folder with SystemStructure.ssd")
+    run.add_argument("--parameter-set", help="named parameter set (default: each component's first)")
+    run.add_argument("--stop-time", type=float, help="s (default: the SSD's DefaultExperiment)")
+    run.add_argument("--step-size", type=float, help="s (default: the SSD's, else 0.001)")
+    run.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel")
+    run.add_argument("-o", "--output", default="results.csv", help="results file, .csv or .mat")
+    run.add_argument("--record", nargs="*", default=[], metavar="COMPONENT.VARIABLE",
+                     help="more variables to record (every connected output always is)")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
     try:
-        if args.command == "build":
-            from .build import build_system
-            ssp = build_system(args.dest)
-            for path in sorted(ssp.parent.glob("*.fmu")) + [ssp]:
-                print(path)
-        return 0
-    except Exception as e:  # one clear line for the user; --debug for the rest
+        return {"build": _build, "run": _run}[args.command](args)
+    except KeyboardInterrupt:
+        print(f"fjr-cosim {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as e:
         if args.debug:
             raise
         print(f"fjr-cosim {args.command}: error: {e}", file=sys.stderr)
         return 1
+
+
+def _build(args) -> int:
+    from .build import build_system
+    ssp = build_system(args.dest)
+    for path in sorted(ssp.parent.glob("*.fmu")) + [ssp]:
+        print(path)
+    return 0
+
+
+def _run(args) -> int:
+    from .master import Execution, MasterError
+    from .results import observer_for
+    from .ssp_read import load
+    from .summary import robot_summary
+
+    config = load(args.ssp)
+    execution = None
+    try:
+        known = {f"{c}.{v}" for c, comp in config.components.items() for v in comp.connectors}
+        wanted = [s for s in ROBOT_SIGNALS if s in known or _in_fmu(config, s)] + args.record
+        execution = Execution(config, args.parameter_set, args.step_size, args.stop_time,
+                              args.algorithm, tuple(dict.fromkeys(wanted)),
+                              warn=lambda m: print(f"fjr-cosim run: warning: {m}", file=sys.stderr))
+        observer = observer_for(args.output, execution.columns())
+        failure = None
+        try:
+            execution.run(observer, _progress() if sys.stderr.isatty() else None)
+        except (MasterError, KeyboardInterrupt) as e:
+            failure = e
+        finally:
+            reason = None if failure is None else (
+                "interrupted" if isinstance(failure, KeyboardInterrupt) else str(failure))
+            path = observer.close(reason)
+        if sys.stderr.isatty():
+            print(file=sys.stderr)
+        print(f"results: {path} ({len(observer.rows)} rows"
+              f"{', incomplete' if failure else ''})")
+        for name, value in robot_summary(execution.columns(), observer.array()).items():
+            print(f"  {name:24s} {value:.6g}")
+        if failure is not None:
+            raise failure
+        return 0
+    finally:
+        if execution is not None:
+            execution.close()
+        config.close()
+
+
+def _in_fmu(config, signal: str) -> bool:
+    """Whether component.variable exists, reading only the FMU's description."""
+    comp, _, var = signal.partition(".")
+    if comp not in config.components or not config.components[comp].source.is_file():
+        return False
+    from .ssp_read import fmu_variable_names
+    return var in fmu_variable_names(config.components[comp].source)
+
+
+def _progress():
+    import time
+    start = time.perf_counter()
+
+    def show(k, n):
+        if k % max(1, n // 100) and k != n:
+            return
+        width = 30
+        done = int(width * k / n)
+        elapsed = time.perf_counter() - start
+        print(f"\r[{'#' * done}{'.' * (width - done)}] {100 * k / n:5.1f} %  {elapsed:6.1f} s",
+              end="", file=sys.stderr, flush=True)
+    return show
 
 
 if __name__ == "__main__":

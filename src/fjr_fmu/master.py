@@ -1,0 +1,361 @@
+"""The co-simulation master: any SSP 1.0 system of FMI 2.0 co-simulation FMUs,
+driven through fmpy's FMU2Slave at fixed communication steps.
+
+Roles, after libcosim: :mod:`fjr_fmu.ssp_read` turns the SSP into a plain
+configuration; :class:`Execution` owns the instances, the integer step
+counter and the run; the algorithm decides the order (Gauss-Seidel or
+Jacobi); an observer records (:mod:`fjr_fmu.results`).
+
+- Initialisation: every FMU gets setupExperiment, enters initialisation
+  mode, gets the chosen parameter set, then values are passed along the
+  connections (value = factor * source + offset) until no input changes.
+- Gauss-Seidel steps the FMUs one after the other, each seeing the outputs
+  its sources have just produced. The order is a topological order of the
+  direct-feedthrough graph (B after A when an input of B fed by A reaches an
+  output of B directly, per B's ModelStructure); where that leaves freedom,
+  as in the robot loop where no output depends directly on an input, the
+  order in which the SSD lists the components. A cycle of direct
+  feedthrough is an algebraic loop: an error naming the components.
+- Jacobi steps all FMUs on the values of the previous communication point.
+- Time t_k = t0 + k h from the integer k, never by addition.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .ssp_read import SSPError, SystemConfig
+
+ALGORITHMS = ("gauss-seidel", "jacobi")
+DEFAULT_STEP = 1e-3
+SETTLE_ROUNDS = 50
+
+
+class MasterError(RuntimeError):
+    """A failed run; ``time`` and ``component`` say where."""
+
+    def __init__(self, message: str, component: str | None = None, time: float | None = None):
+        super().__init__(message)
+        self.component, self.time = component, time
+
+
+@dataclass
+class Slave:
+    """One FMU instance and what the master needs to know of it."""
+
+    name: str
+    md: object
+    fmu: object
+    folder: str
+    variables: dict[str, object]
+    logs: list[tuple[int, str]] = field(default_factory=list)
+
+    def last_error(self) -> str:
+        errors = [m for s, m in self.logs if s >= 2]
+        return errors[-1] if errors else (self.logs[-1][1] if self.logs else "no message")
+
+    def feedthrough(self) -> set[str]:
+        """Inputs that some output depends on directly."""
+        inputs = {v.name for v in self.md.modelVariables if v.causality == "input"}
+        direct = set()
+        for unknown in self.md.outputs:
+            deps = unknown.dependencies
+            if deps is None:                # attribute absent: depends on everything
+                return inputs
+            direct |= {d.name for d in deps if d.name in inputs}
+        return direct
+
+
+def _instantiate(name: str, path, logs_on: bool = True) -> Slave:
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave, fmi2CallbackLoggerTYPE
+    if not path.is_file():
+        raise SSPError(f"component {name!r}: FMU {path.name} is missing from the system")
+    try:
+        md = read_model_description(str(path), validate=True)
+    except Exception as e:
+        raise SSPError(f"component {name!r}: {path.name} is not a usable FMU: {e}") from None
+    if md.fmiVersion != "2.0" or md.coSimulation is None:
+        raise SSPError(f"component {name!r}: {path.name} is FMI {md.fmiVersion} "
+                       f"{'co-simulation' if md.coSimulation else 'model exchange only'}; "
+                       f"the master runs FMI 2.0 co-simulation FMUs")
+    folder = extract(str(path))
+    slave = Slave(name, md, None, folder, {v.name: v for v in md.modelVariables})
+
+    def log(env, instance, status, category, message):
+        slave.logs.append((status, message.decode(errors="replace") if isinstance(message, bytes) else str(message)))
+    try:
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=folder,
+                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        fmu.instantiate(loggingOn=logs_on)
+    except Exception as e:
+        shutil.rmtree(folder, ignore_errors=True)
+        raise SSPError(f"component {name!r}: {path.name} cannot be loaded on this machine: {e}") from None
+    fmu.callbacks.logger = fmi2CallbackLoggerTYPE(log)   # keep a reference
+    slave.fmu = fmu
+    slave._logger = fmu.callbacks.logger
+    return slave
+
+
+@dataclass
+class Link:
+    """A resolved connection: source output -> target input."""
+
+    source: int
+    source_vr: int
+    target: int
+    target_vr: int
+    type: str
+    factor: float
+    offset: float
+
+
+class Execution:
+    """One run of a system: build with the configuration, then :meth:`run`."""
+
+    def __init__(self, config: SystemConfig, parameter_set: str | None = None,
+                 step_size: float | None = None, stop_time: float | None = None,
+                 algorithm: str = "gauss-seidel", record: tuple[str, ...] = (),
+                 warn: Callable[[str], None] = lambda message: None):
+        if algorithm not in ALGORITHMS:
+            raise MasterError(f"unknown algorithm {algorithm!r}; choose {', '.join(ALGORITHMS)}")
+        self.config, self.algorithm = config, algorithm
+        self.h = step_size or config.step_size
+        if self.h is None:
+            warn(f"the system gives no step size; using {DEFAULT_STEP:g} s")
+            self.h = DEFAULT_STEP
+        stop = stop_time if stop_time is not None else config.stop_time
+        if stop is None:
+            raise MasterError("the system gives no stop time: pass --stop-time")
+        self.t0 = config.start_time
+        self.steps = _step_count(self.t0, stop, self.h)
+        self.stop = stop
+        self.slaves: list[Slave] = []
+        try:
+            for name, comp in config.components.items():
+                self.slaves.append(_instantiate(name, comp.source))
+            self.index = {s.name: i for i, s in enumerate(self.slaves)}
+            self.links = [self._link(c) for c in config.connections]
+            self.parameters = self._parameters(parameter_set)
+            self.recorded = self._recorded(record)
+            self.order = self._order() if algorithm == "gauss-seidel" else list(range(len(self.slaves)))
+            self.incoming = [[link for link in self.links if link.target == i]
+                             for i in range(len(self.slaves))]
+        except BaseException:
+            self.close()
+            raise
+
+    # --- set-up ---------------------------------------------------------------
+
+    def _variable(self, element: str, connector: str, role: str):
+        if element not in self.config.components:
+            raise SSPError(f"connection {role} {element}.{connector}: no component {element!r}")
+        comp = self.config.components[element]
+        if connector not in comp.connectors:
+            raise SSPError(f"connection {role} {element}.{connector}: component {element!r} "
+                           f"declares no connector {connector!r}")
+        slave = self.slaves[self.index[element]]
+        if connector not in slave.variables:
+            raise SSPError(f"connection {role} {element}.{connector}: the FMU of {element!r} "
+                           f"has no variable {connector!r}")
+        return slave.variables[connector]
+
+    def _link(self, c) -> Link:
+        src = self._variable(c.start_element, c.start_connector, "from")
+        dst = self._variable(c.end_element, c.end_connector, "to")
+        where = f"{c.start_element}.{c.start_connector} -> {c.end_element}.{c.end_connector}"
+        if src.causality not in ("output", "calculatedParameter", "parameter"):
+            raise SSPError(f"connection {where}: the source is an {src.causality}, not an output")
+        if dst.causality not in ("input", "parameter"):
+            raise SSPError(f"connection {where}: the target is an {dst.causality}, not an input")
+        if src.type != dst.type:
+            raise SSPError(f"connection {where}: {src.type} cannot feed {dst.type}")
+        if src.type not in ("Real", "Integer", "Boolean"):
+            raise SSPError(f"connection {where}: {src.type} connections are not supported")
+        if (c.factor != 1.0 or c.offset != 0.0) and src.type != "Real":
+            raise SSPError(f"connection {where}: a linear transformation needs Real variables")
+        return Link(self.index[c.start_element], src.valueReference, self.index[c.end_element],
+                    dst.valueReference, src.type, c.factor, c.offset)
+
+    def _parameters(self, name: str | None) -> list[dict[str, tuple[str, object]]]:
+        """For each slave: the values of the chosen parameter set."""
+        known = self.config.parameter_set_names()
+        if name is not None and name not in known:
+            raise SSPError(f"unknown parameter set {name!r}; the system has "
+                           f"{', '.join(known) or 'none'}")
+        chosen = []
+        for slave in self.slaves:
+            sets = self.config.components[slave.name].parameter_sets
+            if name is None:
+                values = sets[0].values if sets else {}
+            else:
+                values = next((s.values for s in sets if s.name == name), {})
+            for var in values:
+                if var not in slave.variables:
+                    raise SSPError(f"parameter set {name or 'default'}: component {slave.name!r} "
+                                   f"has no variable {var!r}")
+            chosen.append(values)
+        return chosen
+
+    def _recorded(self, extra) -> list[list[str]]:
+        """Per slave, the variables to record: every connected output plus ``extra``."""
+        names = [[] for _ in self.slaves]
+        for link in self.links:
+            var = _by_vr(self.slaves[link.source], link.source_vr)
+            if var.name not in names[link.source]:
+                names[link.source].append(var.name)
+        for item in extra:
+            comp, _, var = item.partition(".")
+            if comp not in self.index or var not in self.slaves[self.index[comp]].variables:
+                raise SSPError(f"cannot record {item!r}: no such component.variable")
+            if var not in names[self.index[comp]]:
+                names[self.index[comp]].append(var)
+        return names
+
+    def _order(self) -> list[int]:
+        """Gauss-Seidel order (see the module doc)."""
+        n = len(self.slaves)
+        after = {i: set() for i in range(n)}              # i must step after these
+        for link in self.links:
+            target = self.slaves[link.target]
+            if _by_vr(target, link.target_vr).name in target.feedthrough() and link.source != link.target:
+                after[link.target].add(link.source)
+        order, done = [], set()
+        while len(order) < n:
+            ready = [i for i in range(n) if i not in done and after[i] <= done]
+            if not ready:
+                loop = [self.slaves[i].name for i in range(n) if i not in done]
+                raise MasterError("algebraic loop: " + " -> ".join(loop) + " feed each other "
+                                  "through outputs that depend directly on their inputs")
+            order.append(ready[0])
+            done.add(ready[0])
+        return order
+
+    # --- the run ------------------------------------------------------------------
+
+    def time(self, k: int) -> float:
+        return self.t0 + k * self.h
+
+    def columns(self) -> list[str]:
+        return ["time"] + [f"{s.name}.{v}" for s, names in zip(self.slaves, self.recorded) for v in names]
+
+    def _call(self, slave: Slave, what: str, t: float, fn, *args):
+        try:
+            return fn(*args)
+        except Exception as e:
+            raise MasterError(f"{slave.name}: {what} failed at t = {t:.9g} s: {slave.last_error()} "
+                              f"({e})", slave.name, t) from None
+
+    def _get(self, slave_index: int, vrs, kind="Real"):
+        fmu = self.slaves[slave_index].fmu
+        return {"Real": fmu.getReal, "Integer": fmu.getInteger, "Boolean": fmu.getBoolean}[kind](vrs)
+
+    def _transfer(self, links: list[Link], t: float) -> bool:
+        """Pass values along ``links``; whether any target changed."""
+        changed = False
+        for link in links:
+            value = self._get(link.source, [link.source_vr], link.type)[0]
+            if link.type == "Real":
+                value = link.factor * value + link.offset
+            fmu = self.slaves[link.target].fmu
+            old = self._get(link.target, [link.target_vr], link.type)[0]
+            if old != value:
+                changed = True
+            {"Real": fmu.setReal, "Integer": fmu.setInteger, "Boolean": fmu.setBoolean}[link.type](
+                [link.target_vr], [value])
+        return changed
+
+    def initialise(self) -> None:
+        t = self.t0
+        for slave, values in zip(self.slaves, self.parameters):
+            self._call(slave, "setupExperiment", t, slave.fmu.setupExperiment, None, t, self.stop)
+            self._call(slave, "enterInitializationMode", t, slave.fmu.enterInitializationMode)
+            for name, (_, value) in values.items():
+                var = slave.variables[name]
+                setter = {"Real": slave.fmu.setReal, "Integer": slave.fmu.setInteger,
+                          "Boolean": slave.fmu.setBoolean, "String": slave.fmu.setString}[var.type]
+                self._call(slave, f"setting {name}", t, setter, [var.valueReference], [value])
+        for _ in range(SETTLE_ROUNDS):
+            if not self._call(self.slaves[0], "initial value transfer", t, self._transfer, self.links, t):
+                break
+        else:
+            raise MasterError(f"initial values did not settle in {SETTLE_ROUNDS} rounds")
+        for slave in self.slaves:
+            self._call(slave, "exitInitializationMode", t, slave.fmu.exitInitializationMode)
+
+    def row(self, k: int) -> list[float]:
+        values = [self.time(k)]
+        for i, names in enumerate(self.recorded):
+            if names:
+                values += list(self._get(i, [self.slaves[i].variables[n].valueReference for n in names]))
+        return values
+
+    def step(self, k: int) -> None:
+        """One communication step from t_k."""
+        t = self.time(k)
+        if self.algorithm == "jacobi":
+            values = [(link, self._get(link.source, [link.source_vr], link.type)[0]) for link in self.links]
+            for link, value in values:
+                self._set(link, value)
+            for i in self.order:
+                self._do_step(i, t)
+            return
+        for i in self.order:
+            for link in self.incoming[i]:
+                self._set(link, self._get(link.source, [link.source_vr], link.type)[0])
+            self._do_step(i, t)
+
+    def _set(self, link: Link, value) -> None:
+        fmu = self.slaves[link.target].fmu
+        if link.type == "Real":
+            fmu.setReal([link.target_vr], [link.factor * value + link.offset])
+        else:
+            {"Integer": fmu.setInteger, "Boolean": fmu.setBoolean}[link.type]([link.target_vr], [value])
+
+    def _do_step(self, i: int, t: float) -> None:
+        slave = self.slaves[i]
+        self._call(slave, "doStep", t, slave.fmu.doStep, t, self.h)
+
+    def run(self, observer, progress: Callable[[int, int], None] | None = None) -> None:
+        """Initialise, then step to the stop time; every communication point
+        goes to ``observer.row``. On failure the rows so far are kept."""
+        self.initialise()
+        observer.row(self.row(0))
+        for k in range(self.steps):
+            self.step(k)
+            observer.row(self.row(k + 1))
+            if progress:
+                progress(k + 1, self.steps)
+
+    def close(self) -> None:
+        for slave in self.slaves:
+            try:
+                slave.fmu.terminate()
+            except Exception:
+                pass
+            try:
+                slave.fmu.freeInstance()
+            except Exception:
+                pass
+            shutil.rmtree(slave.folder, ignore_errors=True)
+        self.slaves = []
+
+
+def _by_vr(slave: Slave, vr: int):
+    return next(v for v in slave.md.modelVariables if v.valueReference == vr)
+
+
+def _step_count(t0: float, stop: float, h: float) -> int:
+    if not (h > 0 and math.isfinite(h)):
+        raise MasterError(f"step size {h!r} s: must be a positive number")
+    if not stop > t0:
+        raise MasterError(f"stop time {stop!r} s must be after the start time {t0!r} s")
+    n = round((stop - t0) / h)
+    if n < 1 or abs(n * h - (stop - t0)) > 1e-9 * h:
+        raise MasterError(f"step size {h!r} s does not divide the run from {t0!r} s to {stop!r} s")
+    return n

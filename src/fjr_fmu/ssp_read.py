@@ -1,0 +1,250 @@
+"""Read an SSP 1.0 system (``.ssp`` archive or unpacked folder) into a plain
+configuration, as libcosim's ssp_loader does: the master never touches XML.
+
+Read: components (FMUs), their connectors, connections with their linear
+transformations, parameter bindings (.ssv files and inline
+ssd:ParameterValues, each a named parameter set), the DefaultExperiment
+with the step size from the OSP annotation. Every document is validated
+against the SSP 1.0 XSD that fmpy ships; XML entities, DTDs and network
+access are refused; archive members may not leave the extraction folder.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path, PurePosixPath
+
+NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+}
+SSD_NAME = "SystemStructure.ssd"
+
+
+class SSPError(ValueError):
+    """A system file that cannot be used; the message says where and why."""
+
+
+@dataclass
+class Connector:
+    name: str
+    kind: str            # input, output, parameter, calculatedParameter, inout
+    type: str | None     # Real, Integer, Boolean, String, or None (not given)
+
+
+@dataclass
+class ParameterSet:
+    name: str | None
+    values: dict[str, tuple[str, object]]   # parameter name -> (type, value)
+
+
+@dataclass
+class Component:
+    name: str
+    source: Path
+    connectors: dict[str, Connector]
+    parameter_sets: list[ParameterSet]
+
+
+@dataclass
+class Connection:
+    start_element: str
+    start_connector: str
+    end_element: str
+    end_connector: str
+    factor: float = 1.0
+    offset: float = 0.0
+
+
+@dataclass
+class SystemConfig:
+    name: str
+    root: Path
+    components: dict[str, Component]          # in the order the SSD lists them
+    connections: list[Connection]
+    start_time: float = 0.0
+    stop_time: float | None = None
+    step_size: float | None = None
+    cleanup: list[Path] = field(default_factory=list)
+
+    def parameter_set_names(self) -> list[str]:
+        names = []
+        for c in self.components.values():
+            names += [p.name for p in c.parameter_sets if p.name and p.name not in names]
+        return names
+
+    def close(self) -> None:
+        for path in self.cleanup:
+            shutil.rmtree(path, ignore_errors=True)
+        self.cleanup.clear()
+
+
+def _parser():
+    from lxml import etree
+    return etree.XMLParser(resolve_entities=False, no_network=True, load_dtd=False,
+                           dtd_validation=False, huge_tree=False, remove_comments=True)
+
+
+def _schema(name: str):
+    import fmpy
+    from lxml import etree
+    path = Path(fmpy.__file__).parent / "ssp" / "schema" / name
+    return etree.XMLSchema(etree.parse(str(path)))
+
+
+def parse(path: Path, schema: str):
+    """Parse and validate one document; an SSPError names file and line."""
+    from lxml import etree
+    try:
+        tree = etree.parse(str(path), _parser())
+    except OSError as e:
+        raise SSPError(f"{path}: cannot be read: {e}") from None
+    except etree.XMLSyntaxError as e:
+        raise SSPError(f"{path}: malformed XML: {e}") from None
+    if tree.docinfo.internalDTD is not None or tree.docinfo.doctype:
+        raise SSPError(f"{path}: DOCTYPE declarations (DTDs, entities) are not allowed")
+    validator = _schema(schema)
+    if not validator.validate(tree):
+        error = validator.error_log.last_error
+        raise SSPError(f"{path}:{error.line}: not valid SSP 1.0: {error.message}")
+    return tree.getroot()
+
+
+def _safe_extract(archive: Path) -> Path:
+    try:
+        z = zipfile.ZipFile(archive)
+    except (zipfile.BadZipFile, OSError) as e:
+        raise SSPError(f"{archive}: not an SSP archive (a zip file): {e}") from None
+    target = Path(tempfile.mkdtemp(prefix="fjr_ssp_"))
+    try:
+        with z:
+            for member in z.infolist():
+                name = PurePosixPath(member.filename)
+                if name.is_absolute() or ".." in name.parts or "\\" in member.filename:
+                    raise SSPError(f"{archive}: member {member.filename!r} would be written "
+                                   f"outside the extraction folder")
+            if SSD_NAME not in z.namelist():
+                raise SSPError(f"{archive}: no {SSD_NAME} at the root of the archive")
+            z.extractall(target)
+    except BaseException:
+        shutil.rmtree(target, ignore_errors=True)
+        raise
+    return target
+
+
+def load(path: str | Path) -> SystemConfig:
+    """The system in ``path`` (an .ssp archive or a folder holding the SSD)."""
+    path = Path(path)
+    if not path.exists():
+        raise SSPError(f"{path}: no such file or folder")
+    root, cleanup = (path, []) if path.is_dir() else (None, None)
+    if root is None:
+        root = _safe_extract(path)
+        cleanup = [root]
+    try:
+        config = _read_ssd(root)
+    except BaseException:
+        for p in cleanup:
+            shutil.rmtree(p, ignore_errors=True)
+        raise
+    config.cleanup = cleanup
+    return config
+
+
+def _read_ssd(root: Path) -> SystemConfig:
+    ssd_path = root / SSD_NAME
+    if not ssd_path.is_file():
+        raise SSPError(f"{root}: no {SSD_NAME}")
+    doc = parse(ssd_path, "SystemStructureDescription.xsd")
+    system = doc.find("ssd:System", NS)
+    elements = system.find("ssd:Elements", NS)
+    components = {}
+    for el in (elements if elements is not None else []):
+        tag = el.tag.split("}")[1]
+        if tag != "Component":
+            raise SSPError(f"{ssd_path}:{el.sourceline}: nested ssd:{tag} "
+                           f"{el.get('name')!r}: only FMU components are supported")
+        components[el.get("name")] = _component(root, ssd_path, el)
+    connections = [_connection(c) for c in system.findall("ssd:Connections/ssd:Connection", NS)]
+    config = SystemConfig(doc.get("name") or system.get("name"), root, components, connections)
+    _experiment(doc, config)
+    return config
+
+
+def _component(root: Path, ssd_path: Path, el) -> Component:
+    kind = el.get("type", "application/x-fmu-sharedlibrary")
+    if kind != "application/x-fmu-sharedlibrary":
+        raise SSPError(f"{ssd_path}:{el.sourceline}: component {el.get('name')!r} has type "
+                       f"{kind!r}: only FMUs are supported")
+    connectors = {}
+    for c in el.findall("ssd:Connectors/ssd:Connector", NS):
+        types = [child.tag.split("}")[1] for child in c if child.tag.startswith(f"{{{NS['ssc']}}}")]
+        connectors[c.get("name")] = Connector(c.get("name"), c.get("kind"), types[0] if types else None)
+    sets = [_binding(root, ssd_path, b) for b in el.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS)]
+    return Component(el.get("name"), _resource(root, el.get("source"), ssd_path, el), connectors, sets)
+
+
+def _resource(root: Path, source: str, ssd_path: Path, el) -> Path:
+    name = PurePosixPath(source)
+    if name.is_absolute() or ".." in name.parts or "://" in source:
+        raise SSPError(f"{ssd_path}:{el.sourceline}: source {source!r} must be a relative "
+                       f"path inside the system")
+    return root / name
+
+
+def _binding(root: Path, ssd_path: Path, b) -> ParameterSet:
+    prefix = b.get("prefix", "")
+    if b.get("source"):
+        ssv_path = _resource(root, b.get("source"), ssd_path, b)
+        if not ssv_path.is_file():
+            raise SSPError(f"{ssd_path}:{b.sourceline}: parameter file {b.get('source')!r} is missing")
+        pset = parse(ssv_path, "SystemStructureParameterValues.xsd")
+    else:
+        pset = b.find("ssd:ParameterValues/ssv:ParameterSet", NS)
+        if pset is None:
+            raise SSPError(f"{ssd_path}:{b.sourceline}: ParameterBinding with neither a "
+                           f"source nor inline ParameterValues")
+    values = {}
+    for p in pset.findall("ssv:Parameters/ssv:Parameter", NS):
+        value = next(iter(p))
+        kind = value.tag.split("}")[1]
+        raw = value.get("value")
+        converted = {"Real": float, "Integer": int, "Boolean": lambda s: s in ("true", "1"),
+                     "String": str}.get(kind, str)(raw)
+        values[prefix + p.get("name")] = (kind, converted)
+    return ParameterSet(pset.get("name"), values)
+
+
+def _connection(c) -> Connection:
+    t = c.find("ssc:LinearTransformation", NS)
+    return Connection(c.get("startElement"), c.get("startConnector"), c.get("endElement"),
+                      c.get("endConnector"),
+                      float(t.get("factor", 1.0)) if t is not None else 1.0,
+                      float(t.get("offset", 0.0)) if t is not None else 0.0)
+
+
+def _experiment(doc, config: SystemConfig) -> None:
+    ex = doc.find("ssd:DefaultExperiment", NS)
+    if ex is None:
+        return
+    config.start_time = float(ex.get("startTime", 0.0))
+    config.stop_time = float(ex.get("stopTime")) if ex.get("stopTime") else None
+    fixed = ex.find("ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm", NS)
+    if fixed is not None and fixed.get("baseStepSize"):
+        config.step_size = float(fixed.get("baseStepSize"))
+
+
+def fmu_variable_names(fmu: Path) -> set[str]:
+    """Variable names of an FMU, from its modelDescription.xml alone."""
+    from lxml import etree
+    try:
+        with zipfile.ZipFile(fmu) as z:
+            root = etree.fromstring(z.read("modelDescription.xml"), _parser())
+    except (zipfile.BadZipFile, KeyError, OSError, etree.XMLSyntaxError):
+        return set()
+    return {sv.get("name") for sv in root.iter("ScalarVariable")}
