@@ -29,6 +29,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--stop-time", type=float, help="s (default: the SSD's DefaultExperiment)")
     run.add_argument("--step-size", type=float, help="s (default: the SSD's, else 0.001)")
     run.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel")
+    run.add_argument("--time-base", choices=("float", "nanoseconds"), default="float",
+                     help="t_k = t0 + k h, or from integer nanoseconds as libcosim computes it")
     run.add_argument("-o", "--output", default="results.csv", help="results file, .csv or .mat")
     run.add_argument("--record", nargs="*", default=[], metavar="COMPONENT.VARIABLE",
                      help="more variables to record (every connected output always is)")
@@ -70,7 +72,8 @@ def _run(args) -> int:
         wanted = [s for s in ROBOT_SIGNALS if s in known or _in_fmu(config, s)] + args.record
         execution = Execution(config, args.parameter_set, args.step_size, args.stop_time,
                               args.algorithm, tuple(dict.fromkeys(wanted)),
-                              warn=lambda m: print(f"fjr-cosim run: warning: {m}", file=sys.stderr))
+                              warn=lambda m: print(f"fjr-cosim run: warning: {m}", file=sys.stderr),
+                              time_base=args.time_base)
         observer = observer_for(args.output, execution.columns())
         failure = None
         try:

@@ -17,7 +17,11 @@ Jacobi); an observer records (:mod:`fjr_fmu.results`).
   order in which the SSD lists the components. A cycle of direct
   feedthrough is an algebraic loop: an error naming the components.
 - Jacobi steps all FMUs on the values of the previous communication point.
-- Time t_k = t0 + k h from the integer k, never by addition.
+- Time t_k = t0 + k h from the integer k, never by addition. With
+  ``time_base="nanoseconds"`` it is computed as libcosim does: integer
+  nanoseconds converted to seconds, t_k = (t0_ns + k h_ns) / 1e9, and each
+  doStep gets h_k = t_k+1 - t_k (equal to h within a few ulps). Jacobi on
+  that time base reproduces libcosim's runs of the same SSP.
 """
 
 from __future__ import annotations
@@ -32,6 +36,7 @@ import numpy as np
 from .ssp_read import SSPError, SystemConfig
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
+TIME_BASES = ("float", "nanoseconds")
 DEFAULT_STEP = 1e-3
 SETTLE_ROUNDS = 50
 
@@ -121,10 +126,12 @@ class Execution:
     def __init__(self, config: SystemConfig, parameter_set: str | None = None,
                  step_size: float | None = None, stop_time: float | None = None,
                  algorithm: str = "gauss-seidel", record: tuple[str, ...] = (),
-                 warn: Callable[[str], None] = lambda message: None):
+                 warn: Callable[[str], None] = lambda message: None, time_base: str = "float"):
         if algorithm not in ALGORITHMS:
             raise MasterError(f"unknown algorithm {algorithm!r}; choose {', '.join(ALGORITHMS)}")
-        self.config, self.algorithm = config, algorithm
+        if time_base not in TIME_BASES:
+            raise MasterError(f"unknown time base {time_base!r}; choose {', '.join(TIME_BASES)}")
+        self.config, self.algorithm, self.time_base = config, algorithm, time_base
         self.h = step_size or config.step_size
         if self.h is None:
             warn(f"the system gives no step size; using {DEFAULT_STEP:g} s")
@@ -239,6 +246,8 @@ class Execution:
     # --- the run ------------------------------------------------------------------
 
     def time(self, k: int) -> float:
+        if self.time_base == "nanoseconds":
+            return (round(self.t0 * 1e9) + k * round(self.h * 1e9)) / 1e9
         return self.t0 + k * self.h
 
     def columns(self) -> list[str]:
@@ -297,18 +306,20 @@ class Execution:
 
     def step(self, k: int) -> None:
         """One communication step from t_k."""
-        t = self.time(k)
+        t, h = self.time(k), self.time(k + 1) - self.time(k)
+        if self.time_base == "float":
+            h = self.h
         if self.algorithm == "jacobi":
             values = [(link, self._get(link.source, [link.source_vr], link.type)[0]) for link in self.links]
             for link, value in values:
                 self._set(link, value)
             for i in self.order:
-                self._do_step(i, t)
+                self._do_step(i, t, h)
             return
         for i in self.order:
             for link in self.incoming[i]:
                 self._set(link, self._get(link.source, [link.source_vr], link.type)[0])
-            self._do_step(i, t)
+            self._do_step(i, t, h)
 
     def _set(self, link: Link, value) -> None:
         fmu = self.slaves[link.target].fmu
@@ -317,9 +328,9 @@ class Execution:
         else:
             {"Integer": fmu.setInteger, "Boolean": fmu.setBoolean}[link.type]([link.target_vr], [value])
 
-    def _do_step(self, i: int, t: float) -> None:
+    def _do_step(self, i: int, t: float, h: float) -> None:
         slave = self.slaves[i]
-        self._call(slave, "doStep", t, slave.fmu.doStep, t, self.h)
+        self._call(slave, "doStep", t, slave.fmu.doStep, t, h)
 
     def run(self, observer, progress: Callable[[int, int], None] | None = None) -> None:
         """Initialise, then step to the stop time; every communication point
