@@ -1,0 +1,294 @@
+"""system.ssp, the master and fjr-cosim run."""
+
+import re
+import shutil
+import zipfile
+from functools import lru_cache
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+import numpy as np
+import pytest
+
+from fjr_fmu.build import build_system
+from fjr_fmu.cli import ROBOT_SIGNALS, main
+from fjr_fmu.closedloop import simulate
+from fjr_fmu.master import Execution, MasterError
+from fjr_fmu.results import CSVObserver, load_csv
+from fjr_fmu.scenarios import DEFAULT, SCENARIOS
+from fjr_fmu.ssp_read import NS, SSPError, load, parse
+
+H = 1e-3
+SAMPLERS = ("estimator", "controller")
+
+
+@pytest.fixture(scope="session")
+def system(tmp_path_factory):
+    return build_system(tmp_path_factory.mktemp("system"))
+
+
+def cosim(ssp, scenario=None, tmp=None, **kw):
+    config = load(ssp)
+    execution = Execution(config, scenario, record=tuple(ROBOT_SIGNALS), **kw)
+    observer = CSVObserver(Path(tmp or ssp.parent) / f"{scenario}-{kw.get('algorithm', 'gs')}.csv",
+                           execution.columns())
+    try:
+        execution.run(observer)
+    finally:
+        observer.close()
+        execution.close()
+        config.close()
+    return observer.columns, observer.array()
+
+
+@lru_cache(maxsize=None)
+def reference(name):
+    return simulate(SCENARIOS[name])
+
+
+# --- the SSP file -------------------------------------------------------------
+
+def test_ssd_and_ssvs_are_valid_ssp(system, tmp_path):
+    with zipfile.ZipFile(system) as z:
+        z.extractall(tmp_path)
+        names = z.namelist()
+    doc = parse(tmp_path / "SystemStructure.ssd", "SystemStructureDescription.xsd")
+    for name in names:
+        if name.endswith(".ssv"):
+            parse(tmp_path / name, "SystemStructureParameterValues.xsd")
+    components = [c.get("name") for c in doc.iterfind("ssd:System/ssd:Elements/ssd:Component", NS)]
+    assert components == ["estimator", "controller", "plant"]
+    algorithm = doc.find("ssd:DefaultExperiment/ssd:Annotations/ssc:Annotation/osp:Algorithm/"
+                         "osp:FixedStepAlgorithm", NS)
+    assert algorithm.get("baseStepSize") == "0.001"
+    assert doc.find("ssd:DefaultExperiment", NS).get("stopTime") == "3.0"
+    for c in doc.iterfind("ssd:System/ssd:Elements/ssd:Component", NS):
+        bindings = c.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS)
+        assert bindings[0].get("source") == f"resources/{DEFAULT}/{c.get('name')}.ssv"
+        assert len(bindings) == len(SCENARIOS)
+    connectors = list(doc.iterfind(".//ssd:Connector", NS))
+    assert connectors and all(len(list(c)) == 1 for c in connectors)      # typed
+
+
+def test_parameter_sets_carry_the_scenarios(system):
+    config = load(system)
+    try:
+        assert config.parameter_set_names()[0] == DEFAULT
+        assert set(config.parameter_set_names()) == set(SCENARIOS)
+        plant = config.components["plant"]
+        by_name = {p.name: p.values for p in plant.parameter_sets}
+        assert by_name["exp2"]["payload.m"] == ("Real", 0.98)
+        assert by_name["exp1"]["payload.m"] == ("Real", 0.0)
+        ctrl = {p.name: p.values for p in config.components["controller"].parameter_sets}
+        assert ctrl["exp1-mismatch"]["robot.k1"] == ("Real", 198.49)
+        assert ctrl["exp1-payload-nosmc"]["gains.Kd_p"] == ("Real", 0.0)
+    finally:
+        config.close()
+
+
+# --- co-simulation equals the in-process loop -----------------------------------
+
+def _column(ref, name):
+    m = re.match(r"(.*)\[(\d)\]$", name)
+    return ref[m.group(1)][:, int(m.group(2)) - 1] if m else ref[name]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_gauss_seidel_equals_the_in_process_loop(system, name, tmp_path):
+    # A sampler (estimator, controller) holds, over the step from t_k, what
+    # it computed at t_k: its value recorded at t_k+1 is the in-process value
+    # at t_k. With that, every signal agrees to 1e-9 (in fact bit for bit).
+    columns, data = cosim(system, name, tmp_path)
+    ref = reference(name)
+    assert len(data) == len(ref["time"]) == 3001
+    np.testing.assert_array_equal(data[:, 0], ref["time"])
+    for j, column in enumerate(columns[1:], 1):
+        component, variable = column.split(".", 1)
+        expected = _column(ref, variable)
+        got = data[1:, j] if component in SAMPLERS else data[:, j]
+        expected = expected[:-1] if component in SAMPLERS else expected
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9, err_msg=column)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_jacobi_stays_stable(system, name, tmp_path):
+    # Jacobi delays every transfer by a step: the torque of t_k reaches the
+    # plant at t_k+1, so the arm lags by about max|P_d'| h. Stable means no
+    # more than that: the Gauss-Seidel error plus 2 h max|P_d'|.
+    from fjr_fmu.summary import robot_summary
+    columns, data = cosim(system, name, tmp_path, algorithm="jacobi")
+    assert np.all(np.isfinite(data))
+    jacobi = robot_summary(columns, data)
+    gs_columns, gs_data = cosim(system, name, tmp_path)
+    gauss = robot_summary(gs_columns, gs_data)
+    peak_speed = 0.4 / 1.5 * 315 / 128
+    assert jacobi["max |P_d - P| (m)"] <= gauss["max |P_d - P| (m)"] + 2 * H * peak_speed
+    if SCENARIOS[name].setup.wall.model != "none":
+        assert jacobi["min f (N)"] > 0
+
+
+@pytest.mark.slow
+def test_libcosim_runs_the_same_ssp_and_equals_jacobi_on_its_time_base(system, tmp_path):
+    # libcosim: Jacobi, default parameter set = each component's first
+    # binding (exp2), time from integer nanoseconds. Our master with the
+    # same coupling and time base gives the same numbers.
+    from libcosimpy.CosimEnums import CosimVariableType
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    columns, ours = cosim(system, None, tmp_path, algorithm="jacobi", time_base="nanoseconds")
+    log_output_level(CosimLogLevel.ERROR)
+    execution = CosimExecution.from_ssp_file(ssp_path=str(system))
+    observer = CosimObserver.create_time_series()
+    execution.add_observer(observer)
+    index = {s.name.decode(): s.index for s in execution.slave_infos()}
+    refs = {n: {v.name.decode(): v.reference for v in execution.slave_variables(i)} for n, i in index.items()}
+    for column in columns[1:]:
+        component, variable = column.split(".", 1)
+        observer.start_time_series(index[component], value_reference=refs[component][variable],
+                                   variable_type=CosimVariableType.REAL)
+    assert execution.simulate_until(target_time=int(3e9))
+    for j, column in enumerate(columns[1:], 1):
+        component, variable = column.split(".", 1)
+        _, _, values = observer.time_series_real_samples(index[component], refs[component][variable],
+                                                         from_step=0, sample_count=3001)
+        values = np.array(values)
+        assert len(values) >= 3000
+        np.testing.assert_allclose(values, ours[:len(values), j], rtol=0, atol=1e-9, err_msg=column)
+
+
+# --- the master on other FMUs --------------------------------------------------------
+
+@pytest.fixture(scope="session")
+def trivial_fmus(tmp_path_factory):
+    from pythonfmu.builder import FmuBuilder
+    out = tmp_path_factory.mktemp("trivial")
+    here = Path(__file__).parent / "trivial"
+    return {p.stem: FmuBuilder.build_FMU(here / f"{p.stem}.py", dest=out)
+            for p in here.glob("trivial_*.py")}
+
+
+def _trivial_ssd(folder: Path, fmus, connections, bindings="", experiment=True):
+    (folder / "resources").mkdir(parents=True, exist_ok=True)
+    for stem, path in fmus.items():
+        shutil.copy(path, folder / "resources" / Path(path).name)
+    elements = {"gain": ("TrivialGain", [("u", "input"), ("y", "output")]),
+                "integrator": ("TrivialIntegrator", [("u", "input"), ("x", "output")]),
+                "gain2": ("TrivialGain", [("u", "input"), ("y", "output")])}
+    used = {c[0] for c in connections} | {c[2] for c in connections}
+    comps = ""
+    for name in [n for n in elements if n in used]:
+        ident, conns = elements[name]
+        cs = "".join(f'<ssd:Connector name="{n}" kind="{k}"><ssc:Real/></ssd:Connector>' for n, k in conns)
+        comps += (f'<ssd:Component name="{name}" source="resources/{ident}.fmu">'
+                  f'<ssd:Connectors>{cs}</ssd:Connectors>{bindings if name == "integrator" else ""}</ssd:Component>')
+    links = "".join(f'<ssd:Connection startElement="{a}" startConnector="{b}" endElement="{c}" '
+                    f'endConnector="{d}">{t}</ssd:Connection>' for a, b, c, d, t in connections)
+    exp = '<ssd:DefaultExperiment startTime="0" stopTime="1"/>' if experiment else ""
+    (folder / "SystemStructure.ssd").write_text(
+        f'<?xml version="1.0" encoding="UTF-8"?>'
+        f'<ssd:SystemStructureDescription xmlns:ssd="{NS["ssd"]}" xmlns:ssc="{NS["ssc"]}" '
+        f'xmlns:ssv="{NS["ssv"]}" version="1.0" name="trivial"><ssd:System name="s">'
+        f'<ssd:Elements>{comps}</ssd:Elements><ssd:Connections>{links}</ssd:Connections>'
+        f'</ssd:System>{exp}</ssd:SystemStructureDescription>')
+    return folder
+
+
+def test_master_runs_other_fmus_with_a_linear_transformation(trivial_fmus, tmp_path):
+    # gain: y = k u with k = 0.5, u = 3 (its start value, unconnected);
+    # integrator: x' = u, fed by 2 y + 1 = 4: x(t) = 4 t exactly (Euler is
+    # exact for a constant input). The gain has direct feedthrough, so
+    # Gauss-Seidel steps it first, whatever the SSD order.
+    folder = _trivial_ssd(tmp_path / "sys", trivial_fmus, [
+        ("gain", "y", "integrator", "u", '<ssc:LinearTransformation factor="2" offset="1"/>')])
+    warnings = []
+    config = load(folder)
+    execution = Execution(config, step_size=0.01, warn=warnings.append)
+    assert [execution.slaves[i].name for i in execution.order] == ["gain", "integrator"]
+    observer = CSVObserver(tmp_path / "r.csv", execution.columns())
+    execution.run(observer)
+    observer.close()
+    execution.close()
+    columns, data = load_csv(tmp_path / "r.csv")
+    assert columns == ["time", "gain.y"]
+    np.testing.assert_allclose(data[:, 1], 1.5, rtol=1e-15)
+    execution2 = Execution(load(folder), step_size=0.01, record=("integrator.x",))
+    observer2 = CSVObserver(tmp_path / "r2.csv", execution2.columns())
+    execution2.run(observer2)
+    observer2.close()
+    execution2.close()
+    _, data2 = load_csv(tmp_path / "r2.csv")
+    np.testing.assert_allclose(data2[:, 2], 4.0 * data2[:, 0], rtol=1e-12, atol=1e-15)
+    assert not warnings
+
+
+def test_missing_step_size_falls_back_with_a_warning(trivial_fmus, tmp_path):
+    folder = _trivial_ssd(tmp_path / "sys", trivial_fmus, [("gain", "y", "integrator", "u", "")])
+    warnings = []
+    execution = Execution(load(folder), warn=warnings.append)
+    assert execution.h == 1e-3 and "no step size" in warnings[0]
+    execution.close()
+
+
+def test_an_algebraic_loop_is_an_error_naming_the_components(trivial_fmus, tmp_path):
+    folder = _trivial_ssd(tmp_path / "sys", trivial_fmus, [
+        ("gain", "y", "gain2", "u", ""), ("gain2", "y", "gain", "u", "")])
+    with pytest.raises(MasterError, match="algebraic loop: gain -> gain2"):
+        Execution(load(folder), step_size=0.01)
+
+
+def test_an_fmu_error_stops_the_run_and_keeps_the_results(trivial_fmus, tmp_path):
+    # x = 4 t exceeds x_max = 2.02 in the step from 0.50 s: the run stops there, the file
+    # holds every row up to it and says it is incomplete.
+    bindings = ('<ssd:ParameterBindings><ssd:ParameterBinding><ssd:ParameterValues>'
+                '<ssv:ParameterSet version="1.0" name="tight"><ssv:Parameters>'
+                '<ssv:Parameter name="x_max"><ssv:Real value="2.02"/></ssv:Parameter>'
+                '</ssv:Parameters></ssv:ParameterSet></ssd:ParameterValues></ssd:ParameterBinding>'
+                '</ssd:ParameterBindings>')
+    folder = _trivial_ssd(tmp_path / "sys", trivial_fmus, [
+        ("gain", "y", "integrator", "u", '<ssc:LinearTransformation factor="2" offset="1"/>')],
+        bindings=bindings)
+    out = tmp_path / "r.csv"
+    code = main(["run", str(folder), "--step-size", "0.01", "--record", "integrator.x", "-o", str(out)])
+    assert code == 1
+    text = out.read_text()
+    assert text.splitlines()[-1].startswith("# incomplete: integrator: doStep failed at t = 0.5 s")
+    assert "exceeds x_max" in text.splitlines()[-1]
+    _, data = load_csv(out)
+    assert len(data) == 51 and data[-1, 0] == pytest.approx(0.5)
+    assert not (tmp_path / "r.csv.part").exists()
+
+
+# --- the command line ---------------------------------------------------------------
+
+def test_run_writes_results_and_a_summary(system, tmp_path, capsys):
+    out = tmp_path / "results.csv"
+    assert main(["run", str(system), "--stop-time", "0.2", "-o", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "results:" in printed and "max |P_d - P| (m)" in printed and "min f (N)" in printed
+    columns, data = load_csv(out)
+    assert columns[0] == "time" and "plant.y" in columns and "controller.tau[1]" in columns
+    assert len(data) == 201
+    mat = tmp_path / "results.mat"
+    assert main(["run", str(system), "--stop-time", "0.01", "-o", str(mat)]) == 0
+    from scipy.io import loadmat
+    content = loadmat(str(mat))
+    assert content["plant_y"].size == 11
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["--parameter-set", "nope"], "unknown parameter set 'nope'"),
+    (["--step-size", "0.0007"], "does not divide"),
+    (["--step-size", "-1"], "must be a positive number"),
+])
+def test_run_refuses_bad_options_with_one_line(system, tmp_path, capsys, args, fragment):
+    assert main(["run", str(system), "-o", str(tmp_path / "r.csv")] + args) == 1
+    err = capsys.readouterr().err
+    assert fragment in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_run_refuses_a_missing_file(tmp_path, capsys):
+    assert main(["run", str(tmp_path / "none.ssp")]) == 1
+    assert "no such file" in capsys.readouterr().err
