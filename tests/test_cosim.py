@@ -292,3 +292,29 @@ def test_run_refuses_bad_options_with_one_line(system, tmp_path, capsys, args, f
 def test_run_refuses_a_missing_file(tmp_path, capsys):
     assert main(["run", str(tmp_path / "none.ssp")]) == 1
     assert "no such file" in capsys.readouterr().err
+
+
+def test_validate_passes_our_files_and_counts_problems(system, trivial_fmus, tmp_path, capsys):
+    assert main(["validate", str(system)]) == 0
+    fmu = tmp_path / "FjrPlant.fmu"
+    with zipfile.ZipFile(system) as z:
+        fmu.write_bytes(z.read("resources/FjrPlant.fmu"))
+    assert main(["validate", str(fmu)]) == 0
+    # A plain pythonfmu FMU lacks InitialUnknowns (engineering notes 9).
+    assert main(["validate", str(trivial_fmus["trivial_gain"])]) == 1
+    assert "InitialUnknowns" in capsys.readouterr().out
+    folder = _trivial_ssd(tmp_path / "sys", trivial_fmus, [("gain", "y", "integrator", "nope", "")])
+    assert main(["validate", str(folder)]) >= 2          # two FMU problems + the connection
+    assert "connection to integrator.nope: no such variable" in capsys.readouterr().out
+
+
+def test_run_with_plot_draws_the_figures(system, tmp_path, capsys):
+    figures = tmp_path / "figures"
+    assert main(["run", str(system), "--stop-time", "0.1", "-o", str(tmp_path / "r.csv"),
+                 "--plot", str(figures)]) == 0
+    names = sorted(p.name for p in figures.glob("*.png"))
+    assert names == sorted(["trajectories.png", "errors.png", "joint_angles.png", "joint_rates.png",
+                            "motors.png", "torques.png"])
+    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in figures.glob("*.png"))
+    assert main(["plot", str(tmp_path / "r.csv"), "-o", str(tmp_path / "again")]) == 0
+    assert len(list((tmp_path / "again").glob("*.png"))) == 6

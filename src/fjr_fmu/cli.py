@@ -34,13 +34,19 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("-o", "--output", default="results.csv", help="results file, .csv or .mat")
     run.add_argument("--record", nargs="*", default=[], metavar="COMPONENT.VARIABLE",
                      help="more variables to record (every connected output always is)")
+    run.add_argument("--plot", metavar="DIR", help="also draw the paper's figures into DIR")
+    plot = sub.add_parser("plot", help="draw the paper's figures from a results CSV")
+    plot.add_argument("results", help="a results CSV of fjr-cosim run")
+    plot.add_argument("-o", "--outdir", default="figures", help="folder for the PNGs (default: figures)")
+    check = sub.add_parser("validate", help="check an FMU or an SSP; exit code = problems found")
+    check.add_argument("file", help="an .fmu, an .ssp or a folder with SystemStructure.ssd")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        return {"build": _build, "run": _run}[args.command](args)
+        return {"build": _build, "run": _run, "validate": _validate, "plot": _plot}[args.command](args)
     except KeyboardInterrupt:
         print(f"fjr-cosim {args.command}: interrupted", file=sys.stderr)
         return 130
@@ -56,6 +62,22 @@ def _build(args) -> int:
     ssp = build_system(args.dest)
     for path in sorted(ssp.parent.glob("*.fmu")) + [ssp]:
         print(path)
+    return 0
+
+
+def _validate(args) -> int:
+    from .validate import problems
+    found = problems(args.file)
+    for p in found:
+        print(p)
+    print(f"{args.file}: {len(found)} problem{'s' if len(found) != 1 else ''}")
+    return min(len(found), 255)
+
+
+def _plot(args) -> int:
+    from .plot import plot_results
+    for path in plot_results(args.results, args.outdir):
+        print(f"figure: {path}")
     return 0
 
 
@@ -92,6 +114,10 @@ def _run(args) -> int:
             print(f"  {name:24s} {value:.6g}")
         if failure is not None:
             raise failure
+        if args.plot:
+            if not str(path).endswith(".csv"):
+                raise ValueError("--plot draws from a CSV results file (-o results.csv)")
+            _plot(argparse.Namespace(results=path, outdir=args.plot))
         return 0
     finally:
         if execution is not None:
