@@ -78,8 +78,7 @@ def test_model_structure_lists_real_dependencies(fmus, name):
 def test_every_parameter_starts_at_the_parameter_module_default(fmus, name):
     md = read_model_description(str(fmus[name]))
     starts = {v.name: v.start for v in md.modelVariables if v.causality == "parameter"}
-    expected = {k: v for k, v in parameter_values(SCENARIOS["exp1"])[COMPONENT[name]].items()}
-    # defaults of every group: take each dataclass's own default, not a scenario's
+    # each group's dataclass defaults (not a scenario's values)
     groups = component_groups(SCENARIOS["exp1"])[COMPONENT[name]]
     expected = {f"{g}.{f.name}": f.default for g, obj in groups.items()
                 for f in dataclasses.fields(obj)}
@@ -153,25 +152,35 @@ def _push(k):
     return {"tau[1]": 0.5 + 2.0 * np.sin(0.01 * k), "tau[2]": -0.1}
 
 
-def test_reset_gives_a_fresh_run_that_reproduces_the_first(fmus):
-    p = Instance(fmus["FjrPlant"]).initialize()
-    first = _run(p, 200, _push)
-    p.fmu.reset()
-    p.k = 0
-    p.initialize()
-    np.testing.assert_array_equal(_run(p, 200, _push), first)
-    p.free()
+# Inputs that move each FMU away from its start, and outputs that show it.
+DRIVE = {
+    "FjrPlant": (_push, ("q[1]", "q[2]", "f", "q_meas[1]")),
+    "FjrEstimator": (lambda k: {"q_meas[1]": -1.08 + 1e-3 * np.sin(k), "qd_meas[1]": 0.01 * k,
+                                "f_meas": 1 + 0.01 * k, "v[1]": 0.1 * k},
+                     ("q_hat[1]", "qddd_hat[2]", "fd_hat")),
+    "FjrController": (lambda k: {"q_hat[1]": -1.08 + 1e-4 * k, "qd_hat[2]": 0.01 * np.cos(k),
+                                 "f_meas": 1 + 0.005 * k},
+                      ("tau[1]", "tau[2]", "S_p", "S_f")),
+}
+LQE = {"FjrEstimator": {"estimation.mode": "lqe"}}
 
 
-@pytest.mark.parametrize("name, outputs", [
-    ("FjrPlant", ("q[1]", "q[2]", "f", "q_meas[1]")),
-    ("FjrEstimator", ("q_hat[1]", "qddd_hat[2]", "fd_hat")),
-])
-def test_state_save_and_restore_is_bit_identical(fmus, name, outputs):
-    parameters = {"estimation.mode": "lqe"} if name == "FjrEstimator" else {}
-    inputs = _push if name == "FjrPlant" else (
-        lambda k: {"q_meas[1]": -1.08 + 1e-3 * np.sin(k), "qd_meas[1]": 0.01 * k, "f_meas": 1 + 0.01 * k,
-                   "v[1]": 0.1 * k})
+@pytest.mark.parametrize("name", NAMES)
+def test_reset_gives_a_fresh_run_that_reproduces_the_first(fmus, name):
+    inputs, outputs = DRIVE[name]
+    inst = Instance(fmus[name], parameters=LQE.get(name, {})).initialize()
+    first = _run(inst, 200, inputs, outputs)
+    inst.fmu.reset()
+    inst.k = 0
+    inst.initialize()
+    np.testing.assert_array_equal(_run(inst, 200, inputs, outputs), first)
+    inst.free()
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_state_save_and_restore_is_bit_identical(fmus, name):
+    inputs, outputs = DRIVE[name]
+    parameters = LQE.get(name, {})
     inst = Instance(fmus[name], parameters=parameters).initialize()
     _run(inst, 100, inputs, outputs)
     state = inst.fmu.getFMUstate()

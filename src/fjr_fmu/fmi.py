@@ -162,7 +162,7 @@ class Component(Fmi2Slave):
                     self._start_key = key
                     try:
                         self._initialise()
-                    except (ParameterError, ComponentError, ValueError, ArithmeticError, RuntimeError):
+                    except Exception:
                         pass         # reported by exitInitializationMode
             return self.values[name]
         return get
@@ -200,9 +200,10 @@ class Component(Fmi2Slave):
         """Run an FMI call; a failure is logged as an error, never raised."""
         try:
             fn(*args)
-        except (ParameterError, ComponentError, ValueError, ArithmeticError, RuntimeError) as e:
+        except Exception as e:      # a bug too: fmi2Error with its message, not fmi2Fatal
             self.values[STATUS] = int(Fmi2Status.error)
-            self.log(f"{self.instance_name}: {what} failed: {e}", Fmi2Status.error)
+            kind = "" if isinstance(e, (ParameterError, ComponentError)) else f"{type(e).__name__}: "
+            self.log(f"{self.instance_name}: {what} failed: {kind}{e}", Fmi2Status.error)
             return False
         self.values[STATUS] = int(Fmi2Status.ok)
         return True

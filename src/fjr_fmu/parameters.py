@@ -359,16 +359,17 @@ class Integration(Validated):
 # --- the whole set-up -----------------------------------------------------
 
 @dataclass(frozen=True)
-class Setup(Validated):
+class Setup:
     """Plant, environment and task together, with the checks that need them
-    all: the task must lie inside the workspace."""
+    all: the task must lie inside the workspace. (The parts validated
+    themselves.)"""
 
-    robot: Robot = field(default_factory=Robot, metadata={"allowed": None})
-    payload: Payload = field(default_factory=lambda: NO_PAYLOAD, metadata={"allowed": None})
-    wall: Wall = field(default_factory=Wall, metadata={"allowed": None})
-    task: Task = field(default_factory=Task, metadata={"allowed": None})
+    robot: Robot = field(default_factory=Robot)
+    payload: Payload = field(default_factory=lambda: NO_PAYLOAD)
+    wall: Wall = field(default_factory=Wall)
+    task: Task = field(default_factory=Task)
 
-    def __post_init__(self) -> None:   # the parts validated themselves
+    def __post_init__(self) -> None:
         self.check()
 
     def check(self) -> None:
