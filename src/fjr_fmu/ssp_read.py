@@ -11,6 +11,7 @@ access are refused; archive members may not leave the extraction folder.
 
 from __future__ import annotations
 
+import math
 import shutil
 import tempfile
 import zipfile
@@ -235,8 +236,17 @@ def _experiment(doc, config: SystemConfig) -> None:
     config.start_time = float(ex.get("startTime", 0.0))
     config.stop_time = float(ex.get("stopTime")) if ex.get("stopTime") else None
     fixed = ex.find("ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm", NS)
-    if fixed is not None and fixed.get("baseStepSize"):
-        config.step_size = float(fixed.get("baseStepSize"))
+    if fixed is not None and fixed.get("baseStepSize") is not None:
+        # Annotations are xs:any to the schema: check the number here.
+        raw = fixed.get("baseStepSize")
+        try:
+            h = float(raw)
+        except ValueError:
+            h = math.nan
+        if not (math.isfinite(h) and h > 0):
+            raise SSPError(f"{config.root / SSD_NAME}:{fixed.sourceline}: osp:FixedStepAlgorithm "
+                           f"baseStepSize={raw!r} is not a positive number of seconds")
+        config.step_size = h
 
 
 def fmu_variable_names(fmu: Path) -> set[str]:
