@@ -110,3 +110,37 @@ def test_a_missing_fmu_is_named(unpacked, tmp_path):
     with pytest.raises(SSPError, match="component 'plant': FMU FjrPlant.fmu is missing"):
         Execution(config)
     config.close()
+
+
+@pytest.mark.parametrize("signum", ["SIGTERM", "SIGINT"])
+def test_an_interrupted_run_keeps_valid_results_and_cleans_up(unpacked, tmp_path, signum):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import numpy as np
+    out = tmp_path / "r.csv"
+    part = tmp_path / "r.csv.part"
+    before = set(Path(tempfile.gettempdir()).glob("fjr_ssp_*"))
+    ssp = tmp_path / "system.ssp"
+    shutil.make_archive(str(ssp.with_suffix("")), "zip", unpacked)
+    shutil.move(str(ssp.with_suffix(".zip")), ssp)
+    proc = subprocess.Popen([sys.executable, "-m", "fjr_fmu", "run", str(ssp), "-o", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and not (part.exists() and part.stat().st_size > 200_000):
+        time.sleep(0.1)
+    assert part.exists(), "the run never started writing"
+    proc.send_signal(getattr(signal, signum))
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, (stdout, stderr)
+    assert "interrupted" in stderr and "Traceback" not in stderr
+    lines = out.read_text().splitlines()
+    assert lines[-1] == "# incomplete: interrupted"
+    data = np.loadtxt(out, delimiter=",", skiprows=1, comments="#", ndmin=2)
+    assert 10 < len(data) < 3001
+    np.testing.assert_allclose(np.diff(data[:, 0]), 1e-3, rtol=1e-9)      # every step kept
+    assert not part.exists()
+    assert set(Path(tempfile.gettempdir()).glob("fjr_ssp_*")) <= before   # extraction removed

@@ -81,15 +81,40 @@ def _plot(args) -> int:
     return 0
 
 
+class _StopRequests:
+    """Ctrl-C and SIGTERM during a run set a flag the master reads between
+    steps. Raising from the handler would raise inside whatever FMU code
+    runs at that moment (pythonfmu FMUs share our interpreter), which the
+    FMU reports as fmi2Fatal. The run then ends cleanly: rows kept, FMUs
+    terminated, temporary folders removed."""
+
+    def __init__(self):
+        import signal
+        self.requested = False
+        self.previous = {s: signal.signal(s, self._handle) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def _handle(self, signum, frame):
+        self.requested = True
+
+    def __call__(self) -> bool:
+        return self.requested
+
+    def restore(self):
+        import signal
+        for s, handler in self.previous.items():
+            signal.signal(s, handler)
+
+
 def _run(args) -> int:
     from .master import Execution, MasterError
     from .results import observer_for
     from .ssp_read import load
     from .summary import robot_summary
 
-    config = load(args.ssp)
-    execution = None
+    stop = _StopRequests()
+    execution, config = None, None
     try:
+        config = load(args.ssp)
         known = {f"{c}.{v}" for c, comp in config.components.items() for v in comp.connectors}
         wanted = [s for s in ROBOT_SIGNALS if s in known or _in_fmu(config, s)] + args.record
         execution = Execution(config, args.parameter_set, args.step_size, args.stop_time,
@@ -99,7 +124,7 @@ def _run(args) -> int:
         observer = observer_for(args.output, execution.columns())
         failure = None
         try:
-            execution.run(observer, _progress() if sys.stderr.isatty() else None)
+            execution.run(observer, _progress() if sys.stderr.isatty() else None, stop)
         except (MasterError, KeyboardInterrupt) as e:
             failure = e
         finally:
@@ -122,12 +147,14 @@ def _run(args) -> int:
     finally:
         if execution is not None:
             execution.close()
-        config.close()
+        if config is not None:
+            config.close()
+        stop.restore()
 
 
-def _in_fmu(config, signal: str) -> bool:
+def _in_fmu(config, name: str) -> bool:
     """Whether component.variable exists, reading only the FMU's description."""
-    comp, _, var = signal.partition(".")
+    comp, _, var = name.partition(".")
     if comp not in config.components or not config.components[comp].source.is_file():
         return False
     from .ssp_read import fmu_variable_names

@@ -59,6 +59,7 @@ class Slave:
     folder: str
     variables: dict[str, object]
     logs: list[tuple[int, str]] = field(default_factory=list)
+    fatal: bool = False      # after fmi2Fatal no function of it may be called (FMI 2.0)
 
     def last_error(self) -> str:
         errors = [m for s, m in self.logs if s >= 2]
@@ -257,6 +258,7 @@ class Execution:
         try:
             return fn(*args)
         except Exception as e:
+            slave.fatal = slave.fatal or getattr(e, "status", None) == 4
             raise MasterError(f"{slave.name}: {what} failed at t = {t:.9g} s: {slave.last_error()} "
                               f"({e})", slave.name, t) from None
 
@@ -332,12 +334,18 @@ class Execution:
         slave = self.slaves[i]
         self._call(slave, "doStep", t, slave.fmu.doStep, t, h)
 
-    def run(self, observer, progress: Callable[[int, int], None] | None = None) -> None:
+    def run(self, observer, progress: Callable[[int, int], None] | None = None,
+            stop_requested: Callable[[], bool] = lambda: False) -> None:
         """Initialise, then step to the stop time; every communication point
-        goes to ``observer.row``. On failure the rows so far are kept."""
+        goes to ``observer.row``. On failure the rows so far are kept.
+        ``stop_requested`` is asked between steps (never inside an FMU call,
+        where an exception would reach the FMU's own Python code): when it
+        says yes, the run ends with KeyboardInterrupt."""
         self.initialise()
         observer.row(self.row(0))
         for k in range(self.steps):
+            if stop_requested():
+                raise KeyboardInterrupt
             self.step(k)
             observer.row(self.row(k + 1))
             if progress:
@@ -345,6 +353,9 @@ class Execution:
 
     def close(self) -> None:
         for slave in self.slaves:
+            if slave.fatal:           # may not be called again; its folder can go
+                shutil.rmtree(slave.folder, ignore_errors=True)
+                continue
             try:
                 slave.fmu.terminate()
             except Exception:
