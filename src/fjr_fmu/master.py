@@ -152,8 +152,7 @@ class Execution:
             self.parameters = self._parameters(parameter_set)
             self.recorded = self._recorded(record)
             self.order = self._order() if algorithm == "gauss-seidel" else list(range(len(self.slaves)))
-            self.incoming = [[link for link in self.links if link.target == i]
-                             for i in range(len(self.slaves))]
+            self._plan_transfers()
         except BaseException:
             self.close()
             raise
@@ -244,6 +243,43 @@ class Execution:
             done.add(ready[0])
         return order
 
+    def _plan_transfers(self) -> None:
+        """Batch the Real traffic: after a slave steps, one getReal reads
+        everything taken from it (connected outputs, recorded variables)
+        into a cache; before a slave steps, one setReal feeds all its Real
+        inputs from the caches. Other types go one by one."""
+        n = len(self.slaves)
+        self.read_vrs: list[list[int]] = [[] for _ in range(n)]
+        where: list[dict[int, int]] = [{} for _ in range(n)]
+
+        def slot(i: int, vr: int) -> int:
+            if vr not in where[i]:
+                where[i][vr] = len(self.read_vrs[i])
+                self.read_vrs[i].append(vr)
+            return where[i][vr]
+        self.record_slots = [(i, slot(i, self.slaves[i].variables[name].valueReference))
+                             for i, names in enumerate(self.recorded) for name in names]
+        self.feeds = [([], []) for _ in range(n)]            # target vrs, (source, slot, factor, offset)
+        for link in self.links:
+            if link.type == "Real":
+                vrs, sources = self.feeds[link.target]
+                vrs.append(link.target_vr)
+                sources.append((link.source, slot(link.source, link.source_vr), link.factor, link.offset))
+        self.other_links = [[link for link in self.links if link.type != "Real" and link.target == i]
+                            for i in range(n)]
+        self.cache = [np.zeros(len(v)) for v in self.read_vrs]
+
+    def _read(self, i: int) -> None:
+        if self.read_vrs[i]:
+            self.cache[i] = np.asarray(self.slaves[i].fmu.getReal(self.read_vrs[i]))
+
+    def _feed(self, i: int, cache) -> None:
+        vrs, sources = self.feeds[i]
+        if vrs:
+            self.slaves[i].fmu.setReal(vrs, [f * cache[s][p] + o for s, p, f, o in sources])
+        for link in self.other_links[i]:
+            self._set(link, self._get(link.source, [link.source_vr], link.type)[0])
+
     # --- the run ------------------------------------------------------------------
 
     def time(self, k: int) -> float:
@@ -298,13 +334,11 @@ class Execution:
             raise MasterError(f"initial values did not settle in {SETTLE_ROUNDS} rounds")
         for slave in self.slaves:
             self._call(slave, "exitInitializationMode", t, slave.fmu.exitInitializationMode)
+        for i, slave in enumerate(self.slaves):
+            self._call(slave, "reading outputs", t, self._read, i)
 
     def row(self, k: int) -> list[float]:
-        values = [self.time(k)]
-        for i, names in enumerate(self.recorded):
-            if names:
-                values += list(self._get(i, [self.slaves[i].variables[n].valueReference for n in names]))
-        return values
+        return [self.time(k)] + [float(self.cache[i][p]) for i, p in self.record_slots]
 
     def step(self, k: int) -> None:
         """One communication step from t_k."""
@@ -312,16 +346,18 @@ class Execution:
         if self.time_base == "float":
             h = self.h
         if self.algorithm == "jacobi":
-            values = [(link, self._get(link.source, [link.source_vr], link.type)[0]) for link in self.links]
-            for link, value in values:
-                self._set(link, value)
+            snapshot = list(self.cache)
+            for i in self.order:
+                self._feed(i, snapshot)
             for i in self.order:
                 self._do_step(i, t, h)
+            for i in self.order:
+                self._read(i)
             return
         for i in self.order:
-            for link in self.incoming[i]:
-                self._set(link, self._get(link.source, [link.source_vr], link.type)[0])
+            self._feed(i, self.cache)
             self._do_step(i, t, h)
+            self._read(i)
 
     def _set(self, link: Link, value) -> None:
         fmu = self.slaves[link.target].fmu

@@ -24,6 +24,8 @@ symbols of D (engineering notes section 1).
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from .jets import leibniz, sin_cos
@@ -34,9 +36,19 @@ _E = np.array([[2.0, 1.0], [1.0, 0.0]])
 
 
 def _trig(q: np.ndarray):
-    """Jets of sin/cos of q1, q1 + q2 and q2."""
-    angles = np.stack([q[:, 0], q[:, 0] + q[:, 1], q[:, 1]], axis=1)
-    s, c = sin_cos(angles)
+    """Jets of sin/cos of q1, q1 + q2 and q2 (read-only: they are shared)."""
+    q = np.ascontiguousarray(q, dtype=float)
+    return _trig_cached(q.tobytes(), q.shape)
+
+
+@lru_cache(maxsize=32)
+def _trig_cached(data: bytes, shape: tuple[int, ...]):
+    # One controller sample asks for the same angles' jets ~7 times (X, J,
+    # D, C, W ...): computed once per distinct jet.
+    q = np.frombuffer(data).reshape(shape)
+    s, c = sin_cos(np.stack([q[:, 0], q[:, 0] + q[:, 1], q[:, 1]], axis=1))
+    s.setflags(write=False)
+    c.setflags(write=False)
     return s, c
 
 
