@@ -5,6 +5,8 @@ import shutil
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
+from fjr_fmu.master import callbacks_logging_to
+
 
 class Instance:
     def __init__(self, fmu_path, name="instance", parameters=None, logs=None):
@@ -16,18 +18,9 @@ class Instance:
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
                              modelIdentifier=self.md.coSimulation.modelIdentifier,
                              instanceName=name)
-        self.fmu.instantiate(loggingOn=True, callbacks=None)
-        self.fmu.fmiCallLogger = None
-        self._hook_logger()
+        self.fmu.instantiate(loggingOn=True, callbacks=callbacks_logging_to(self.logs))
         self.parameters = parameters or {}
         self.t, self.k, self.h = 0.0, 0, 1e-3
-
-    def _hook_logger(self):
-        fmu = self
-
-        def log(component, instanceName, status, category, message):
-            fmu.logs.append((status, message.decode() if isinstance(message, bytes) else message))
-        self.fmu.callbacks.logger = self.fmu.callbacks.logger.__class__(log)
 
     def initialize(self):
         self.fmu.setupExperiment(startTime=0.0)

@@ -318,3 +318,22 @@ def test_run_with_plot_draws_the_figures(system, tmp_path, capsys):
     assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in figures.glob("*.png"))
     assert main(["plot", str(tmp_path / "r.csv"), "-o", str(tmp_path / "again")]) == 0
     assert len(list((tmp_path / "again").glob("*.png"))) == 6
+
+
+def test_each_component_logs_to_its_own_list(system):
+    # fmpy shares one callback struct among instances by default: messages
+    # would land with whichever instance set its logger last.
+    config = load(system)
+    execution = Execution(config, "exp1", stop_time=0.01)
+    try:
+        execution.initialise()
+        plant = execution.slaves[execution.index["plant"]]
+        plant.fmu.setReal([plant.variables["tau[1]"].valueReference], [float("nan")])
+        with pytest.raises(MasterError, match=r"plant: doStep failed at t = 0 s: plant: step at "
+                                              r"t = 0.0 s failed: input tau\[1\] is not finite"):
+            execution._call(plant, "doStep", 0.0, plant.fmu.doStep, 0.0, 1e-3)
+        others = [s for s in execution.slaves if s is not plant]
+        assert all(not any("tau[1]" in m for _, m in s.logs) for s in others)
+    finally:
+        execution.close()
+        config.close()

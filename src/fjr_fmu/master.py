@@ -77,9 +77,28 @@ class Slave:
         return direct
 
 
-def _instantiate(name: str, path, logs_on: bool = True) -> Slave:
+def callbacks_logging_to(logs: list) -> object:
+    """fmi2CallbackFunctions of one instance, its log messages appended to
+    ``logs`` as (status, message). Each instance gets its own struct: fmpy's
+    default struct is shared by all instances of a process. Messages come
+    as the FMU formats them (pythonfmu passes them whole; printf arguments
+    of other FMUs are not expanded)."""
+    from fmpy import calloc, free
+    from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
+    def log(env, instance, status, category, message):
+        logs.append((status, message.decode(errors="replace") if isinstance(message, bytes) else str(message)))
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(log)
+    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    return callbacks
+
+
+def _instantiate(name: str, path) -> Slave:
     from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave, fmi2CallbackLoggerTYPE
+    from fmpy.fmi2 import FMU2Slave
     if not path.is_file():
         raise SSPError(f"component {name!r}: FMU {path.name} is missing from the system")
     try:
@@ -92,19 +111,14 @@ def _instantiate(name: str, path, logs_on: bool = True) -> Slave:
                        f"the master runs FMI 2.0 co-simulation FMUs")
     folder = extract(str(path))
     slave = Slave(name, md, None, folder, {v.name: v for v in md.modelVariables})
-
-    def log(env, instance, status, category, message):
-        slave.logs.append((status, message.decode(errors="replace") if isinstance(message, bytes) else str(message)))
     try:
         fmu = FMU2Slave(guid=md.guid, unzipDirectory=folder,
                         modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-        fmu.instantiate(loggingOn=logs_on)
+        fmu.instantiate(callbacks=callbacks_logging_to(slave.logs), loggingOn=True)
     except Exception as e:
         shutil.rmtree(folder, ignore_errors=True)
         raise SSPError(f"component {name!r}: {path.name} cannot be loaded on this machine: {e}") from None
-    fmu.callbacks.logger = fmi2CallbackLoggerTYPE(log)   # keep a reference
-    slave.fmu = fmu
-    slave._logger = fmu.callbacks.logger
+    slave.fmu = fmu          # fmu.callbacks keeps the struct (and its logger) alive
     return slave
 
 
