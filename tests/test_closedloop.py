@@ -25,6 +25,13 @@ def errors(name):
     return tracking_errors(SCENARIOS[name], run(name))
 
 
+def assert_inside_the_boundary_layer_after(name, t_start=0.1):
+    sc, r = SCENARIOS[name], run(name)
+    late = r["time"] > t_start
+    assert np.abs(r["S_p"][late]).max() <= sc.gains.phi_p
+    assert np.abs(r["S_f"][late]).max() <= sc.gains.phi_f
+
+
 @pytest.mark.slow
 def test_exp1_meets_the_paper_simulation_figures():
     e = errors("exp1")
@@ -33,10 +40,7 @@ def test_exp1_meets_the_paper_simulation_figures():
 
 @pytest.mark.slow
 def test_exp1_stays_in_the_boundary_layer_after_the_first_tenth_of_a_second():
-    sc, r = SCENARIOS["exp1"], run("exp1")
-    late = r["time"] > 0.1
-    assert np.abs(r["S_p"][late]).max() <= sc.gains.phi_p
-    assert np.abs(r["S_f"][late]).max() <= sc.gains.phi_f
+    assert_inside_the_boundary_layer_after("exp1")
 
 
 @pytest.mark.slow
@@ -58,12 +62,9 @@ def test_payload_with_a_model_free_estimate_meets_the_simulation_figures():
     # The eq 19 transform reads q'', q''' through the nominal model; under
     # the payload that error keeps S out of the layer (eq 71). Estimated
     # without the model, the same controller holds S inside it.
-    sc, r = SCENARIOS["exp1-payload-lqe"], run("exp1-payload-lqe")
     e = errors("exp1-payload-lqe")
     assert e["P"] <= SIM_P and e["V"] <= SIM_V and e["f"] <= SIM_F, e
-    late = r["time"] > 0.1
-    assert np.abs(r["S_p"][late]).max() <= sc.gains.phi_p
-    assert np.abs(r["S_f"][late]).max() <= sc.gains.phi_f
+    assert_inside_the_boundary_layer_after("exp1-payload-lqe")
 
 
 @pytest.mark.slow

@@ -26,24 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .results import load_csv
-
-SAMPLERS = ("estimator.", "controller.")
-
-
-class Signals:
-    def __init__(self, columns, data):
-        self.col = {c: i for i, c in enumerate(columns)}
-        self.data = data
-        self.t = data[:-1, 0]
-
-    def has(self, *names):
-        return all(n in self.col for n in names)
-
-    def __getitem__(self, name):
-        values = self.data[:, self.col[name]]
-        return values[1:] if name.startswith(SAMPLERS) else values[:-1]
-
+from .results import Aligned, load_csv
 
 def plot_results(csv: str | Path, outdir: str | Path) -> list[Path]:
     import matplotlib
@@ -53,7 +36,7 @@ def plot_results(csv: str | Path, outdir: str | Path) -> list[Path]:
     columns, data = load_csv(csv)
     if len(data) < 3:
         raise ValueError(f"{csv}: too few rows to plot ({len(data)})")
-    s = Signals(columns, data)
+    s = Aligned(columns, data)
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     written = []
@@ -106,7 +89,7 @@ def plot_results(csv: str | Path, outdir: str | Path) -> list[Path]:
     return written
 
 
-def _motor_panels(s: Signals):
+def _motor_panels(s: Aligned):
     names = [f"estimator.{n}[{i}]" for n in ("q_hat", "qd_hat", "qdd_hat", "qddd_hat") for i in (1, 2)]
     if not s.has(*names, "plant.qm[1]", "plant.qmd[1]", "plant.f_meas", "estimator.fd_hat"):
         return []

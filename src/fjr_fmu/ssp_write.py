@@ -17,13 +17,8 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 from .scenarios import DEFAULT, SCENARIOS, parameter_values
+from .ssp_read import NS
 
-NS = {
-    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
-    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
-    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
-    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
-}
 for _prefix, _uri in NS.items():
     ET.register_namespace(_prefix, _uri)
 
