@@ -111,7 +111,7 @@ def test_exp2_motor_estimates_converge_within_a_second():
 
 def test_same_seed_same_run_other_seed_other_run():
     exp2 = scenario("exp2")
-    short = exp2.replace(setup=dataclasses.replace(exp2.setup, task=Task(T_move=0.05)))
+    short = exp2.replace(setup=dataclasses.replace(exp2.setup, task=Task(T_move=0.05, y_B=-0.19)))
     a, b = simulate(short), simulate(short)
     c = simulate(short.replace(noise=Noise(seed=2)))
     assert all(np.array_equal(a[k], b[k]) for k in a)

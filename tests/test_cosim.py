@@ -1,30 +1,23 @@
 """system.ssp, the master and fjr-cosim run."""
 
 import re
-import shutil
 import zipfile
 from functools import lru_cache
 from pathlib import Path
-from xml.etree import ElementTree as ET
 
 import numpy as np
 import pytest
 
-from fjr_fmu.build import build_system
 from fjr_fmu.cli import ROBOT_SIGNALS, main
 from fjr_fmu.closedloop import simulate
 from fjr_fmu.master import Execution, MasterError
 from fjr_fmu.results import CSVObserver, load_csv
 from fjr_fmu.scenarios import DEFAULT, SCENARIOS
-from fjr_fmu.ssp_read import NS, SSPError, load, parse
+from fjr_fmu.ssp_read import NS, load, parse
+from systems import trivial_ssd
 
 H = 1e-3
 SAMPLERS = ("estimator", "controller")
-
-
-@pytest.fixture(scope="session")
-def system(tmp_path_factory):
-    return build_system(tmp_path_factory.mktemp("system"))
 
 
 def cosim(ssp, scenario=None, tmp=None, **kw):
@@ -161,47 +154,12 @@ def test_libcosim_runs_the_same_ssp_and_equals_jacobi_on_its_time_base(system, t
 
 # --- the master on other FMUs --------------------------------------------------------
 
-@pytest.fixture(scope="session")
-def trivial_fmus(tmp_path_factory):
-    from pythonfmu.builder import FmuBuilder
-    out = tmp_path_factory.mktemp("trivial")
-    here = Path(__file__).parent / "trivial"
-    return {p.stem: FmuBuilder.build_FMU(here / f"{p.stem}.py", dest=out)
-            for p in here.glob("trivial_*.py")}
-
-
-def _trivial_ssd(folder: Path, fmus, connections, bindings="", experiment=True):
-    (folder / "resources").mkdir(parents=True, exist_ok=True)
-    for stem, path in fmus.items():
-        shutil.copy(path, folder / "resources" / Path(path).name)
-    elements = {"gain": ("TrivialGain", [("u", "input"), ("y", "output")]),
-                "integrator": ("TrivialIntegrator", [("u", "input"), ("x", "output")]),
-                "gain2": ("TrivialGain", [("u", "input"), ("y", "output")])}
-    used = {c[0] for c in connections} | {c[2] for c in connections}
-    comps = ""
-    for name in [n for n in elements if n in used]:
-        ident, conns = elements[name]
-        cs = "".join(f'<ssd:Connector name="{n}" kind="{k}"><ssc:Real/></ssd:Connector>' for n, k in conns)
-        comps += (f'<ssd:Component name="{name}" source="resources/{ident}.fmu">'
-                  f'<ssd:Connectors>{cs}</ssd:Connectors>{bindings if name == "integrator" else ""}</ssd:Component>')
-    links = "".join(f'<ssd:Connection startElement="{a}" startConnector="{b}" endElement="{c}" '
-                    f'endConnector="{d}">{t}</ssd:Connection>' for a, b, c, d, t in connections)
-    exp = '<ssd:DefaultExperiment startTime="0" stopTime="1"/>' if experiment else ""
-    (folder / "SystemStructure.ssd").write_text(
-        f'<?xml version="1.0" encoding="UTF-8"?>'
-        f'<ssd:SystemStructureDescription xmlns:ssd="{NS["ssd"]}" xmlns:ssc="{NS["ssc"]}" '
-        f'xmlns:ssv="{NS["ssv"]}" version="1.0" name="trivial"><ssd:System name="s">'
-        f'<ssd:Elements>{comps}</ssd:Elements><ssd:Connections>{links}</ssd:Connections>'
-        f'</ssd:System>{exp}</ssd:SystemStructureDescription>')
-    return folder
-
-
 def test_master_runs_other_fmus_with_a_linear_transformation(trivial_fmus, tmp_path):
     # gain: y = k u with k = 0.5, u = 3 (its start value, unconnected);
     # integrator: x' = u, fed by 2 y + 1 = 4: x(t) = 4 t exactly (Euler is
     # exact for a constant input). The gain has direct feedthrough, so
     # Gauss-Seidel steps it first, whatever the SSD order.
-    folder = _trivial_ssd(tmp_path / "sys", trivial_fmus, [
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, [
         ("gain", "y", "integrator", "u", '<ssc:LinearTransformation factor="2" offset="1"/>')])
     warnings = []
     config = load(folder)
@@ -225,7 +183,7 @@ def test_master_runs_other_fmus_with_a_linear_transformation(trivial_fmus, tmp_p
 
 
 def test_missing_step_size_falls_back_with_a_warning(trivial_fmus, tmp_path):
-    folder = _trivial_ssd(tmp_path / "sys", trivial_fmus, [("gain", "y", "integrator", "u", "")])
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, [("gain", "y", "integrator", "u", "")])
     warnings = []
     execution = Execution(load(folder), warn=warnings.append)
     assert execution.h == 1e-3 and "no step size" in warnings[0]
@@ -233,32 +191,10 @@ def test_missing_step_size_falls_back_with_a_warning(trivial_fmus, tmp_path):
 
 
 def test_an_algebraic_loop_is_an_error_naming_the_components(trivial_fmus, tmp_path):
-    folder = _trivial_ssd(tmp_path / "sys", trivial_fmus, [
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, [
         ("gain", "y", "gain2", "u", ""), ("gain2", "y", "gain", "u", "")])
     with pytest.raises(MasterError, match="algebraic loop: gain -> gain2"):
         Execution(load(folder), step_size=0.01)
-
-
-def test_an_fmu_error_stops_the_run_and_keeps_the_results(trivial_fmus, tmp_path):
-    # x = 4 t exceeds x_max = 2.02 in the step from 0.50 s: the run stops there, the file
-    # holds every row up to it and says it is incomplete.
-    bindings = ('<ssd:ParameterBindings><ssd:ParameterBinding><ssd:ParameterValues>'
-                '<ssv:ParameterSet version="1.0" name="tight"><ssv:Parameters>'
-                '<ssv:Parameter name="x_max"><ssv:Real value="2.02"/></ssv:Parameter>'
-                '</ssv:Parameters></ssv:ParameterSet></ssd:ParameterValues></ssd:ParameterBinding>'
-                '</ssd:ParameterBindings>')
-    folder = _trivial_ssd(tmp_path / "sys", trivial_fmus, [
-        ("gain", "y", "integrator", "u", '<ssc:LinearTransformation factor="2" offset="1"/>')],
-        bindings=bindings)
-    out = tmp_path / "r.csv"
-    code = main(["run", str(folder), "--step-size", "0.01", "--record", "integrator.x", "-o", str(out)])
-    assert code == 1
-    text = out.read_text()
-    assert text.splitlines()[-1].startswith("# incomplete: integrator: doStep failed at t = 0.5 s")
-    assert "exceeds x_max" in text.splitlines()[-1]
-    _, data = load_csv(out)
-    assert len(data) == 51 and data[-1, 0] == pytest.approx(0.5)
-    assert not (tmp_path / "r.csv.part").exists()
 
 
 # --- the command line ---------------------------------------------------------------
@@ -278,22 +214,6 @@ def test_run_writes_results_and_a_summary(system, tmp_path, capsys):
     assert content["plant_y"].size == 11
 
 
-@pytest.mark.parametrize("args, fragment", [
-    (["--parameter-set", "nope"], "unknown parameter set 'nope'"),
-    (["--step-size", "0.0007"], "does not divide"),
-    (["--step-size", "-1"], "must be a positive number"),
-])
-def test_run_refuses_bad_options_with_one_line(system, tmp_path, capsys, args, fragment):
-    assert main(["run", str(system), "-o", str(tmp_path / "r.csv")] + args) == 1
-    err = capsys.readouterr().err
-    assert fragment in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
-
-
-def test_run_refuses_a_missing_file(tmp_path, capsys):
-    assert main(["run", str(tmp_path / "none.ssp")]) == 1
-    assert "no such file" in capsys.readouterr().err
-
-
 def test_validate_passes_our_files_and_counts_problems(system, trivial_fmus, tmp_path, capsys):
     assert main(["validate", str(system)]) == 0
     fmu = tmp_path / "FjrPlant.fmu"
@@ -303,7 +223,7 @@ def test_validate_passes_our_files_and_counts_problems(system, trivial_fmus, tmp
     # A plain pythonfmu FMU lacks InitialUnknowns (engineering notes 9).
     assert main(["validate", str(trivial_fmus["trivial_gain"])]) == 1
     assert "InitialUnknowns" in capsys.readouterr().out
-    folder = _trivial_ssd(tmp_path / "sys", trivial_fmus, [("gain", "y", "integrator", "nope", "")])
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, [("gain", "y", "integrator", "nope", "")])
     assert main(["validate", str(folder)]) >= 2          # two FMU problems + the connection
     assert "connection to integrator.nope: no such variable" in capsys.readouterr().out
 

@@ -17,8 +17,15 @@ ROBOT_SIGNALS = ([f"plant.{s}[{i}]" for s in ("q", "qd", "qm", "qmd") for i in (
                     "controller.e_P", "controller.e_f", "estimator.f_hat"])
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports a usage mistake in one line (exit code 2)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="fjr-cosim", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="fjr-cosim", description=__doc__.splitlines()[0])
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = parser.add_subparsers(dest="command", required=True)
     build = sub.add_parser("build", help="build the three FMUs and system.ssp")
@@ -34,6 +41,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("-o", "--output", default="results.csv", help="results file, .csv or .mat")
     run.add_argument("--record", nargs="*", default=[], metavar="COMPONENT.VARIABLE",
                      help="more variables to record (every connected output always is)")
+    run.add_argument("--set", action="append", default=[], metavar="COMPONENT.VARIABLE=VALUE",
+                     help="set a parameter on top of the parameter set, e.g. "
+                          "controller.gains.kp=30 (repeatable)")
     run.add_argument("--plot", metavar="DIR", help="also draw the paper's figures into DIR")
     plot = sub.add_parser("plot", help="draw the paper's figures from a results CSV")
     plot.add_argument("results", help="a results CSV of fjr-cosim run")
@@ -53,7 +63,8 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as e:
         if args.debug:
             raise
-        print(f"fjr-cosim {args.command}: error: {e}", file=sys.stderr)
+        message = "; ".join(line.strip() for line in str(e).splitlines() if line.strip())
+        print(f"fjr-cosim {args.command}: error: {message}", file=sys.stderr)
         return 1
 
 
@@ -111,6 +122,7 @@ def _run(args) -> int:
     from .ssp_read import load
     from .summary import robot_summary
 
+    overrides = _overrides(args.set)
     stop = _StopRequests()
     execution, config = None, None
     try:
@@ -120,7 +132,7 @@ def _run(args) -> int:
         execution = Execution(config, args.parameter_set, args.step_size, args.stop_time,
                               args.algorithm, tuple(dict.fromkeys(wanted)),
                               warn=lambda m: print(f"fjr-cosim run: warning: {m}", file=sys.stderr),
-                              time_base=args.time_base)
+                              time_base=args.time_base, overrides=overrides)
         observer = observer_for(args.output, execution.columns())
         failure = None
         try:
@@ -133,8 +145,9 @@ def _run(args) -> int:
             path = observer.close(reason)
         if sys.stderr.isatty():
             print(file=sys.stderr)
-        print(f"results: {path} ({len(observer.rows)} rows"
-              f"{', incomplete' if failure else ''})")
+        if path is not None:
+            print(f"results: {path} ({len(observer.rows)} rows"
+                  f"{', incomplete' if failure else ''})")
         for name, value in robot_summary(execution.columns(), observer.array()).items():
             print(f"  {name:24s} {value:.6g}")
         if failure is not None:
@@ -150,6 +163,16 @@ def _run(args) -> int:
         if config is not None:
             config.close()
         stop.restore()
+
+
+def _overrides(items: list[str]) -> dict[str, str]:
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or "." not in name or not value:
+            raise ValueError(f"--set {item!r}: expected COMPONENT.VARIABLE=VALUE")
+        out[name.strip()] = value.strip()
+    return out
 
 
 def _in_fmu(config, name: str) -> bool:

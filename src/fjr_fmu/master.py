@@ -97,27 +97,37 @@ def callbacks_logging_to(logs: list) -> object:
 
 
 def _instantiate(name: str, path) -> Slave:
-    from fmpy import extract, read_model_description
+    import tempfile
+
+    from fmpy import extract, platform, read_model_description, supported_platforms
     from fmpy.fmi2 import FMU2Slave
     if not path.is_file():
         raise SSPError(f"component {name!r}: FMU {path.name} is missing from the system")
     try:
         md = read_model_description(str(path), validate=True)
+        platforms = supported_platforms(str(path))
     except Exception as e:
         raise SSPError(f"component {name!r}: {path.name} is not a usable FMU: {e}") from None
     if md.fmiVersion != "2.0" or md.coSimulation is None:
         raise SSPError(f"component {name!r}: {path.name} is FMI {md.fmiVersion} "
                        f"{'co-simulation' if md.coSimulation else 'model exchange only'}; "
                        f"the master runs FMI 2.0 co-simulation FMUs")
-    folder = extract(str(path))
+    if platform not in platforms:
+        raise SSPError(f"component {name!r}: {path.name} has binaries for "
+                       f"{', '.join(platforms) or 'no platform'} only; this machine is {platform}")
+    folder = tempfile.mkdtemp(prefix="fjr_fmu_")
     slave = Slave(name, md, None, folder, {v.name: v for v in md.modelVariables})
     try:
+        extract(str(path), folder)
         fmu = FMU2Slave(guid=md.guid, unzipDirectory=folder,
                         modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         fmu.instantiate(callbacks=callbacks_logging_to(slave.logs), loggingOn=True)
     except Exception as e:
         shutil.rmtree(folder, ignore_errors=True)
         raise SSPError(f"component {name!r}: {path.name} cannot be loaded on this machine: {e}") from None
+    except BaseException:
+        shutil.rmtree(folder, ignore_errors=True)
+        raise
     slave.fmu = fmu          # fmu.callbacks keeps the struct (and its logger) alive
     return slave
 
@@ -141,13 +151,14 @@ class Execution:
     def __init__(self, config: SystemConfig, parameter_set: str | None = None,
                  step_size: float | None = None, stop_time: float | None = None,
                  algorithm: str = "gauss-seidel", record: tuple[str, ...] = (),
-                 warn: Callable[[str], None] = lambda message: None, time_base: str = "float"):
+                 warn: Callable[[str], None] = lambda message: None, time_base: str = "float",
+                 overrides: dict[str, str] | None = None):
         if algorithm not in ALGORITHMS:
             raise MasterError(f"unknown algorithm {algorithm!r}; choose {', '.join(ALGORITHMS)}")
         if time_base not in TIME_BASES:
             raise MasterError(f"unknown time base {time_base!r}; choose {', '.join(TIME_BASES)}")
         self.config, self.algorithm, self.time_base = config, algorithm, time_base
-        self.h = step_size or config.step_size
+        self.h = step_size if step_size is not None else config.step_size
         if self.h is None:
             warn(f"the system gives no step size; using {DEFAULT_STEP:g} s")
             self.h = DEFAULT_STEP
@@ -164,6 +175,7 @@ class Execution:
             self.index = {s.name: i for i, s in enumerate(self.slaves)}
             self.links = [self._link(c) for c in config.connections]
             self.parameters = self._parameters(parameter_set)
+            self._override(overrides or {})
             self.recorded = self._recorded(record)
             self.order = self._order() if algorithm == "gauss-seidel" else list(range(len(self.slaves)))
             self._plan_transfers()
@@ -184,7 +196,15 @@ class Execution:
         if connector not in slave.variables:
             raise SSPError(f"connection {role} {element}.{connector}: the FMU of {element!r} "
                            f"has no variable {connector!r}")
-        return slave.variables[connector]
+        var, declared = slave.variables[connector], comp.connectors[connector]
+        if declared.type is not None and declared.type != var.type:
+            raise SSPError(f"connection {role} {element}.{connector}: the SSD declares it "
+                           f"{declared.type}, the FMU variable is {var.type}")
+        if declared.kind in ("input", "output") and var.causality in ("input", "output") \
+                and declared.kind != var.causality:
+            raise SSPError(f"connection {role} {element}.{connector}: the SSD declares it an "
+                           f"{declared.kind}, the FMU variable is an {var.causality}")
+        return var
 
     def _link(self, c) -> Link:
         src = self._variable(c.start_element, c.start_connector, "from")
@@ -220,8 +240,20 @@ class Execution:
                 if var not in slave.variables:
                     raise SSPError(f"parameter set {name or 'default'}: component {slave.name!r} "
                                    f"has no variable {var!r}")
-            chosen.append(values)
+            chosen.append(dict(values))
         return chosen
+
+    def _override(self, overrides: dict[str, str]) -> None:
+        """``component.variable`` = text, on top of the parameter set: the
+        text is read as the FMU variable's type."""
+        for item, text in overrides.items():
+            comp, _, name = item.partition(".")
+            if comp not in self.index or name not in self.slaves[self.index[comp]].variables:
+                raise SSPError(f"cannot set {item!r}: no such component.variable")
+            var = self.slaves[self.index[comp]].variables[name]
+            if var.causality not in ("parameter", "input"):
+                raise SSPError(f"cannot set {item!r}: it is an {var.causality}, not a parameter or input")
+            self.parameters[self.index[comp]][name] = (var.type, _typed(var.type, text, item))
 
     def _recorded(self, extra) -> list[list[str]]:
         """Per slave, the variables to record: every connected output plus ``extra``."""
@@ -283,9 +315,22 @@ class Execution:
                             for i in range(n)]
         self.cache = [np.zeros(len(v)) for v in self.read_vrs]
 
-    def _read(self, i: int) -> None:
+    def _read(self, i: int, t: float) -> None:
+        """Read slave i's values at communication point t into its cache."""
         if self.read_vrs[i]:
-            self.cache[i] = np.asarray(self.slaves[i].fmu.getReal(self.read_vrs[i]))
+            values = np.asarray(self.slaves[i].fmu.getReal(self.read_vrs[i]))
+            if not np.isfinite(values).all():
+                self._not_finite(i, values, t)
+            self.cache[i] = values
+
+    def _not_finite(self, i: int, values, t: float) -> None:
+        """A NaN or infinity from an FMU that did not report it: the run
+        stops at the first step that produced one."""
+        slave = self.slaves[i]
+        bad = [f"{_by_vr(slave, vr).name} = {v}" for vr, v in zip(self.read_vrs[i], values)
+               if not math.isfinite(v)]
+        raise MasterError(f"{slave.name}: {', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''} "
+                          f"at t = {t:.9g} s is not finite: the system diverged", slave.name, t)
 
     def _feed(self, i: int, cache) -> None:
         vrs, sources = self.feeds[i]
@@ -307,6 +352,8 @@ class Execution:
     def _call(self, slave: Slave, what: str, t: float, fn, *args):
         try:
             return fn(*args)
+        except MasterError:
+            raise
         except Exception as e:
             slave.fatal = slave.fatal or getattr(e, "status", None) == 4
             raise MasterError(f"{slave.name}: {what} failed at t = {t:.9g} s: {slave.last_error()} "
@@ -346,19 +393,26 @@ class Execution:
                 break
         else:
             raise MasterError(f"initial values did not settle in {SETTLE_ROUNDS} rounds")
+        # Every slave gets to finish: one with bad parameters may feed the
+        # others junk start values, and they fail too; all are reported.
+        failures = []
         for slave in self.slaves:
-            self._call(slave, "exitInitializationMode", t, slave.fmu.exitInitializationMode)
+            try:
+                self._call(slave, "exitInitializationMode", t, slave.fmu.exitInitializationMode)
+            except MasterError as e:
+                failures.append(e)
+        if failures:
+            raise MasterError("; ".join(map(str, failures)), failures[0].component, t)
         for i, slave in enumerate(self.slaves):
-            self._call(slave, "reading outputs", t, self._read, i)
+            self._call(slave, "reading outputs", t, self._read, i, t)
 
     def row(self, k: int) -> list[float]:
         return [self.time(k)] + [float(self.cache[i][p]) for i, p in self.record_slots]
 
     def step(self, k: int) -> None:
         """One communication step from t_k."""
-        t, h = self.time(k), self.time(k + 1) - self.time(k)
-        if self.time_base == "float":
-            h = self.h
+        t, t1 = self.time(k), self.time(k + 1)
+        h = self.h if self.time_base == "float" else t1 - t
         if self.algorithm == "jacobi":
             snapshot = list(self.cache)
             for i in self.order:
@@ -366,12 +420,12 @@ class Execution:
             for i in self.order:
                 self._do_step(i, t, h)
             for i in self.order:
-                self._read(i)
+                self._read(i, t1)
             return
         for i in self.order:
             self._feed(i, self.cache)
             self._do_step(i, t, h)
-            self._read(i)
+            self._read(i, t1)
 
     def _set(self, link: Link, value) -> None:
         fmu = self.slaves[link.target].fmu
@@ -420,6 +474,21 @@ class Execution:
 
 def _by_vr(slave: Slave, vr: int):
     return next(v for v in slave.md.modelVariables if v.valueReference == vr)
+
+
+def _typed(kind: str, text: str, item: str):
+    try:
+        if kind == "Real":
+            return float(text)
+        if kind == "Integer":
+            return int(text)
+    except ValueError:
+        raise SSPError(f"cannot set {item!r} to {text!r}: not a {kind} value") from None
+    if kind == "Boolean":
+        if text.lower() not in ("true", "false", "1", "0"):
+            raise SSPError(f"cannot set {item!r} to {text!r}: not a Boolean (true or false)")
+        return text.lower() in ("true", "1")
+    return text
 
 
 def _step_count(t0: float, stop: float, h: float) -> int:

@@ -347,13 +347,18 @@ class Sampling(Validated):
 class Integration(Validated):
     """How the plant integrates inside one communication step.
 
-    Sub-steps of the fixed-step integrator per step, and the Baumgarte
-    gains that keep the rigid contact constraint from drifting:
-    phi'' + 2 alpha phi' + beta^2 phi = 0."""
+    Sub-steps of the fixed-step integrator per step, the Baumgarte gains
+    that keep the rigid contact constraint from drifting
+    (phi'' + 2 alpha phi' + beta^2 phi = 0), and the speed beyond which the
+    loop is taken to have diverged (the task moves the joints at well under
+    1 rad/s; absurd gains drive them past any physical speed long before
+    the numbers overflow)."""
 
     substeps: int = parameter(2, "-", "-", "integrator sub-steps per communication step", Range(1, 10000))
     alpha: float = parameter(50.0, "alpha", "1/s", "Baumgarte velocity gain", NON_NEGATIVE)
     beta: float = parameter(50.0, "beta", "1/s", "Baumgarte position gain", NON_NEGATIVE)
+    omega_max: float = parameter(1000.0, "omega_max", "rad/s",
+                                 "link or motor speed taken as divergence", POSITIVE)
 
 
 # --- the whole set-up -----------------------------------------------------

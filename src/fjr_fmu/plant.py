@@ -222,9 +222,21 @@ def advance(plant: Plant, state: PlantState, tau, h: float) -> tuple[PlantState,
         t_i, t_next = i * h / n, (i + 1) * h / n
         state, ev = substep(plant, state, tau, t_next - t_i, t_i)
         events += ev
+    _check_diverged(plant, state)
+    return state, events
+
+
+SPEEDS = ("qd[1]", "qd[2]", "qmd[1]", "qmd[2]")
+
+
+def _check_diverged(plant: Plant, state: PlantState) -> None:
     if not np.all(np.isfinite(state.Y)):
         raise PlantError("plant state is no longer finite")
-    return state, events
+    omega_max = plant.integration.omega_max
+    fastest = int(np.argmax(np.abs(state.Y[4:])))
+    if abs(state.Y[4 + fastest]) > omega_max:
+        raise PlantError(f"the loop diverged: {SPEEDS[fastest]} = {state.Y[4 + fastest]:.4g} rad/s "
+                         f"exceeds Integration.omega_max = {omega_max:g} rad/s")
 
 
 def initial_state(setup: Setup) -> PlantState:

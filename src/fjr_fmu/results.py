@@ -13,32 +13,48 @@ from pathlib import Path
 import numpy as np
 
 
+def _open_part(path: Path, mode: str):
+    """``<path>.part``, opened for writing (its folder made if need be)."""
+    part = path.with_name(path.name + ".part")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return part, open(part, mode)
+    except OSError as e:
+        raise OSError(f"cannot write results to {path}: {e.strerror}") from None
+
+
 class CSVObserver:
+    """Rows go to ``<name>.part`` in whole lines, ``flush_every`` rows at a
+    time, so the file on disk always ends with a complete row."""
+
     def __init__(self, path: str | Path, columns: list[str], flush_every: int = 500):
         self.path = Path(path)
-        self.part = self.path.with_name(self.path.name + ".part")
+        self.part, self.file = _open_part(self.path, "w")
         self.columns = columns
-        try:
-            self.file = open(self.part, "w", newline="")
-        except OSError as e:
-            raise OSError(f"cannot write results to {self.path}: {e.strerror}") from None
-        self.file.write(",".join(columns) + "\n")
-        self.flush_every, self.count = flush_every, 0
+        self.pending = [",".join(columns) + "\n"]
+        self.flush_every = flush_every
         self.rows: list[list[float]] = []        # kept for the summary
 
     def row(self, values) -> None:
-        self.file.write(",".join(f"{v:.17g}" for v in values) + "\n")
+        self.pending.append(",".join(f"{v:.17g}" for v in values) + "\n")
         self.rows.append(values)
-        self.count += 1
-        if self.count % self.flush_every == 0:
-            self.file.flush()
+        if len(self.pending) >= self.flush_every:
+            self.flush()
 
-    def close(self, incomplete: str | None = None) -> Path:
+    def flush(self) -> None:
+        self.file.write("".join(self.pending))
+        self.file.flush()
+        self.pending.clear()
+
+    def close(self, incomplete: str | None = None) -> Path | None:
+        """Finish the file; None (and no file) if the run failed before its
+        first row."""
         if incomplete:
-            self.file.write(f"# incomplete: {incomplete}\n")
+            reason = "; ".join(line.strip() for line in incomplete.splitlines() if line.strip())
+            self.pending.append(f"# incomplete: {reason}\n")      # one comment line
+        self.flush()
         self.file.close()
-        os.replace(self.part, self.path)
-        return self.path
+        return _publish(self.part, self.path, bool(self.rows))
 
     def array(self) -> np.ndarray:
         return np.array(self.rows)
@@ -49,23 +65,31 @@ class MATObserver(CSVObserver):
 
     def __init__(self, path: str | Path, columns: list[str]):
         self.path, self.columns, self.rows = Path(path), columns, []
-        self.part = self.path.with_name(self.path.name + ".part")
-        self.path.parent.mkdir(parents=True, exist_ok=True) if not self.path.parent.exists() else None
+        self.part, self.file = _open_part(self.path, "wb")     # unwritable: known now, not at the end
 
     def row(self, values) -> None:
         self.rows.append(values)
 
-    def close(self, incomplete: str | None = None) -> Path:
+    def close(self, incomplete: str | None = None) -> Path | None:
         from scipy.io import savemat
         data = np.array(self.rows)
         names = [c.replace(".", "_").replace("[", "_").replace("]", "") for c in self.columns]
         content = {n: data[:, i] if len(data) else np.zeros(0) for i, n in enumerate(names)}
         content["columns"] = np.array(self.columns, dtype=object)
         content["incomplete"] = incomplete or ""
-        with open(self.part, "wb") as f:
+        with self.file as f:
             savemat(f, content)
-        os.replace(self.part, self.path)
-        return self.path
+        return _publish(self.part, self.path, bool(self.rows))
+
+
+def _publish(part: Path, path: Path, has_rows: bool) -> Path | None:
+    """Rename the finished ``part`` to ``path``: one step, so no reader ever
+    sees a half-written file under the final name."""
+    if not has_rows:
+        part.unlink()
+        return None
+    os.replace(part, path)
+    return path
 
 
 def observer_for(path: str | Path, columns: list[str]):

@@ -102,13 +102,16 @@ def parse(path: Path, schema: str):
     """Parse and validate one document; an SSPError names file and line."""
     from lxml import etree
     try:
-        tree = etree.parse(str(path), _parser())
+        data = Path(path).read_bytes()
     except OSError as e:
-        raise SSPError(f"{path}: cannot be read: {e}") from None
+        raise SSPError(f"{path}: cannot be read: {e.strerror}") from None
+    if b"<!DOCTYPE" in data or b"<!ENTITY" in data:
+        # refused before parsing: no entity is ever expanded or fetched
+        raise SSPError(f"{path}: DOCTYPE declarations (DTDs, entities) are not allowed")
+    try:
+        tree = etree.ElementTree(etree.fromstring(data, _parser(), base_url=str(path)))
     except etree.XMLSyntaxError as e:
         raise SSPError(f"{path}: malformed XML: {e}") from None
-    if tree.docinfo.internalDTD is not None or tree.docinfo.doctype:
-        raise SSPError(f"{path}: DOCTYPE declarations (DTDs, entities) are not allowed")
     validator = _schema(schema)
     if not validator.validate(tree):
         error = validator.error_log.last_error

@@ -1,19 +1,26 @@
-"""x' = u by Euler (exact for a constant u); fails once x > x_max."""
-from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+"""x' = u by Euler (exact for a constant u), x held while the Boolean input
+hold is true; reports fmi2Error once x > x_max, raises once x > x_raise (a bug
+in an FMU)."""
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
 
 
 class TrivialIntegrator(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.u, self.x, self.x_max = 0.0, 0.0, 1e300
+        self.u, self.x, self.x_max, self.x_raise, self.hold = 0.0, 0.0, 1e300, 1e300, False
         self.register_variable(Real("x_max", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed))
+        self.register_variable(Real("x_raise", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed))
         self.register_variable(Real("u", causality=Fmi2Causality.input))
+        self.register_variable(Boolean("hold", causality=Fmi2Causality.input, variability=Fmi2Variability.discrete))
         self.register_variable(Real("x", causality=Fmi2Causality.output))
 
     def do_step(self, current_time, step_size):
-        self.x += self.u * step_size
+        if not self.hold:
+            self.x += self.u * step_size
         if self.x > self.x_max:
             self.log(f"x = {self.x} exceeds x_max = {self.x_max}", Fmi2Status.error)
             return False
+        if self.x > self.x_raise:
+            raise ZeroDivisionError(f"x = {self.x} ran past x_raise")
         return True

@@ -1,0 +1,45 @@
+"""Fixtures shared by the co-simulation and reliability tests."""
+
+import tempfile
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from fjr_fmu.build import build_system
+
+
+@pytest.fixture(scope="session")
+def system(tmp_path_factory):
+    """system.ssp as fjr-cosim build writes it."""
+    return build_system(tmp_path_factory.mktemp("system"))
+
+
+@pytest.fixture(scope="session")
+def unpacked(system, tmp_path_factory):
+    """The same system as a folder."""
+    folder = tmp_path_factory.mktemp("unpacked")
+    with zipfile.ZipFile(system) as z:
+        z.extractall(folder)
+    return folder
+
+
+@pytest.fixture(scope="session")
+def trivial_fmus(tmp_path_factory):
+    from pythonfmu.builder import FmuBuilder
+    out = tmp_path_factory.mktemp("trivial")
+    here = Path(__file__).parent / "trivial"
+    return {p.stem: FmuBuilder.build_FMU(here / f"{p.stem}.py", dest=out)
+            for p in here.glob("trivial_*.py")}
+
+
+@pytest.fixture
+def scratch(tmp_path, monkeypatch):
+    """Temporary files of the code under test go to a folder of their own,
+    which must be empty again when the test ends: nothing left behind."""
+    folder = tmp_path / "scratch"
+    folder.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(folder))
+    yield folder
+    left = sorted(p.name for p in folder.iterdir())
+    assert not left, f"left behind in the temporary folder: {left}"

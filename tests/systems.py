@@ -1,0 +1,52 @@
+"""Small SSP systems of the trivial FMUs, written for the master's tests."""
+
+import shutil
+from pathlib import Path
+
+from fjr_fmu.ssp_read import NS
+
+# component -> (model identifier, [(connector, kind, type)])
+TRIVIAL = {"gain": ("TrivialGain", [("u", "input", "Real"), ("y", "output", "Real")]),
+           "integrator": ("TrivialIntegrator", [("u", "input", "Real"), ("x", "output", "Real"),
+                                                ("hold", "input", "Boolean")]),
+           "gain2": ("TrivialGain", [("u", "input", "Real"), ("y", "output", "Real")])}
+
+
+def parameter_set(name: str, values: dict[str, float]) -> str:
+    """An inline ssd:ParameterBindings of Real values."""
+    params = "".join(f'<ssv:Parameter name="{n}"><ssv:Real value="{v}"/></ssv:Parameter>'
+                     for n, v in values.items())
+    return ('<ssd:ParameterBindings><ssd:ParameterBinding><ssd:ParameterValues>'
+            f'<ssv:ParameterSet version="1.0" name="{name}"><ssv:Parameters>{params}'
+            '</ssv:Parameters></ssv:ParameterSet></ssd:ParameterValues></ssd:ParameterBinding>'
+            '</ssd:ParameterBindings>')
+
+
+def trivial_ssd(folder: Path, fmus, connections, bindings="", experiment=True, types=None) -> Path:
+    """An unpacked system of the trivial components that ``connections``
+    (start, connector, end, connector, transformation XML) use; ``bindings``
+    go to the integrator; ``types`` overrides a connector's declared type
+    ({"integrator.hold": "Real"})."""
+    (folder / "resources").mkdir(parents=True, exist_ok=True)
+    for path in fmus.values():
+        shutil.copy(path, folder / "resources" / Path(path).name)
+    used = {c[0] for c in connections} | {c[2] for c in connections}
+    types = types or {}
+    comps = ""
+    for name in [n for n in TRIVIAL if n in used]:
+        ident, conns = TRIVIAL[name]
+        cs = "".join(f'<ssd:Connector name="{n}" kind="{k}"><ssc:{types.get(f"{name}.{n}", t)}/>'
+                     f'</ssd:Connector>' for n, k, t in conns)
+        comps += (f'<ssd:Component name="{name}" source="resources/{ident}.fmu">'
+                  f'<ssd:Connectors>{cs}</ssd:Connectors>'
+                  f'{bindings if name == "integrator" else ""}</ssd:Component>')
+    links = "".join(f'<ssd:Connection startElement="{a}" startConnector="{b}" endElement="{c}" '
+                    f'endConnector="{d}">{t}</ssd:Connection>' for a, b, c, d, t in connections)
+    exp = '<ssd:DefaultExperiment startTime="0" stopTime="1"/>' if experiment else ""
+    (folder / "SystemStructure.ssd").write_text(
+        f'<?xml version="1.0" encoding="UTF-8"?>'
+        f'<ssd:SystemStructureDescription xmlns:ssd="{NS["ssd"]}" xmlns:ssc="{NS["ssc"]}" '
+        f'xmlns:ssv="{NS["ssv"]}" version="1.0" name="trivial"><ssd:System name="s">'
+        f'<ssd:Elements>{comps}</ssd:Elements><ssd:Connections>{links}</ssd:Connections>'
+        f'</ssd:System>{exp}</ssd:SystemStructureDescription>')
+    return folder

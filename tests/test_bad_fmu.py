@@ -1,0 +1,68 @@
+"""Bad FMUs in a system: a corrupt archive, a modelDescription that fails
+validation, binaries for another platform only. The run refuses them with
+the component and the reason; validate counts them (issue 7, "FMUs")."""
+
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from fjr_fmu.cli import main
+from systems import trivial_ssd
+
+
+def rewrite(fmu: Path, edit) -> None:
+    """Rewrite the FMU archive; ``edit(name, data)`` returns the new
+    (name, data) of each member."""
+    with zipfile.ZipFile(fmu) as z:
+        members = [edit(i.filename, z.read(i)) for i in z.infolist()]
+    with zipfile.ZipFile(fmu, "w") as z:
+        for name, data in members:
+            z.writestr(name, data)
+
+
+def corrupt(fmu: Path) -> None:
+    fmu.write_bytes(b"PK\x03\x04" + b"\x00" * 64)
+
+
+def invalid_description(fmu: Path) -> None:
+    # An output of variability "constant" needs a start value (FMI 2.0, 2.2.7).
+    rewrite(fmu, lambda name, data: (name, data.replace(
+        b'name="y" valueReference="2" causality="output"',
+        b'name="y" valueReference="2" causality="output" variability="constant"'))
+        if name == "modelDescription.xml" else (name, data))
+
+
+def other_platform_only(fmu: Path) -> None:
+    rewrite(fmu, lambda name, data: (name, data) if not name.startswith("binaries/linux64/")
+            else ("binaries/darwin64/TrivialGain.dylib", data))
+
+
+@pytest.mark.parametrize("damage, fragment", [
+    (corrupt, "component 'gain': TrivialGain.fmu is not a usable FMU"),
+    (invalid_description, "component 'gain': TrivialGain.fmu is not a usable FMU: "
+                          "Failed to validate modelDescription.xml"),
+    (other_platform_only, "component 'gain': TrivialGain.fmu has binaries for darwin64, win64 "
+                          "only; this machine is linux64"),
+])
+def test_a_bad_fmu_is_refused_naming_component_and_reason(trivial_fmus, tmp_path, scratch, capsys,
+                                                          damage, fragment):
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, [("gain", "y", "integrator", "u", "")])
+    damage(folder / "resources" / "TrivialGain.fmu")
+    out = tmp_path / "r.csv"
+    assert main(["run", str(folder), "--step-size", "0.01", "-o", str(out)]) == 1
+    errors = [line for line in capsys.readouterr().err.splitlines() if "warning:" not in line]
+    assert len(errors) == 1 and fragment in errors[0], errors
+    assert not out.exists() and not (tmp_path / "r.csv.part").exists()
+
+
+@pytest.mark.parametrize("damage, fragment", [
+    (corrupt, "File is not a zip file"),
+    (invalid_description, 'Variable "y"'),
+])
+def test_validate_reports_a_bad_fmu(trivial_fmus, tmp_path, scratch, capsys, damage, fragment):
+    fmu = tmp_path / "TrivialGain.fmu"
+    fmu.write_bytes(Path(trivial_fmus["trivial_gain"]).read_bytes())
+    damage(fmu)
+    assert main(["validate", str(fmu)]) >= 1
+    assert fragment in capsys.readouterr().out

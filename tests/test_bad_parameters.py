@@ -1,0 +1,72 @@
+"""Impossible parameters given to a run (``--set``, the step size, the stop
+time): one line naming the parameter, the value and the allowed range; no
+results file, nothing left behind (issue 7, "Parameters"). The parameter
+module's own checks are in test_parameters.py."""
+
+import pytest
+
+from fjr_fmu.cli import main
+
+
+def refused(system, tmp_path, capsys, *options) -> str:
+    out = tmp_path / "results.csv"
+    code = main(["run", str(system), "-o", str(out), "--stop-time", "0.01", *options])
+    err = capsys.readouterr().err
+    assert code == 1, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert not out.exists() and not (tmp_path / "results.csv.part").exists()
+    return err
+
+
+@pytest.mark.parametrize("setting, fragment", [
+    ("plant.robot.k1=-1", "plant: initialisation failed: Robot.k1 = -1.0 is outside the allowed "
+                          "range (0, inf): stiffness of joint 1"),
+    ("plant.robot.Im1=0", "Robot.Im1 = 0.0 is outside the allowed range (0, inf)"),
+    ("plant.wall.x_w=0.9", "Wall.x_w = 0.9 is outside the allowed range"),
+    ("plant.noise.sigma_q=-0.05", "Noise.sigma_q = -0.05 is outside the allowed range [0, inf)"),
+    ("estimator.estimation.q_f1=-0.1", "Estimation.q_f1 = -0.1 is outside the allowed range (0, inf)"),
+    ("estimator.estimation.r_q=0", "Estimation.r_q = 0.0 is outside the allowed range (0, inf)"),
+    ("controller.gains.phi_f=0", "Gains.phi_f = 0.0 is outside the allowed range (0, inf)"),
+])
+def test_an_impossible_parameter_is_named_with_value_and_range(system, tmp_path, scratch, capsys,
+                                                               setting, fragment):
+    assert fragment in refused(system, tmp_path, capsys, "--set", setting)
+
+
+def test_the_inertia_must_stay_positive_definite(system, tmp_path, scratch, capsys):
+    # d1 d3 - d3^2 - d2^2 <= 0: D(q) singular at some q2
+    err = refused(system, tmp_path, capsys, "--set", "plant.robot.d1=0.5")
+    assert "Robot.d1 = 0.5" in err and "positive definite" in err
+
+
+@pytest.mark.parametrize("setting, fragment", [
+    ("controller.gains.kp=fast", "cannot set 'controller.gains.kp' to 'fast': not a Real value"),
+    ("plant.noise.seed=1.5", "cannot set 'plant.noise.seed' to '1.5': not a Integer value"),
+    ("robot.k1=1", "cannot set 'robot.k1': no such component.variable"),
+    ("plant.q[1]=1", "cannot set 'plant.q[1]': it is an output, not a parameter or input"),
+    ("plant.robot.k1", "--set 'plant.robot.k1': expected COMPONENT.VARIABLE=VALUE"),
+])
+def test_a_setting_that_cannot_apply_is_refused(system, tmp_path, scratch, capsys, setting, fragment):
+    assert fragment in refused(system, tmp_path, capsys, "--set", setting)
+
+
+@pytest.mark.parametrize("options, fragment", [
+    (["--step-size", "0"], "step size 0.0 s: must be a positive number"),
+    (["--step-size", "-0.001"], "step size -0.001 s: must be a positive number"),
+    (["--step-size", "nan"], "step size nan s: must be a positive number"),
+    (["--step-size", "0.0007"], "step size 0.0007 s does not divide the run from 0.0 s to 0.01 s"),
+    (["--stop-time", "-1"], "stop time -1.0 s must be after the start time 0.0 s"),
+])
+def test_a_bad_step_or_stop_time(system, tmp_path, scratch, capsys, options, fragment):
+    assert fragment in refused(system, tmp_path, capsys, *options)
+
+
+def test_a_sampler_refuses_a_step_size_it_was_not_designed_for(system, tmp_path, scratch, capsys):
+    # 0.002 s divides the run but the estimator's and controller's maths are
+    # discretised at sampling.h = 0.001 s: the first doStep says so.
+    out = tmp_path / "results.csv"
+    assert main(["run", str(system), "-o", str(out), "--stop-time", "0.01",
+                 "--step-size", "0.002"]) == 1
+    err = capsys.readouterr().err
+    assert "doStep failed at t = 0 s" in err and "sampling.h = 0.001 s" in err
+    assert out.read_text().splitlines()[-1].startswith("# incomplete:")    # the row at t = 0 kept

@@ -1,0 +1,174 @@
+"""Faults during a run: an FMU error or exception, a diverging loop, a
+signal, a crash. The run stops at the step that failed with component,
+time and message; the results hold every step before it and say the run
+was incomplete; FMUs are terminated and temporary folders removed (the
+``scratch`` fixture checks that nothing is left); a results file under the
+final name is always complete (issue 7, "Faults")."""
+
+import dataclasses
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fjr_fmu.cli import main
+from fjr_fmu.closedloop import Loop
+from fjr_fmu.plant import PlantError
+from fjr_fmu.results import load_csv
+from fjr_fmu.scenarios import DEFAULT, SCENARIOS
+from systems import parameter_set, trivial_ssd
+
+# gain: y = k u = 1.5; integrator: u = 2 y + 1 = 4, x = 4 t exactly (Euler,
+# constant input), so x passes a threshold in a step known in advance.
+DOUBLE_PLUS_ONE = '<ssc:LinearTransformation factor="2" offset="1"/>'
+
+
+def run_trivial(tmp_path, trivial_fmus, values, *options):
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus,
+                         [("gain", "y", "integrator", "u", DOUBLE_PLUS_ONE)],
+                         bindings=parameter_set("faulty", values))
+    out = tmp_path / "r.csv"
+    code = main(["run", str(folder), "--step-size", "0.01", "--record", "integrator.x",
+                 "-o", str(out), *options])
+    return code, out
+
+
+def assert_incomplete_after(out: Path, rows: int, t_last: float) -> str:
+    """The file holds rows t_0 .. t_last, every one, then the marker; no
+    .part is left. Returns the marker line."""
+    lines = out.read_text().splitlines()
+    assert lines[-1].startswith("# incomplete: "), lines[-1]
+    _, data = load_csv(out)
+    assert len(data) == rows and data[-1, 0] == pytest.approx(t_last, abs=1e-12)
+    np.testing.assert_allclose(np.diff(data[:, 0]), data[1, 0] - data[0, 0], rtol=1e-9)
+    assert not out.with_name(out.name + ".part").exists()
+    return lines[-1]
+
+
+def test_an_fmu_error_stops_the_run_and_keeps_the_results(trivial_fmus, tmp_path, scratch, capsys):
+    # x = 4 t exceeds x_max = 2.02 in the step from 0.50 s.
+    code, out = run_trivial(tmp_path, trivial_fmus, {"x_max": 2.02})
+    assert code == 1
+    marker = assert_incomplete_after(out, 51, 0.5)
+    assert marker.startswith("# incomplete: integrator: doStep failed at t = 0.5 s")
+    assert "exceeds x_max = 2.02" in marker
+    assert "integrator: doStep failed at t = 0.5 s" in capsys.readouterr().err
+
+
+def test_an_exception_inside_do_step_stops_the_run_and_keeps_the_results(trivial_fmus, tmp_path,
+                                                                       scratch, capsys):
+    code, out = run_trivial(tmp_path, trivial_fmus, {"x_raise": 1.01})
+    assert code == 1
+    marker = assert_incomplete_after(out, 26, 0.25)
+    assert marker.startswith("# incomplete: integrator: doStep failed at t = 0.25 s")
+    assert "ran past x_raise" in marker
+
+
+def test_a_non_finite_output_is_caught_at_the_first_step_that_makes_it(trivial_fmus, tmp_path,
+                                                                        scratch, capsys):
+    # The trivial FMUs check nothing. With u = 1e308 the gain gives
+    # y = 5e307, the integrator gets 2 y + 1 = 1e308 and adds 1e306 per
+    # 0.01 s step: x overflows to inf at the step k that Python's own sum
+    # says. The master must stop there, keeping the rows t_0 .. t_k-1.
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus,
+                         [("gain", "y", "integrator", "u", DOUBLE_PLUS_ONE)])
+    out = tmp_path / "r.csv"
+    code = main(["run", str(folder), "--step-size", "0.01", "--stop-time", "3",
+                 "--set", "gain.u=1e308", "--set", "integrator.x_max=inf",
+                 "--set", "integrator.x_raise=inf", "--record", "integrator.x",
+                 "-o", str(out)])
+    assert code == 1
+    x, k, u = 0.0, 0, 2 * 0.5 * 1e308 + 1
+    while np.isfinite(x):
+        x, k = x + u * 0.01, k + 1
+    assert 100 < k < 300
+    marker = assert_incomplete_after(out, k, (k - 1) * 0.01)
+    assert f"integrator: x = inf at t = {k * 0.01:.9g} s is not finite: the system diverged" in marker
+
+
+def _first_diverging_step(kp: float) -> tuple[int, str]:
+    """The in-process loop of the default scenario with gain kp: the step
+    whose plant integration fails, and the plant's message."""
+    sc = SCENARIOS[DEFAULT]
+    loop = Loop(sc.replace(gains=dataclasses.replace(sc.gains, kp=kp)))
+    for k in range(sc.steps):
+        out = loop.sample()
+        try:
+            loop.step(out["tau"])
+        except PlantError as e:
+            return k, str(e)
+    raise AssertionError(f"kp = {kp} did not diverge")
+
+
+def test_a_diverging_loop_is_reported_at_its_first_bad_step(system, tmp_path, scratch, capsys):
+    # kp = 100 instead of 25: the closed loop is unstable and a motor speed
+    # passes Integration.omega_max (1000 rad/s; the task peaks at 1.4 rad/s)
+    # in half a second. The co-simulation equals the in-process loop step
+    # for step, so it must stop at the same step with the same message.
+    k, message = _first_diverging_step(100.0)
+    assert 10 < k < 1000 and "the loop diverged" in message
+    out = tmp_path / "r.csv"
+    code = main(["run", str(system), "--stop-time", "1", "--set", "controller.gains.kp=100",
+                 "-o", str(out)])
+    assert code == 1
+    marker = assert_incomplete_after(out, k + 1, k * 1e-3)
+    assert f"plant: doStep failed at t = {k * 1e-3:.9g} s" in marker and message in marker
+
+
+def test_a_results_file_under_its_final_name_is_always_complete(unpacked, tmp_path):
+    # A crash (SIGKILL: no handler runs) mid-run: the previous results stay
+    # as they were, the rows so far are in results.csv.part, whole lines only.
+    out = tmp_path / "r.csv"
+    out.write_text("previous results\n")
+    part = tmp_path / "r.csv.part"
+    env = dict(os.environ, TMPDIR=str(tmp_path))        # the crash leaves its extraction here
+    proc = subprocess.Popen([sys.executable, "-m", "fjr_fmu", "run", str(unpacked), "-o", str(out)],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _wait_for(part, proc)
+    proc.kill()
+    proc.wait(timeout=60)
+    assert out.read_text() == "previous results\n"
+    text = part.read_text()
+    assert text.endswith("\n")
+    columns, data = load_csv(part)
+    assert len(data) > 100 and data.shape[1] == len(columns)
+
+
+def _wait_for(part: Path, proc, size: int = 200_000) -> None:
+    deadline = time.time() + 120
+    while time.time() < deadline and not (part.exists() and part.stat().st_size > size):
+        assert proc.poll() is None, "the run ended before it could be interrupted"
+        time.sleep(0.05)
+    assert part.exists(), "the run never started writing"
+
+
+@pytest.mark.parametrize("signum", ["SIGTERM", "SIGINT"])
+def test_an_interrupted_run_keeps_valid_results_and_cleans_up(unpacked, tmp_path, signum):
+    out = tmp_path / "r.csv"
+    part = tmp_path / "r.csv.part"
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    ssp = tmp_path / "system.ssp"
+    shutil.make_archive(str(ssp.with_suffix("")), "zip", unpacked)
+    shutil.move(str(ssp.with_suffix(".zip")), ssp)
+    proc = subprocess.Popen([sys.executable, "-m", "fjr_fmu", "run", str(ssp), "-o", str(out)],
+                            env=dict(os.environ, TMPDIR=str(scratch)),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _wait_for(part, proc)
+    proc.send_signal(getattr(signal, signum))
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, (stdout, stderr)
+    assert "interrupted" in stderr and "Traceback" not in stderr
+    lines = out.read_text().splitlines()
+    assert lines[-1] == "# incomplete: interrupted"
+    _, data = load_csv(out)
+    assert 10 < len(data) < 3001
+    np.testing.assert_allclose(np.diff(data[:, 0]), 1e-3, rtol=1e-9)      # every step kept
+    assert not part.exists()
+    assert not list(scratch.iterdir()), "extraction folders left behind"
