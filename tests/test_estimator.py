@@ -27,7 +27,7 @@ def _run_filter(kf, steps, rng):
     """Simulate the chain with its own process and measurement noise; the
     estimation errors after a burn-in."""
     m = kf.C.shape[0]
-    Lq = np.linalg.cholesky(kf.Qd)
+    Lq = np.linalg.cholesky(kf.Qd[0])
     x = np.zeros((len(kf.A), 1))
     errors = []
     for k in range(steps):
@@ -42,12 +42,14 @@ def test_kalman_gain_converges_to_the_discrete_riccati_solution():
     # The time-varying gain does not depend on the data; its slowest mode
     # (q corrected by q, gain ~2e-4) shrinks ~55x per 10000 samples: after
     # 50000 the gain is within ~1e-8 of the limit.
-    kf = LQE(Estimation(), 1e-3).arm[0]
-    y = np.zeros((2, 1))
+    kf = LQE(Estimation(q_f2=0.3), 1e-3).arm
+    y = np.zeros((2, 2))
     for _ in range(50000):
-        kf.update(y, np.zeros(1))
-    P_prior, L = kf.steady_state()       # scipy's DARE
-    np.testing.assert_allclose(kf.gain, L, rtol=1e-6, atol=1e-12)
+        kf.update(y, np.zeros(2))
+    for joint in (0, 1):                 # each channel its own Riccati solution
+        P_prior, L = kf.steady_state(joint)       # scipy's DARE
+        np.testing.assert_allclose(kf.gain[joint], L, rtol=1e-6, atol=1e-12)
+    assert not np.allclose(kf.gain[0], kf.gain[1], rtol=1e-3)
 
 
 def test_error_covariance_matches_the_predicted_one():
@@ -133,9 +135,10 @@ def test_lqe_crossover_is_below_the_position_bandwidth():
     # Criterion b of section 5.3: the return ratio crosses over below the
     # bandwidth w_b; the position loop's (d/dt + kp)^4 puts it at kp = 25 rad/s.
     from fjr_fmu.parameters import Gains
-    for kf in LQE(Estimation(), 1e-3).arm:
-        w_c = kf.crossover_frequency()
+    arm = LQE(Estimation(), 1e-3).arm
+    for joint in (0, 1):
+        w_c = arm.crossover_frequency(joint)
         assert 5.0 < w_c < Gains().kp, w_c
     # and a filter tuned for speed (large Qf) crosses over above it
-    fast = LQE(Estimation(q_f1=1e4, q_f2=1e4), 1e-3).arm[0]
+    fast = LQE(Estimation(q_f1=1e4, q_f2=1e4), 1e-3).arm
     assert fast.crossover_frequency() > Gains().kp

@@ -76,9 +76,11 @@ def test_compliant_wall_initial_state_carries_the_preload():
 def test_energy_is_conserved_without_damping_and_torque(wall):
     # No damping, no torque, frictionless wall: nothing does work. "rigid"
     # starts pressing; the springs relax, the arm lifts off (a conservative
-    # event) and flies free. RK4 at 0.5 ms drifts ~1e-9 relative over 3 s.
+    # event) and flies free. RK4 drifts ~1e-9 relative over 3 s at 0.5 ms
+    # sub-steps (the default 1 ms drifts 16x more, h^4, which would hide a
+    # small non-conservative error in the contact force behind the numerics).
     setup = Setup(robot=UNDAMPED, wall=Wall(model=wall), task=Task(f0=10.0))
-    plant, state = Plant.from_setup(setup), initial_state(setup)
+    plant, state = Plant.from_setup(setup, Integration(substeps=2)), initial_state(setup)
     if wall == "none":
         state = PlantState(state.Y + np.r_[0, 0, 0.02, -0.03, 0.5, -1.0, 0.3, 0.2], False)
     states, events = run(plant, state, lambda k: np.zeros(2), 3000)

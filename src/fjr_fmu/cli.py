@@ -118,9 +118,9 @@ class _StopRequests:
 
 def _run(args) -> int:
     from .master import Execution, MasterError
-    from .results import observer_for
+    from .results import Fanout, observer_for
     from .ssp_read import load
-    from .summary import robot_summary
+    from .summary import RobotSummary
 
     overrides = _overrides(args.set)
     stop = _StopRequests()
@@ -134,9 +134,11 @@ def _run(args) -> int:
                               warn=lambda m: print(f"fjr-cosim run: warning: {m}", file=sys.stderr),
                               time_base=args.time_base, overrides=overrides)
         observer = observer_for(args.output, execution.columns())
+        summary = RobotSummary(execution.columns())
         failure = None
         try:
-            execution.run(observer, _progress() if sys.stderr.isatty() else None, stop)
+            execution.run(Fanout(observer, summary), _progress() if sys.stderr.isatty() else None,
+                          stop)
         except (MasterError, KeyboardInterrupt) as e:
             failure = e
         finally:
@@ -146,9 +148,9 @@ def _run(args) -> int:
         if sys.stderr.isatty():
             print(file=sys.stderr)
         if path is not None:
-            print(f"results: {path} ({len(observer.rows)} rows"
+            print(f"results: {path} ({observer.count} rows"
                   f"{', incomplete' if failure else ''})")
-        for name, value in robot_summary(execution.columns(), observer.array()).items():
+        for name, value in summary.result().items():
             print(f"  {name:24s} {value:.6g}")
         if failure is not None:
             raise failure

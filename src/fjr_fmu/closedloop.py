@@ -14,10 +14,10 @@ from typing import Callable
 
 import numpy as np
 
-from . import model
 from .controller import Controller
 from .estimator import make_estimator
 from .plant import Plant, advance, initial_state
+from .scalar import end_effector
 from .scenarios import Scenario
 from .sensors import Sensors
 from .trajectory import X_d
@@ -60,9 +60,9 @@ def record(plant, state, f, y, est, out, t) -> dict:
 
 def plant_signals(plant, state, f, y) -> dict:
     """What the plant shows: true state, end effector, force, sensor readings."""
-    Xj = model.X(plant.robot, np.stack([state.q, state.qd]))
+    x, y_, xd, yd = end_effector(plant.robot, state.q, state.qd)
     return {"q": state.q, "qd": state.qd, "qm": state.qm, "qmd": state.qmd,
-            "x": Xj[0, 0], "y": Xj[0, 1], "xd": Xj[1, 0], "yd": Xj[1, 1],
+            "x": x, "y": y_, "xd": xd, "yd": yd,
             "f": f, "contact": float(state.contact),
             "q_meas": y.q, "qd_meas": y.qd, "qm_meas": y.qm, "qmd_meas": y.qmd, "f_meas": y.f}
 

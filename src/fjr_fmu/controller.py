@@ -25,12 +25,14 @@ sat(x) = x for |x| <= 1, sgn(x) otherwise (eq 64 drops the |x|).
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
 
 from . import model
 from .parameters import Gains, Robot, Setup, Task, Wall
+from .scalar import ArmJets, cond_2x2
 from .trajectory import X_d, f_d
 
 COND_MAX = 1e6   # cond(J) beyond which the arm is taken to be singular
@@ -51,8 +53,8 @@ class Output(NamedTuple):
     e_f: float           # force error z_f
 
 
-def sat(x):
-    return np.clip(x, -1.0, 1.0)
+def sat(x: float) -> float:
+    return min(1.0, max(-1.0, x))
 
 
 def directions(wall: Wall) -> np.ndarray:
@@ -85,52 +87,73 @@ def linear_terms(robot: Robot, x, F, E, n, contact: bool):
 
 
 class Controller:
-    """The sliding-mode hybrid controller with its own ("hat") robot model."""
+    """The sliding-mode hybrid controller with its own ("hat") robot model.
+
+    One sample is a few dozen floating-point operations per position
+    direction e (a column of E): plain floats, not numpy, at these sizes."""
 
     def __init__(self, robot: Robot, wall: Wall, task: Task, gains: Gains, h: float):
         self.robot, self.wall, self.task, self.gains, self.h = robot, wall, task, gains, h
         self.E = directions(wall)
+        self.dirs = [tuple(map(float, e)) for e in self.E.T]
         self.contact = wall.model != "none"
-        self.I_p = np.zeros(self.E.shape[1])
+        self.I_p = [0.0] * len(self.dirs)
         self.I_f = 0.0
         self._z_prev = None          # (z_p, z_f) of the last sample, trapezoid rule
 
     def update(self, t: float, x: np.ndarray, f: float, fd: float) -> Output:
         """Torque from the estimate x = [q, q', q'', q'''] and the force f, f'
         at sample time t."""
-        self._check(x, f, fd)
-        g, E = self.gains, self.E
-        Xd = X_d(self.task, self.wall.x_w, t)
-        z = (Xd[:4] - model.X(self.robot, x)) @ E                 # z, z', z'', z'''
-        fdj = f_d(self.task, t)
-        z_f = np.array([fdj[0] - f, fdj[1] - fd]) if self.contact else np.zeros(2)
-        self._integrate(z[0], z_f[0])
+        self._check_finite(x, f, fd)
+        arm = ArmJets(self.robot, x)
+        self._check_singular(arm)
+        g = self.gains
         kp, kf = g.kp, g.kf
-        S_p = z[3] + 4 * kp * z[2] + 6 * kp ** 2 * z[1] + 4 * kp ** 3 * z[0] + kp ** 4 * self.I_p
+        Xd = X_d(self.task, self.wall.x_w, t).tolist()
+        dX = [(Xd[k][0] - arm.X[k][0], Xd[k][1] - arm.X[k][1]) for k in range(4)]
+        z = [[d[0] * e[0] + d[1] * e[1] for e in self.dirs] for d in dX]   # z .. z''' per e
+        fdj = f_d(self.task, t).tolist() if self.contact else [0.0, 0.0, 0.0]
+        z_f = (fdj[0] - f, fdj[1] - fd) if self.contact else (0.0, 0.0)
+        self._integrate(z[0], z_f[0])
+        S_p, X4 = [], [0.0, 0.0]
+        for j, e in enumerate(self.dirs):
+            S = (z[3][j] + 4 * kp * z[2][j] + 6 * kp ** 2 * z[1][j] + 4 * kp ** 3 * z[0][j]
+                 + kp ** 4 * self.I_p[j])
+            P4 = (Xd[4][0] * e[0] + Xd[4][1] * e[1] + 4 * kp * z[3][j] + 6 * kp ** 2 * z[2][j]
+                  + 4 * kp ** 3 * z[1][j] + kp ** 4 * z[0][j] + g.Kd_p * sat(S / g.phi_p))
+            S_p.append(S)
+            X4[0] += e[0] * P4
+            X4[1] += e[1] * P4
         S_f = z_f[1] + 2 * kf * z_f[0] + kf ** 2 * self.I_f
-        P4 = (Xd[4] @ E + 4 * kp * z[3] + 6 * kp ** 2 * z[2] + 4 * kp ** 3 * z[1]
-              + kp ** 4 * z[0] + g.Kd_p * sat(S_p / g.phi_p))
         f2 = fdj[2] + 2 * kf * z_f[1] + kf ** 2 * z_f[0] + g.Kd_f * sat(S_f / g.phi_f)
-        n = self.wall.n
-        F = np.stack([n * f, n * fd]) if self.contact else np.zeros((2, 2))
-        tau, v = torque(self.robot, x, F, E @ P4, f2 if self.contact else 0.0, n)
-        return Output(tau, v, float(Xd[0] @ self.wall.t), float(fdj[0]) if self.contact else 0.0,
-                      S_p, float(S_f), z[0], float(z_f[0]))
+        n1, n2 = self.wall.n
+        if self.contact:
+            F = ((n1 * f, n2 * f), (n1 * fd, n2 * fd), (n1 * f2, n2 * f2))
+        else:
+            F = ((0.0, 0.0),) * 3
+        v = arm.q4(X4)                                           # eq 27, then eq 20
+        tau = arm.torque(v, F)
+        return Output(np.array(tau), np.array(v), Xd[0][0] * self.wall.t[0] + Xd[0][1] * self.wall.t[1],
+                      fdj[0], np.array(S_p), S_f, np.array(z[0]), z_f[0])
 
     def _integrate(self, z_p, z_f):
         if self._z_prev is not None:
             zp0, zf0 = self._z_prev
-            self.I_p = self.I_p + 0.5 * self.h * (zp0 + z_p)
+            self.I_p = [I + 0.5 * self.h * (a + b) for I, a, b in zip(self.I_p, zp0, z_p)]
             self.I_f = self.I_f + 0.5 * self.h * (zf0 + z_f)
         self._z_prev = (z_p, z_f)
 
-    def _check(self, x, f, fd):
-        if not (np.all(np.isfinite(x)) and np.isfinite(f) and np.isfinite(fd)):
+    @staticmethod
+    def _check_finite(x, f, fd):
+        if not (np.all(np.isfinite(x)) and math.isfinite(f) and math.isfinite(fd)):
             raise ControllerError(f"controller input is not finite: x = {x.tolist()}, "
                                   f"f = {f}, f' = {fd}")
-        c = np.linalg.cond(model.J(self.robot, x[:1])[0])
+
+    @staticmethod
+    def _check_singular(arm: ArmJets):
+        c = cond_2x2(*arm.J())
         if c > COND_MAX:
-            raise ControllerError(f"Jacobian is singular at q = {x[0].tolist()} rad "
+            raise ControllerError(f"Jacobian is singular at q = {list(arm.q[0])} rad "
                                   f"(cond(J) = {c:.3g} > {COND_MAX:g}): the arm is "
                                   f"stretched or folded, the end effector cannot be steered")
 

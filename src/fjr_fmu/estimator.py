@@ -76,29 +76,37 @@ def _factorial(k: np.ndarray) -> np.ndarray:
 
 
 class ChainKF:
-    """Kalman filter on one integrator chain, the estimate a jet (order, m)
-    holding m independent channels (the joints) with the same matrices."""
+    """Kalman filters on one integrator chain for m independent channels
+    (the joints): the estimate is a jet (order, m). The channels share A, B,
+    C and R; each has its process-noise density q_psd[c], so its own
+    covariance and gain. The channels are computed together, as stacks of
+    matrices: at these sizes numpy's per-call cost, not the arithmetic, is
+    what a filter step costs."""
 
-    def __init__(self, order: int, measured: int, h: float, q_psd: float,
+    def __init__(self, order: int, measured: int, h: float, q_psd,
                  r_std: np.ndarray, prior_std: np.ndarray):
-        self.A, self.B, self.Qd = chain_matrices(order, h, q_psd)
+        q_psd = np.atleast_1d(np.asarray(q_psd, dtype=float))
+        self.A, self.B, unit = chain_matrices(order, h, 1.0)
+        self.Qd = q_psd[:, None, None] * unit                   # (m, n, n)
         self.C = np.eye(order)[:measured]
         self.R = np.diag(np.asarray(r_std, dtype=float) ** 2)
         self.prior = np.diag(np.asarray(prior_std, dtype=float) ** 2)
+        self.eyes = np.repeat(np.eye(order)[None], len(q_psd), axis=0)
         self.x = None     # estimate, set by the first measurement
-        self.P = None
+        self.P = None     # (m, n, n)
+        self.gain = None  # (m, n, p)
 
-    def steady_state(self) -> tuple[np.ndarray, np.ndarray]:
+    def steady_state(self, channel: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """Steady-state prior covariance (discrete Riccati) and Kalman gain."""
-        P = sl.solve_discrete_are(self.A.T, self.C.T, self.Qd, self.R)
+        P = sl.solve_discrete_are(self.A.T, self.C.T, self.Qd[channel], self.R)
         return P, P @ self.C.T @ np.linalg.inv(self.C @ P @ self.C.T + self.R)
 
-    def crossover_frequency(self, w_max: float = 1e4) -> float:
+    def crossover_frequency(self, channel: int = 0, w_max: float = 1e4) -> float:
         """Frequency (rad/s) where the largest singular value of the return
         ratio falls through 1 (criterion b of section 5.3). The paper's
         L(s) = C (sI - A)^-1 K_f in its sampled form, with the steady-state
         gain: L(z) = C (zI - A)^-1 A L at z = e^(j w h)."""
-        _, L = self.steady_state()
+        _, L = self.steady_state(channel)
         h = self.A[0, 1]
         w = np.logspace(-2, np.log10(min(w_max, np.pi / h)), 4000)
         n = len(self.A)
@@ -108,40 +116,55 @@ class ChainKF:
         return float(w[below[0]]) if len(below) else float("inf")
 
     def update(self, y: np.ndarray, u: np.ndarray | None) -> np.ndarray:
-        """Predict with the input u held over the last sample (skipped at the
-        first call, which starts from y), then correct with y (measured, m)."""
+        """Predict with the input u (m,) held over the last sample (skipped
+        at the first call, which starts from y), then correct with y
+        (measured, m). C measures the first p orders, so C P C^T, C P and
+        L C are slices."""
+        p = len(y)
         if self.x is None:
             self.x = np.zeros((self.A.shape[0], y.shape[1]))
-            self.x[:len(y)] = y
-            self.P = self.prior.copy()
-            self.P[:len(y), :len(y)] = self.R
+            self.x[:p] = y
+            self.P = np.repeat(self.prior[None], len(self.Qd), axis=0)
+            self.P[:, :p, :p] = self.R
             return self.x
-        self.x = self.A @ self.x + np.outer(self.B[:, 0], u)
+        x = self.A @ self.x + self.B * u
         P = self.A @ self.P @ self.A.T + self.Qd
-        S = self.C @ P @ self.C.T + self.R
-        L = np.linalg.solve(S, self.C @ P).T
-        self.x = self.x + L @ (y - self.C @ self.x)
-        IKC = np.eye(len(P)) - L @ self.C
-        self.P = IKC @ P @ IKC.T + L @ self.R @ L.T      # Joseph form
+        L = P[:, :, :p] @ _inverse(P[:, :p, :p] + self.R)       # P C^T S^-1 (S symmetric)
+        self.x = x + (L @ (y - x[:p]).T[:, :, None])[:, :, 0].T
+        IKC = self.eyes.copy()
+        IKC[:, :, :p] -= L
+        LT = L.transpose(0, 2, 1)
+        self.P = IKC @ P @ IKC.transpose(0, 2, 1) + L @ self.R @ LT     # Joseph form
         self.gain = L
         return self.x
+
+
+_ADJUGATE_SIGNS = np.array([[1.0, -1.0], [-1.0, 1.0]])
+
+
+def _inverse(S: np.ndarray) -> np.ndarray:
+    """Inverses of a stack of small symmetric innovation covariances (1x1
+    and 2x2 by formula: numpy's general routines cost more than the filter)."""
+    if S.shape[1:] == (1, 1):
+        return 1.0 / S
+    if S.shape[1:] == (2, 2):           # [[d, -b], [-b, a]] / (a d - b^2)
+        det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
+        return S[:, ::-1, ::-1] * _ADJUGATE_SIGNS / det[:, None, None]
+    return np.linalg.inv(S)
 
 
 class LQE:
     """Experiment 2: x_hat from noisy q, q' and v; f, f' from f."""
 
     def __init__(self, est: Estimation, h: float):
-        self.arm = [ChainKF(4, 2, h, q, [est.r_q, est.r_qd],
-                            [est.r_q, est.r_qd, est.prior_qdd, est.prior_qddd])
-                    for q in (est.q_f1, est.q_f2)]
+        self.arm = ChainKF(4, 2, h, [est.q_f1, est.q_f2], [est.r_q, est.r_qd],
+                           [est.r_q, est.r_qd, est.prior_qdd, est.prior_qddd])
         self.force = ChainKF(2, 1, h, est.q_force, [est.r_f], [est.r_f, est.prior_fd])
 
     def update(self, y: Measurement, v_prev: np.ndarray | None) -> Estimate:
-        x = np.stack([kf.update(np.array([[y.q[j]], [y.qd[j]]]),
-                                None if v_prev is None else v_prev[j:j + 1])[:, 0]
-                      for j, kf in enumerate(self.arm)], axis=1)
+        x = self.arm.update(np.array([y.q, y.qd]), v_prev)
         f = self.force.update(np.array([[y.f]]), None if v_prev is None else np.zeros(1))
-        return Estimate(x, float(f[0, 0]), float(f[1, 0]))
+        return Estimate(x.copy(), float(f[0, 0]), float(f[1, 0]))
 
 
 class Transform:

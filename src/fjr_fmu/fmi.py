@@ -25,6 +25,7 @@ import pickle
 from pathlib import Path
 from typing import Any, ClassVar, NamedTuple
 
+import numpy as np
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Integer, Real, String
@@ -100,6 +101,8 @@ class Component(Fmi2Slave):
                                        description="fmi2Status of the last call (0 ok, 3 error)",
                                        getter=lambda: self.values[STATUS]))
         self.t0, self.k, self.h, self.model = 0.0, 0, None, None
+        self._groups: dict[str, tuple] = {}
+        self._reals = {vr: v.name for vr, v in self.vars.items() if isinstance(v, Real)}
         self.initialising, self._start_key = False, None
 
     def _register(self, name, start, causality, variability, doc, getter=None):
@@ -128,13 +131,33 @@ class Component(Fmi2Slave):
     # --- helpers for the hooks ----------------------------------------------
 
     def group(self, name: str):
+        """The parameter dataclass of group ``name`` from the current values
+        (built, and so validated, only when one of them changed)."""
         cls = dict(self.groups)[name]
-        return cls(**{f.name: self.values[f"{name}.{f.name}"] for f in dataclasses.fields(cls)})
+        names = [f.name for f in dataclasses.fields(cls)]
+        key = tuple(self.values[f"{name}.{n}"] for n in names)
+        cached = self._groups.get(name)
+        if cached is None or cached[0] != key:
+            cached = self._groups[name] = (key, cls(**dict(zip(names, key))))
+        return cached[1]
 
     def vec(self, name: str):
         return [self.values[f"{name}[1]"], self.values[f"{name}[2]"]]
 
     # --- FMI calls --------------------------------------------------------------
+
+    def get_real(self, vrs):
+        """pythonfmu's get_real, without a getter call per variable outside
+        initialisation mode (where outputs are calculated on demand)."""
+        if self.initialising:
+            return super().get_real(vrs)
+        values, names = self.values, self._reals
+        return [values[names[vr]] for vr in vrs]
+
+    def set_real(self, vrs, values):
+        names = self._reals
+        for vr, value in zip(vrs, values):
+            self.values[names[vr]] = value
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.t0 = float(start_time)
@@ -242,8 +265,8 @@ def flatten(signals: dict) -> dict[str, float]:
     """Signal dict to FMI names: 2-vectors become name[1], name[2]."""
     flat = {}
     for name, value in signals.items():
-        if getattr(value, "shape", ()) == (2,):
-            flat[f"{name}[1]"], flat[f"{name}[2]"] = float(value[0]), float(value[1])
+        if isinstance(value, np.ndarray) and value.shape == (2,):
+            flat[f"{name}[1]"], flat[f"{name}[2]"] = value.tolist()
         else:
             flat[name] = float(value)
     return flat

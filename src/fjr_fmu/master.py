@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 import shutil
+from ctypes import POINTER, c_double, c_int, c_size_t, c_uint, c_void_p
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -130,6 +131,66 @@ def _instantiate(name: str, path) -> Slave:
         raise
     slave.fmu = fmu          # fmu.callbacks keeps the struct (and its logger) alive
     return slave
+
+
+class RealPort:
+    """One slave's Real traffic through the FMI C functions themselves.
+
+    fmpy's FMU2Slave.getReal/setReal/doStep build ctypes arrays and lists
+    and pass a logging hook on every call; at our 1 ms steps that costs more
+    than the FMUs' own maths. Here the value-reference arrays are made once,
+    reads land in place in ``view`` (a slice of the master's value buffer)
+    and feeds are gathered from that buffer with one numpy call. The
+    functions are the FMI 2.0 standard signatures looked up in the FMU's
+    shared library; a status above fmi2Warning raises fmpy's
+    FMICallException, as fmpy itself would."""
+
+    def __init__(self, fmu, read_vrs: list[int], view: np.ndarray,
+                 feeds: list[tuple[int, int, float, float]]):
+        self.component, self.read_vrs, self.view = fmu.component, read_vrs, view
+        self._get = _c_function(fmu.dll, "fmi2GetReal", [c_void_p, POINTER(c_uint), c_size_t,
+                                                          POINTER(c_double)])
+        self._set = _c_function(fmu.dll, "fmi2SetReal", [c_void_p, POINTER(c_uint), c_size_t,
+                                                          POINTER(c_double)])
+        self._step = _c_function(fmu.dll, "fmi2DoStep", [c_void_p, c_double, c_double, c_int])
+        self.n_read = len(read_vrs)
+        self.read_vr = (c_uint * self.n_read)(*read_vrs)
+        self.read_into = (c_double * self.n_read).from_buffer(view) if self.n_read else None
+        self.n_feed = len(feeds)
+        self.feed_vr = (c_uint * self.n_feed)(*[vr for vr, _, _, _ in feeds])
+        self.feed_index = np.array([slot for _, slot, _, _ in feeds], dtype=np.intp)
+        self.factor = np.array([f for _, _, f, _ in feeds])
+        self.offset = np.array([o for _, _, _, o in feeds])
+        self.identity = bool(np.all(self.factor == 1.0) and np.all(self.offset == 0.0))
+        self.feed_values = np.zeros(self.n_feed)
+        self.feed_from = (c_double * self.n_feed).from_buffer(self.feed_values) if self.n_feed else None
+
+    def read(self) -> None:
+        if self.n_read:
+            _check("fmi2GetReal", self._get(self.component, self.read_vr, self.n_read, self.read_into))
+
+    def feed(self, values: np.ndarray) -> None:
+        if self.n_feed:
+            np.take(values, self.feed_index, out=self.feed_values)
+            if not self.identity:
+                self.feed_values *= self.factor
+                self.feed_values += self.offset
+            _check("fmi2SetReal", self._set(self.component, self.feed_vr, self.n_feed, self.feed_from))
+
+    def do_step(self, t: float, h: float) -> None:
+        _check("fmi2DoStep", self._step(self.component, t, h, 1))
+
+
+def _c_function(dll, name: str, argtypes):
+    f = dll[name]                    # a fresh pointer: fmpy's own keeps its prototype
+    f.argtypes, f.restype = argtypes, c_int
+    return f
+
+
+def _check(name: str, status: int) -> None:
+    if status > 1:                   # fmi2OK 0, fmi2Warning 1
+        from fmpy.fmi1 import FMICallException
+        raise FMICallException(function=name, status=status)
 
 
 @dataclass
@@ -290,52 +351,54 @@ class Execution:
         return order
 
     def _plan_transfers(self) -> None:
-        """Batch the Real traffic: after a slave steps, one getReal reads
-        everything taken from it (connected outputs, recorded variables)
-        into a cache; before a slave steps, one setReal feeds all its Real
-        inputs from the caches. Other types go one by one."""
+        """Batch the Real traffic (see :class:`RealPort`): after a slave
+        steps, one fmi2GetReal reads everything taken from it (connected
+        outputs, recorded variables) into its slice of one value buffer;
+        before a slave steps, one fmi2SetReal feeds all its Real inputs,
+        gathered from that buffer. Other types go one by one."""
         n = len(self.slaves)
-        self.read_vrs: list[list[int]] = [[] for _ in range(n)]
+        read_vrs: list[list[int]] = [[] for _ in range(n)]
         where: list[dict[int, int]] = [{} for _ in range(n)]
 
-        def slot(i: int, vr: int) -> int:
+        def slot(i: int, vr: int) -> tuple[int, int]:
             if vr not in where[i]:
-                where[i][vr] = len(self.read_vrs[i])
-                self.read_vrs[i].append(vr)
-            return where[i][vr]
-        self.record_slots = [(i, slot(i, self.slaves[i].variables[name].valueReference))
-                             for i, names in enumerate(self.recorded) for name in names]
-        self.feeds = [([], []) for _ in range(n)]            # target vrs, (source, slot, factor, offset)
+                where[i][vr] = len(read_vrs[i])
+                read_vrs[i].append(vr)
+            return i, where[i][vr]
+        record = [slot(i, self.slaves[i].variables[name].valueReference)
+                  for i, names in enumerate(self.recorded) for name in names]
+        feeds = [[] for _ in range(n)]                      # (target vr, source slot, factor, offset)
         for link in self.links:
             if link.type == "Real":
-                vrs, sources = self.feeds[link.target]
-                vrs.append(link.target_vr)
-                sources.append((link.source, slot(link.source, link.source_vr), link.factor, link.offset))
+                feeds[link.target].append((link.target_vr, slot(link.source, link.source_vr),
+                                           link.factor, link.offset))
+        start = np.cumsum([0] + [len(v) for v in read_vrs])
+        self.values = np.zeros(start[-1])
+        self.record_index = np.array([start[i] + p for i, p in record], dtype=np.intp)
+        self.ports = [RealPort(s.fmu, read_vrs[i], self.values[start[i]:start[i + 1]],
+                               [(vr, start[j] + p, f, o) for vr, (j, p), f, o in feeds[i]])
+                      for i, s in enumerate(self.slaves)]
         self.other_links = [[link for link in self.links if link.type != "Real" and link.target == i]
                             for i in range(n)]
-        self.cache = [np.zeros(len(v)) for v in self.read_vrs]
 
     def _read(self, i: int, t: float) -> None:
-        """Read slave i's values at communication point t into its cache."""
-        if self.read_vrs[i]:
-            values = np.asarray(self.slaves[i].fmu.getReal(self.read_vrs[i]))
-            if not np.isfinite(values).all():
-                self._not_finite(i, values, t)
-            self.cache[i] = values
+        """Read slave i's values at communication point t into the buffer."""
+        port = self.ports[i]
+        port.read()
+        if not np.isfinite(port.view).all():
+            self._not_finite(i, t)
 
-    def _not_finite(self, i: int, values, t: float) -> None:
+    def _not_finite(self, i: int, t: float) -> None:
         """A NaN or infinity from an FMU that did not report it: the run
         stops at the first step that produced one."""
-        slave = self.slaves[i]
-        bad = [f"{_by_vr(slave, vr).name} = {v}" for vr, v in zip(self.read_vrs[i], values)
+        slave, port = self.slaves[i], self.ports[i]
+        bad = [f"{_by_vr(slave, vr).name} = {v}" for vr, v in zip(port.read_vrs, port.view)
                if not math.isfinite(v)]
         raise MasterError(f"{slave.name}: {', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''} "
                           f"at t = {t:.9g} s is not finite: the system diverged", slave.name, t)
 
-    def _feed(self, i: int, cache) -> None:
-        vrs, sources = self.feeds[i]
-        if vrs:
-            self.slaves[i].fmu.setReal(vrs, [f * cache[s][p] + o for s, p, f, o in sources])
+    def _feed(self, i: int) -> None:
+        self.ports[i].feed(self.values)
         for link in self.other_links[i]:
             self._set(link, self._get(link.source, [link.source_vr], link.type)[0])
 
@@ -406,24 +469,24 @@ class Execution:
         for i, slave in enumerate(self.slaves):
             self._call(slave, "reading outputs", t, self._read, i, t)
 
-    def row(self, k: int) -> list[float]:
-        return [self.time(k)] + [float(self.cache[i][p]) for i, p in self.record_slots]
+    def row(self, k: int) -> np.ndarray:
+        """time, then the recorded variables, at communication point k."""
+        return np.concatenate(([self.time(k)], self.values[self.record_index]))
 
     def step(self, k: int) -> None:
         """One communication step from t_k."""
         t, t1 = self.time(k), self.time(k + 1)
         h = self.h if self.time_base == "float" else t1 - t
-        if self.algorithm == "jacobi":
-            snapshot = list(self.cache)
+        if self.algorithm == "jacobi":          # every feed from the values at t_k
             for i in self.order:
-                self._feed(i, snapshot)
+                self._feed(i)
             for i in self.order:
                 self._do_step(i, t, h)
             for i in self.order:
                 self._read(i, t1)
             return
         for i in self.order:
-            self._feed(i, self.cache)
+            self._feed(i)
             self._do_step(i, t, h)
             self._read(i, t1)
 
@@ -435,8 +498,7 @@ class Execution:
             {"Integer": fmu.setInteger, "Boolean": fmu.setBoolean}[link.type]([link.target_vr], [value])
 
     def _do_step(self, i: int, t: float, h: float) -> None:
-        slave = self.slaves[i]
-        self._call(slave, "doStep", t, slave.fmu.doStep, t, h)
+        self._call(self.slaves[i], "doStep", t, self.ports[i].do_step, t, h)
 
     def run(self, observer, progress: Callable[[int, int], None] | None = None,
             stop_requested: Callable[[], bool] = lambda: False) -> None:

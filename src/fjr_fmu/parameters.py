@@ -354,7 +354,7 @@ class Integration(Validated):
     1 rad/s; absurd gains drive them past any physical speed long before
     the numbers overflow)."""
 
-    substeps: int = parameter(2, "-", "-", "integrator sub-steps per communication step", Range(1, 10000))
+    substeps: int = parameter(1, "-", "-", "integrator sub-steps per communication step", Range(1, 10000))
     alpha: float = parameter(50.0, "alpha", "1/s", "Baumgarte velocity gain", NON_NEGATIVE)
     beta: float = parameter(50.0, "beta", "1/s", "Baumgarte position gain", NON_NEGATIVE)
     omega_max: float = parameter(1000.0, "omega_max", "rad/s",

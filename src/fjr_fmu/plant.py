@@ -233,10 +233,11 @@ def _check_diverged(plant: Plant, state: PlantState) -> None:
     if not np.all(np.isfinite(state.Y)):
         raise PlantError("plant state is no longer finite")
     omega_max = plant.integration.omega_max
-    fastest = int(np.argmax(np.abs(state.Y[4:])))
-    if abs(state.Y[4 + fastest]) > omega_max:
-        raise PlantError(f"the loop diverged: {SPEEDS[fastest]} = {state.Y[4 + fastest]:.4g} rad/s "
-                         f"exceeds Integration.omega_max = {omega_max:g} rad/s")
+    speeds = state.Y[4:].tolist()
+    for name, w in zip(SPEEDS, speeds):
+        if abs(w) > omega_max:
+            raise PlantError(f"the loop diverged: {name} = {w:.4g} rad/s "
+                             f"exceeds Integration.omega_max = {omega_max:g} rad/s")
 
 
 def initial_state(setup: Setup) -> PlantState:

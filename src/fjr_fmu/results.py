@@ -25,7 +25,10 @@ def _open_part(path: Path, mode: str):
 
 class CSVObserver:
     """Rows go to ``<name>.part`` in whole lines, ``flush_every`` rows at a
-    time, so the file on disk always ends with a complete row."""
+    time, so the file on disk always ends with a complete row; nothing of a
+    row stays in memory after its flush (memory is flat in the run's
+    length). Numbers have 17 significant digits: they read back to the same
+    double."""
 
     def __init__(self, path: str | Path, columns: list[str], flush_every: int = 500):
         self.path = Path(path)
@@ -33,11 +36,12 @@ class CSVObserver:
         self.columns = columns
         self.pending = [",".join(columns) + "\n"]
         self.flush_every = flush_every
-        self.rows: list[list[float]] = []        # kept for the summary
+        self.count = 0
+        self.format = ",".join(["%.17g"] * len(columns)) + "\n"
 
     def row(self, values) -> None:
-        self.pending.append(",".join(f"{v:.17g}" for v in values) + "\n")
-        self.rows.append(values)
+        self.pending.append(self.format % tuple(values.tolist()))
+        self.count += 1
         if len(self.pending) >= self.flush_every:
             self.flush()
 
@@ -54,18 +58,25 @@ class CSVObserver:
             self.pending.append(f"# incomplete: {reason}\n")      # one comment line
         self.flush()
         self.file.close()
-        return _publish(self.part, self.path, bool(self.rows))
+        return _publish(self.part, self.path, self.count > 0)
 
     def array(self) -> np.ndarray:
-        return np.array(self.rows)
+        """The rows written, read back from the closed file."""
+        return load_csv(self.path)[1]
 
 
-class MATObserver(CSVObserver):
-    """Rows in memory, written as a MATLAB file on close (scipy.io)."""
+class MATObserver:
+    """Rows in memory (a MATLAB file is written whole), saved on close with
+    scipy.io; the target is opened at the start, so an unwritable path
+    fails before the run, not after it."""
 
     def __init__(self, path: str | Path, columns: list[str]):
         self.path, self.columns, self.rows = Path(path), columns, []
-        self.part, self.file = _open_part(self.path, "wb")     # unwritable: known now, not at the end
+        self.part, self.file = _open_part(self.path, "wb")
+
+    @property
+    def count(self) -> int:
+        return len(self.rows)
 
     def row(self, values) -> None:
         self.rows.append(values)
@@ -80,6 +91,20 @@ class MATObserver(CSVObserver):
         with self.file as f:
             savemat(f, content)
         return _publish(self.part, self.path, bool(self.rows))
+
+    def array(self) -> np.ndarray:
+        return np.array(self.rows)
+
+
+class Fanout:
+    """Several observers of one run."""
+
+    def __init__(self, *observers):
+        self.observers = observers
+
+    def row(self, values) -> None:
+        for observer in self.observers:
+            observer.row(values)
 
 
 def _publish(part: Path, path: Path, has_rows: bool) -> Path | None:

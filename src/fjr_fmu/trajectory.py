@@ -20,17 +20,24 @@ from numpy.polynomial import Polynomial
 from .parameters import Task
 
 S9 = Polynomial([0, 0, 0, 0, 0, 126, -420, 540, -315, 70])
-_S9_DERIVATIVES = [S9.deriv(k) for k in range(10)]
+# coefficients of each derivative, highest power first (for Horner's rule)
+_S9_DERIVATIVES = [[float(a) for a in S9.deriv(k).coef[::-1]] for k in range(10)]
+
+
+def _horner(coefficients: list[float], u: float) -> float:
+    value = 0.0
+    for a in coefficients:
+        value = value * u + a
+    return value
 
 
 def s9(u: float, order: int = 4) -> np.ndarray:
     """Jet of s9 in u (entries d^k s9 / du^k), flat 0 before 0 and 1 after 1."""
-    jet = np.zeros(order + 1)
     if u >= 1.0:
-        jet[0] = 1.0
-    elif u > 0.0:
-        jet[:] = [_S9_DERIVATIVES[k](u) for k in range(order + 1)]
-    return jet
+        return np.array([1.0] + [0.0] * order)
+    if u > 0.0:
+        return np.array([_horner(_S9_DERIVATIVES[k], u) for k in range(order + 1)])
+    return np.zeros(order + 1)
 
 
 def _move(t: float, T: float, start: float, end: float, order: int) -> np.ndarray:

@@ -121,6 +121,15 @@ static fmi2Status checked(fmi2Component c, fmi2Status s)
 #define FORWARD_CHECKED(name, params, args)                              \
     FMI2_Export fmi2Status name params { RESOLVE(name, fmi2Error) return checked(c, fn args); }
 
+/* doStep: the slave's do_step returns False exactly when it failed, so an
+   fmi2OK needs no second look (one call less per step). */
+#define FORWARD_CHECKED_UNLESS_OK(name, params, args)                    \
+    FMI2_Export fmi2Status name params {                                 \
+        RESOLVE(name, fmi2Error)                                         \
+        fmi2Status s = fn args;                                          \
+        return s == fmi2OK ? s : checked(c, s);                          \
+    }
+
 FORWARD(const char *, fmi2GetTypesPlatform, "default", (void), ())
 FORWARD(const char *, fmi2GetVersion, "2.0", (void), ())
 FORWARD(fmi2Status, fmi2SetDebugLogging, fmi2Error,
@@ -175,7 +184,7 @@ FORWARD(fmi2Status, fmi2SetRealInputDerivatives, fmi2Error,
 FORWARD(fmi2Status, fmi2GetRealOutputDerivatives, fmi2Error,
         (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer o[],
          fmi2Real v[]), (c, vr, n, o, v))
-FORWARD_CHECKED(fmi2DoStep,
+FORWARD_CHECKED_UNLESS_OK(fmi2DoStep,
         (fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_prior), (c, t, h, no_prior))
 FORWARD(fmi2Status, fmi2CancelStep, fmi2Error, (fmi2Component c), (c))
 FORWARD(fmi2Status, fmi2GetStatus, fmi2Error,

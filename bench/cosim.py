@@ -1,0 +1,200 @@
+"""Speed of the whole loop: in-process, fjr-cosim (three FMUs), libcosim.
+
+For the 3 s exp2 task at 1 ms, measured in one run so the ratios hold on a
+noisy machine: wall times, real-time factors, the ratios the performance
+issue asks for, and a per-step breakdown. ``--scaling`` adds how wall time
+and peak memory grow with the stop time (3, 30, 300 s, each run a fresh
+``fjr-cosim run`` process) and with the number of recorded variables.
+
+Run: python bench/cosim.py [--scaling] [--repeat N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from fjr_fmu.build import build_system
+from fjr_fmu.cli import ROBOT_SIGNALS
+from fjr_fmu.closedloop import Loop, record
+from fjr_fmu.master import Execution
+from fjr_fmu.results import CSVObserver
+from fjr_fmu.scenarios import DEFAULT, SCENARIOS
+from fjr_fmu.ssp_read import load
+
+T_TASK = 3.0
+
+
+def in_process() -> tuple[float, dict[str, float]]:
+    """Wall time of the in-process loop and its parts, us per step."""
+    sc = SCENARIOS[DEFAULT]
+    loop = Loop(sc)
+    parts = dict.fromkeys(("sensors", "estimator", "controller", "plant", "recording"), 0.0)
+    clock = time.perf_counter
+    start = clock()
+    for k in range(sc.steps + 1):
+        t0 = clock()
+        t = k * sc.sampling.h
+        f = loop.plant.contact_force(loop.state.Y, loop.state.contact)
+        y = loop.sensors.measure(loop.state.Y, f)
+        t1 = clock()
+        est = loop.estimator.update(y, loop.v)
+        t2 = clock()
+        out = loop.controller.update(t, est.x, y.f, est.fd)
+        loop.v = out.v
+        t3 = clock()
+        record(loop.plant, loop.state, f, y, est, out, t)
+        t4 = clock()
+        if k < sc.steps:
+            loop.step(out.tau)
+        t5 = clock()
+        for name, dt in zip(parts, (t1 - t0, t2 - t1, t3 - t2, t5 - t4, t4 - t3)):
+            parts[name] += dt
+    wall = clock() - start
+    return wall, {name: 1e6 * v / sc.steps for name, v in parts.items()}
+
+
+class TimedExecution(Execution):
+    """The master with a clock around each kind of work (for the breakdown)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.spent = dict.fromkeys(("feed", "doStep", "read"), 0.0)
+
+    def _timed(self, what, fn, *args):
+        t0 = time.perf_counter()
+        fn(*args)
+        self.spent[what] += time.perf_counter() - t0
+
+    def _feed(self, i):
+        self._timed("feed", super()._feed, i)
+
+    def _do_step(self, i, t, h):
+        self._timed("doStep", super()._do_step, i, t, h)
+
+    def _read(self, i, t):
+        self._timed("read", super()._read, i, t)
+
+
+def fjr_cosim(ssp: Path, out: Path, cls=Execution, record=tuple(ROBOT_SIGNALS)):
+    """(set-up s, run s, recording s, execution, columns) of one fjr-cosim run."""
+    t0 = time.perf_counter()
+    config = load(ssp)
+    execution = cls(config, record=record)
+    observer = CSVObserver(out, execution.columns())
+    t1 = time.perf_counter()
+    rows = observer.row
+    spent = [0.0]
+
+    def timed_row(values):
+        t = time.perf_counter()
+        rows(values)
+        spent[0] += time.perf_counter() - t
+    observer.row = timed_row
+    execution.run(observer)
+    t2 = time.perf_counter()
+    columns = execution.columns()
+    observer.close()
+    execution.close()
+    config.close()
+    return t1 - t0, t2 - t1, spent[0], execution, columns
+
+
+def libcosim(ssp: Path, columns: list[str]) -> tuple[float, float, float]:
+    """(set-up s, run without observer s, run recording ``columns`` s)."""
+    from libcosimpy.CosimEnums import CosimVariableType
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    log_output_level(CosimLogLevel.ERROR)
+    t0 = time.perf_counter()
+    bare = CosimExecution.from_ssp_file(ssp_path=str(ssp))
+    t1 = time.perf_counter()
+    bare.simulate_until(target_time=int(T_TASK * 1e9))
+    t2 = time.perf_counter()
+    observed = CosimExecution.from_ssp_file(ssp_path=str(ssp))
+    observer = CosimObserver.create_time_series()
+    observed.add_observer(observer)
+    index = {s.name.decode(): s.index for s in observed.slave_infos()}
+    refs = {n: {v.name.decode(): v.reference for v in observed.slave_variables(i)}
+            for n, i in index.items()}
+    for column in columns[1:]:
+        component, variable = column.split(".", 1)
+        observer.start_time_series(index[component], value_reference=refs[component][variable],
+                                   variable_type=CosimVariableType.REAL)
+    t3 = time.perf_counter()
+    observed.simulate_until(target_time=int(T_TASK * 1e9))
+    t4 = time.perf_counter()
+    return t1 - t0, t2 - t1, t4 - t3
+
+
+def peak_rss_run(ssp: Path, stop: float, out: Path, extra=()) -> tuple[float, float]:
+    """(wall s, peak RSS MiB) of ``fjr-cosim run`` in a fresh process."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, "-m", "fjr_fmu", "run", str(ssp), "--stop-time",
+                             str(stop), "-o", str(out), *extra], stdout=subprocess.DEVNULL)
+    _, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - t0
+    if status != 0:
+        raise RuntimeError(f"fjr-cosim run --stop-time {stop} failed ({status})")
+    return wall, usage.ru_maxrss / 1024
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scaling", action="store_true", help="also stop time 3/30/300 s, columns")
+    parser.add_argument("--repeat", type=int, default=1, help="best of N for the 3 s figures")
+    args = parser.parse_args()
+    work = Path(tempfile.mkdtemp(prefix="fjr_bench_"))
+    ssp = build_system(work / "build")
+    best = {}
+    for _ in range(args.repeat):
+        wall_ip, parts = in_process()
+        setup, run, recording, ex, columns = fjr_cosim(ssp, work / "r.csv", TimedExecution)
+        lc_setup, lc_bare, lc_observed = libcosim(ssp, columns)
+        figures = dict(wall_ip=wall_ip, parts=parts, setup=setup, run=run, recording=recording,
+                       spent=ex.spent, columns=len(columns), lc_setup=lc_setup,
+                       lc_bare=lc_bare, lc_observed=lc_observed)
+        if not best or run < best["run"]:
+            best = figures
+    b = best
+    n = round(T_TASK / 1e-3)
+    print(f"exp2, {T_TASK:g} s at 1 ms ({n} steps), {b['columns'] - 1} recorded variables")
+    print(f"  in-process loop         {b['wall_ip']:.3f} s   real-time factor {T_TASK / b['wall_ip']:.2f}")
+    print(f"  fjr-cosim run           {b['run']:.3f} s   real-time factor {T_TASK / b['run']:.2f}"
+          f"   (+ {b['setup']:.3f} s load, extract, instantiate)")
+    print(f"  libcosim, no observer   {b['lc_bare']:.3f} s   (+ {b['lc_setup']:.3f} s set-up)")
+    print(f"  libcosim, same columns  {b['lc_observed']:.3f} s")
+    print(f"  co-simulation / in-process      {b['run'] / b['wall_ip']:.2f}")
+    print(f"  fjr-cosim / libcosim (observed) {b['run'] / b['lc_observed']:.2f}")
+    print(f"  fjr-cosim / libcosim (bare)     {b['run'] / b['lc_bare']:.2f}")
+    print("per step (us):")
+    for name, us in b["parts"].items():
+        print(f"  in-process {name:11s} {us:7.1f}")
+    maths = sum(v for k, v in b["parts"].items() if k != "recording")
+    spent = {k: 1e6 * v / n for k, v in b["spent"].items()}
+    print(f"  fjr-cosim doStep (FMU maths + wrapper)  {spent['doStep']:7.1f}"
+          f"   of which not maths: {spent['doStep'] - maths:7.1f}")
+    print(f"  fjr-cosim feed (fmi2SetReal)            {spent['feed']:7.1f}")
+    print(f"  fjr-cosim read (fmi2GetReal)            {spent['read']:7.1f}")
+    print(f"  fjr-cosim recording (CSV row)           {1e6 * b['recording'] / n:7.1f}")
+    if args.scaling:
+        print("stop time (fresh process each): wall s, peak RSS MiB, us per step")
+        for stop in (3.0, 30.0, 300.0):
+            wall, rss = peak_rss_run(ssp, stop, work / "s.csv")
+            print(f"  {stop:6g} s  {wall:8.2f}  {rss:7.1f}  {1e6 * wall / (stop / 1e-3):7.1f}")
+        print("recorded variables (3 s): columns, run s")
+        everything = [f"{c}.{v}" for c, comp in load(ssp).components.items()
+                      for v in comp.connectors]
+        for record in ((), tuple(ROBOT_SIGNALS), tuple(dict.fromkeys(ROBOT_SIGNALS + everything))):
+            _, run, _, _, columns = fjr_cosim(ssp, work / "c.csv", record=record)
+            print(f"  {len(columns) - 1:4d}  {run:.3f}")
+
+
+if __name__ == "__main__":
+    main()
