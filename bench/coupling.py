@@ -1,0 +1,56 @@
+"""Gauss-Seidel against Jacobi coupling on every scenario: the tracking
+errors of each and the largest difference between the two runs (the
+README's coupling table).
+
+Run: python bench/coupling.py
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from fjr_fmu.build import build_system
+from fjr_fmu.cli import ROBOT_SIGNALS
+from fjr_fmu.master import Execution
+from fjr_fmu.results import CSVObserver
+from fjr_fmu.scenarios import SCENARIOS
+from fjr_fmu.ssp_read import load
+from fjr_fmu.summary import robot_summary
+
+
+def run(ssp: Path, scenario: str, algorithm: str, out: Path) -> tuple[list[str], np.ndarray]:
+    config = load(ssp)
+    execution = Execution(config, scenario, algorithm=algorithm, record=tuple(ROBOT_SIGNALS))
+    observer = CSVObserver(out, execution.columns())
+    try:
+        execution.run(observer)
+    finally:
+        columns = execution.columns()
+        observer.close()
+        execution.close()
+        config.close()
+    return columns, observer.array()
+
+
+def main():
+    work = Path(tempfile.mkdtemp(prefix="fjr_bench_"))
+    ssp = build_system(work / "build")
+    print("| scenario | P err GS (mm) | P err Jacobi (mm) | f err GS (N) | f err Jacobi (N) "
+          "| max abs y diff (mm) | max abs f diff (N) |")
+    print("|---|---|---|---|---|---|---|")
+    for name in SCENARIOS:
+        columns, gs = run(ssp, name, "gauss-seidel", work / "gs.csv")
+        _, jac = run(ssp, name, "jacobi", work / "jac.csv")
+        a, b = robot_summary(columns, gs), robot_summary(columns, jac)
+        y, f = columns.index("plant.y"), columns.index("plant.f")
+        fa, fb = a.get("max |f_d - f| (N)", 0.0), b.get("max |f_d - f| (N)", 0.0)
+        print(f"| {name} | {1e3 * a['max |P_d - P| (m)']:.4g} | {1e3 * b['max |P_d - P| (m)']:.4g} "
+              f"| {fa:.3g} | {fb:.3g} | {1e3 * np.abs(gs[:, y] - jac[:, y]).max():.3g} "
+              f"| {np.abs(gs[:, f] - jac[:, f]).max():.3g} |")
+
+
+if __name__ == "__main__":
+    main()
