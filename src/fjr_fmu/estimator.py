@@ -38,8 +38,8 @@ from typing import NamedTuple
 import numpy as np
 import scipy.linalg as sl
 
-from . import model
 from .parameters import Estimation, Robot, Wall
+from .scalar import ArmJets, solve_D
 from .sensors import Measurement
 
 
@@ -186,21 +186,28 @@ def transform(robot: Robot, wall: Wall, y: Measurement) -> Estimate:
     The bracket is W' with q''' = 0. Pressing a rigid wall, f' is what keeps
     n.X''' = n.(J q''' + a_3) = 0, a_3 = X''' at q''' = 0:
     f' = (n J D^-1 r + n.a_3) / (n J D^-1 J^T n), r = K (qm' - q') - W'|_(q'''=0, F'=0).
-    Off the wall (f <= 0) or without one, f' = 0."""
-    n = wall.n
-    F = n * y.f
-    qdd = model.link_acceleration(robot, y.q, y.qd, y.qm, F)
-    x = np.stack([y.q, y.qd, qdd, np.zeros(2)])
-    Dq = model.D(robot, x[:1])[0]
-    r = robot.K @ (y.qmd - y.qd) - model.W(robot, x, np.stack([F, 0 * F]))[1]
+    Off the wall (f <= 0) or without one, f' = 0. In floats
+    (:class:`~fjr_fmu.scalar.ArmJets`); tests hold it to the jet model."""
+    (n1, n2), f = wall.n.tolist(), float(y.f)
+    zero = (0.0, 0.0)
+    F = ((n1 * f, n2 * f), zero, zero)
+    q, qd, qm, qmd = y.q.tolist(), y.qd.tolist(), y.qm.tolist(), y.qmd.tolist()
+    arm = ArmJets(robot, (q, qd, zero, zero))
+    D = arm.D()
+    W0 = arm.W(F)[0]                                        # W at q'' = 0
+    qdd = solve_D(D, (robot.k1 * (qm[0] - q[0]) - W0[0], robot.k2 * (qm[1] - q[1]) - W0[1]))
+    arm = ArmJets(robot, (q, qd, qdd, zero))
+    W1 = arm.W(F)[1]                                        # W' at q''' = 0, F' = 0
+    r = (robot.k1 * (qmd[0] - qd[0]) - W1[0], robot.k2 * (qmd[1] - qd[1]) - W1[1])
+    J11, J12, J21, J22 = arm.J()
+    JTn = (J11 * n1 + J21 * n2, J12 * n1 + J22 * n2)
     fd = 0.0
-    if wall.model != "none" and y.f > 0:
-        JTn = model.J(robot, x[:1])[0].T @ n
-        Dinv_JTn = np.linalg.solve(Dq, JTn)
-        a3 = model.X(robot, x)[3] @ n
-        fd = float((Dinv_JTn @ r + a3) / (JTn @ Dinv_JTn))
-    x[3] = np.linalg.solve(Dq, r - model.J(robot, x[:1])[0].T @ (n * fd))
-    return Estimate(x, y.f, fd)
+    if wall.model != "none" and f > 0:
+        DJ = solve_D(D, JTn)
+        a3 = arm.X[3][0] * n1 + arm.X[3][1] * n2
+        fd = (DJ[0] * r[0] + DJ[1] * r[1] + a3) / (JTn[0] * DJ[0] + JTn[1] * DJ[1])
+    qddd = solve_D(D, (r[0] - JTn[0] * fd, r[1] - JTn[1] * fd))
+    return Estimate(np.array([q, qd, qdd, qddd]), f, fd)
 
 
 def make_estimator(est: Estimation, robot: Robot, wall: Wall, h: float):

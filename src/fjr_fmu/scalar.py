@@ -76,15 +76,25 @@ class ArmJets:
         det = J11 * J22 - J12 * J21
         return ((J22 * b1 - J12 * b2) / det, (J11 * b2 - J21 * b1) / det)
 
+    def W(self, F, q4=(0.0, 0.0)) -> list[tuple[float, float]]:
+        """W, W', W'' of W = D q'' + C + Bl q' + J^T F (= K (qm - q), eq 1)
+        for q'''' = q4 and the force jet F = (F, F', F'')."""
+        q = self.q + [q4]
+        J = [self.J(j) for j in range(3)]
+        w = self._w(q)
+        return [self._W(k, q, F, J, w) for k in range(3)]
+
+    def D(self) -> tuple[float, float, float]:
+        """D11, D12, D22 of the inertia matrix (eq 5)."""
+        r, e = self.robot, self.robot.d2 * self.c2[0]
+        return r.d1 + 2.0 * e, r.d3 + e, r.d3
+
     def torque(self, q4, F) -> tuple[float, float]:
         """Motor torque of eq 20 (model.inverse_dynamics) for q'''' = q4 and
         end-effector force jet F = (F, F', F'') of 2-vectors:
         tau = Im (q'' + K^-1 W'') + Bm (q' + K^-1 W') + W."""
-        r = self.robot
-        q = self.q + [q4]
-        J = [self.J(j) for j in range(3)]
-        w = self._w(q)
-        W = [self._W(k, q, F, J, w) for k in range(3)]
+        r, q = self.robot, self.q
+        W = self.W(F, q4)
         return (r.Im1 * (q[2][0] + W[2][0] / r.k1) + r.bm1 * (q[1][0] + W[1][0] / r.k1) + W[0][0],
                 r.Im2 * (q[2][1] + W[2][1] / r.k2) + r.bm2 * (q[1][1] + W[1][1] / r.k2) + W[0][1])
 
@@ -143,3 +153,10 @@ def end_effector(robot: Robot, q, qd) -> tuple[float, float, float, float]:
     s1, c1, s12, c12 = sin(q1), cos(q1), sin(q12), cos(q12)
     return (l1 * c1 + l2 * c12, l1 * s1 + l2 * s12,
             -l1 * s1 * w1 - l2 * s12 * w12, l1 * c1 * w1 + l2 * c12 * w12)
+
+
+def solve_D(D: tuple[float, float, float], b) -> tuple[float, float]:
+    """D^-1 b for the symmetric 2x2 D = (D11, D12, D22)."""
+    D11, D12, D22 = D
+    det = D11 * D22 - D12 * D12
+    return ((D22 * b[0] - D12 * b[1]) / det, (D11 * b[1] - D12 * b[0]) / det)
