@@ -26,6 +26,7 @@ from scipy.optimize import brentq
 
 from . import model
 from .parameters import Integration, Robot, Setup, Wall
+from .scalar import solve_D
 
 MAX_EVENTS_PER_STEP = 20
 
@@ -80,7 +81,6 @@ class Plant:
         s1, c1, s2, c2 = sin(q1), cos(q1), sin(q2), cos(q2)
         s12, c12 = sin(q1 + q2), cos(q1 + q2)
         D11, D12, D22 = r.d1 + 2 * r.d2 * c2, r.d3 + r.d2 * c2, r.d3
-        det = D11 * D22 - D12 * D12
         h1 = (r.k1 * (qm1 - q1) + r.d2 * s2 * (2 * w1 * w2 + w2 * w2) - r.bl1 * w1,
               r.k2 * (qm2 - q2) - r.d2 * s2 * w1 * w1 - r.bl2 * w2)
         J11, J12 = -r.l1 * s1 - r.l2 * s12, -r.l2 * s12
@@ -91,8 +91,8 @@ class Plant:
         pen_d = Jn[0] * w1 + Jn[1] * w2
         pen_dd0 = -(nx * (r.l1 * c1 * w1 * w1 + r.l2 * c12 * w12 * w12)
                     + ny * (r.l1 * s1 * w1 * w1 + r.l2 * s12 * w12 * w12))
-        return (_solve2(D11, D12, D22, det, h1), Jn,
-                _solve2(D11, D12, D22, det, Jn), pen, pen_d, pen_dd0)
+        D = (D11, D12, D22)
+        return solve_D(D, h1), Jn, solve_D(D, Jn), pen, pen_d, pen_dd0
 
     def penetration(self, Y: np.ndarray) -> tuple[float, float]:
         """pen = n.X - x_w (> 0 inside the wall) and its rate n.J q'."""
@@ -253,8 +253,3 @@ def initial_state(setup: Setup) -> PlantState:
     qm0 = q0 + Jn * f0 / np.array([robot.k1, robot.k2])
     contact = wall.model != "none" and (wall.model == "rigid" or depth > 0)
     return PlantState(np.concatenate([q0, qm0, np.zeros(4)]), contact)
-
-
-def _solve2(D11, D12, D22, det, b):
-    """D^-1 b for the symmetric 2x2 D."""
-    return ((D22 * b[0] - D12 * b[1]) / det, (D11 * b[1] - D12 * b[0]) / det)
