@@ -71,8 +71,8 @@ class TimedExecution(Execution):
         fn(*args)
         self.spent[what] += time.perf_counter() - t0
 
-    def _feed(self, i):
-        self._timed("feed", super()._feed, i)
+    def _feed(self, i, t):
+        self._timed("feed", super()._feed, i, t)
 
     def _do_step(self, i, t, h):
         self._timed("doStep", super()._do_step, i, t, h)
@@ -191,8 +191,8 @@ def main():
         print("recorded variables (3 s): columns, run s")
         everything = [f"{c}.{v}" for c, comp in load(ssp).components.items()
                       for v in comp.connectors]
-        for record in ((), tuple(ROBOT_SIGNALS), tuple(dict.fromkeys(ROBOT_SIGNALS + everything))):
-            _, run, _, _, columns = fjr_cosim(ssp, work / "c.csv", record=record)
+        for names in ((), tuple(ROBOT_SIGNALS), tuple(dict.fromkeys(ROBOT_SIGNALS + everything))):
+            _, run, _, _, columns = fjr_cosim(ssp, work / "c.csv", record=names)
             print(f"  {len(columns) - 1:4d}  {run:.3f}")
 
 

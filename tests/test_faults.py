@@ -70,6 +70,35 @@ def test_an_exception_inside_do_step_stops_the_run_and_keeps_the_results(trivial
     assert "ran past x_raise" in marker
 
 
+def test_an_output_that_cannot_be_read_stops_the_run_and_keeps_the_results(trivial_fmus, tmp_path,
+                                                                          scratch, capsys):
+    # x = 4 t passes x_unreadable = 1.01 in the step from 0.25 s: its
+    # fmi2GetReal fails at t = 0.26 s; the rows up to 0.25 s are kept.
+    code, out = run_trivial(tmp_path, trivial_fmus, {"x_unreadable": 1.01})
+    assert code == 1
+    marker = assert_incomplete_after(out, 26, 0.25)
+    assert marker.startswith("# incomplete: integrator: reading outputs failed at t = 0.26 s")
+    assert "sensor unreadable" in marker
+
+
+def test_any_failure_inside_the_run_marks_the_results_incomplete(trivial_fmus, tmp_path, scratch,
+                                                                 capsys, monkeypatch):
+    # Not an FMU's error but a bug of ours (here: step 30 raises): the rows
+    # so far are kept and the file says the run did not finish.
+    from fjr_fmu.master import Execution
+    step = Execution.step
+
+    def failing(self, k):
+        if k == 30:
+            raise RuntimeError("a bug in the master")
+        step(self, k)
+    monkeypatch.setattr(Execution, "step", failing)
+    code, out = run_trivial(tmp_path, trivial_fmus, {})
+    assert code == 1
+    assert assert_incomplete_after(out, 31, 0.30) == "# incomplete: a bug in the master"
+    assert "a bug in the master" in capsys.readouterr().err
+
+
 def test_a_non_finite_output_is_caught_at_the_first_step_that_makes_it(trivial_fmus, tmp_path,
                                                                         scratch, capsys):
     # The trivial FMUs check nothing. With u = 1e308 the gain gives
@@ -81,7 +110,8 @@ def test_a_non_finite_output_is_caught_at_the_first_step_that_makes_it(trivial_f
     out = tmp_path / "r.csv"
     code = main(["run", str(folder), "--step-size", "0.01", "--stop-time", "3",
                  "--set", "gain.u=1e308", "--set", "integrator.x_max=inf",
-                 "--set", "integrator.x_raise=inf", "--record", "integrator.x",
+                 "--set", "integrator.x_raise=inf", "--set", "integrator.x_unreadable=inf",
+                 "--record", "integrator.x",
                  "-o", str(out)])
     assert code == 1
     x, k, u = 0.0, 0, 2 * 0.5 * 1e308 + 1

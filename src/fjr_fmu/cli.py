@@ -117,7 +117,7 @@ class _StopRequests:
 
 
 def _run(args) -> int:
-    from .master import Execution, MasterError
+    from .master import Execution
     from .results import Fanout, observer_for
     from .ssp_read import load
     from .summary import RobotSummary
@@ -139,7 +139,7 @@ def _run(args) -> int:
         try:
             execution.run(Fanout(observer, summary), _progress() if sys.stderr.isatty() else None,
                           stop)
-        except (MasterError, KeyboardInterrupt) as e:
+        except (Exception, KeyboardInterrupt) as e:     # any failure: the file says incomplete
             failure = e
         finally:
             reason = None if failure is None else (

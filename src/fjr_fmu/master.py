@@ -384,7 +384,7 @@ class Execution:
     def _read(self, i: int, t: float) -> None:
         """Read slave i's values at communication point t into the buffer."""
         port = self.ports[i]
-        port.read()
+        self._call(self.slaves[i], "reading outputs", t, port.read)
         if not np.isfinite(port.view).all():
             self._not_finite(i, t)
 
@@ -397,7 +397,11 @@ class Execution:
         raise MasterError(f"{slave.name}: {', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''} "
                           f"at t = {t:.9g} s is not finite: the system diverged", slave.name, t)
 
-    def _feed(self, i: int) -> None:
+    def _feed(self, i: int, t: float) -> None:
+        """Set slave i's inputs for the step from t."""
+        self._call(self.slaves[i], "setting inputs", t, self._feed_values, i)
+
+    def _feed_values(self, i: int) -> None:
         self.ports[i].feed(self.values)
         for link in self.other_links[i]:
             self._set(link, self._get(link.source, [link.source_vr], link.type)[0])
@@ -466,8 +470,8 @@ class Execution:
                 failures.append(e)
         if failures:
             raise MasterError("; ".join(map(str, failures)), failures[0].component, t)
-        for i, slave in enumerate(self.slaves):
-            self._call(slave, "reading outputs", t, self._read, i, t)
+        for i in range(len(self.slaves)):
+            self._read(i, t)
 
     def row(self, k: int) -> np.ndarray:
         """time, then the recorded variables, at communication point k."""
@@ -479,14 +483,14 @@ class Execution:
         h = self.h if self.time_base == "float" else t1 - t
         if self.algorithm == "jacobi":          # every feed from the values at t_k
             for i in self.order:
-                self._feed(i)
+                self._feed(i, t)
             for i in self.order:
                 self._do_step(i, t, h)
             for i in self.order:
                 self._read(i, t1)
             return
         for i in self.order:
-            self._feed(i)
+            self._feed(i, t)
             self._do_step(i, t, h)
             self._read(i, t1)
 

@@ -1,6 +1,6 @@
 """x' = u by Euler (exact for a constant u), x held while the Boolean input
 hold is true; reports fmi2Error once x > x_max, raises once x > x_raise (a bug
-in an FMU)."""
+in an FMU), and x cannot be read once it exceeds x_unreadable."""
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
 
@@ -8,12 +8,15 @@ from pythonfmu.enums import Fmi2Status
 class TrivialIntegrator(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.u, self.x, self.x_max, self.x_raise, self.hold = 0.0, 0.0, 1e300, 1e300, False
+        self.u, self.x, self.hold = 0.0, 0.0, False
+        self.x_max = self.x_raise = self.x_unreadable = 1e300
         self.register_variable(Real("x_max", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed))
         self.register_variable(Real("x_raise", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed))
+        self.register_variable(Real("x_unreadable", causality=Fmi2Causality.parameter,
+                                    variability=Fmi2Variability.fixed))
         self.register_variable(Real("u", causality=Fmi2Causality.input))
         self.register_variable(Boolean("hold", causality=Fmi2Causality.input, variability=Fmi2Variability.discrete))
-        self.register_variable(Real("x", causality=Fmi2Causality.output))
+        self.register_variable(Real("x", causality=Fmi2Causality.output, getter=self._read_x))
 
     def do_step(self, current_time, step_size):
         if not self.hold:
@@ -24,3 +27,8 @@ class TrivialIntegrator(Fmi2Slave):
         if self.x > self.x_raise:
             raise ZeroDivisionError(f"x = {self.x} ran past x_raise")
         return True
+
+    def _read_x(self):
+        if self.x > self.x_unreadable:
+            raise OSError(f"x = {self.x}: sensor unreadable")
+        return self.x
