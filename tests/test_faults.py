@@ -51,34 +51,21 @@ def assert_incomplete_after(out: Path, rows: int, t_last: float) -> str:
     return lines[-1]
 
 
-def test_an_fmu_error_stops_the_run_and_keeps_the_results(trivial_fmus, tmp_path, scratch, capsys):
-    # x = 4 t exceeds x_max = 2.02 in the step from 0.50 s.
-    code, out = run_trivial(tmp_path, trivial_fmus, {"x_max": 2.02})
+@pytest.mark.parametrize("values, rows, where, why", [
+    # fmi2Error: x = 4 t exceeds x_max = 2.02 in the step from 0.50 s
+    ({"x_max": 2.02}, 51, "doStep failed at t = 0.5 s", "exceeds x_max = 2.02"),
+    # an exception inside do_step (pythonfmu reports fmi2Fatal) in the step from 0.25 s
+    ({"x_raise": 1.01}, 26, "doStep failed at t = 0.25 s", "ran past x_raise"),
+    # fmi2GetReal fails: x passes x_unreadable in the step from 0.25 s, read at 0.26 s
+    ({"x_unreadable": 1.01}, 26, "reading outputs failed at t = 0.26 s", "sensor unreadable"),
+])
+def test_an_fmu_fault_stops_the_run_and_keeps_the_results(trivial_fmus, tmp_path, scratch, capsys,
+                                                         values, rows, where, why):
+    code, out = run_trivial(tmp_path, trivial_fmus, values)
     assert code == 1
-    marker = assert_incomplete_after(out, 51, 0.5)
-    assert marker.startswith("# incomplete: integrator: doStep failed at t = 0.5 s")
-    assert "exceeds x_max = 2.02" in marker
-    assert "integrator: doStep failed at t = 0.5 s" in capsys.readouterr().err
-
-
-def test_an_exception_inside_do_step_stops_the_run_and_keeps_the_results(trivial_fmus, tmp_path,
-                                                                       scratch, capsys):
-    code, out = run_trivial(tmp_path, trivial_fmus, {"x_raise": 1.01})
-    assert code == 1
-    marker = assert_incomplete_after(out, 26, 0.25)
-    assert marker.startswith("# incomplete: integrator: doStep failed at t = 0.25 s")
-    assert "ran past x_raise" in marker
-
-
-def test_an_output_that_cannot_be_read_stops_the_run_and_keeps_the_results(trivial_fmus, tmp_path,
-                                                                          scratch, capsys):
-    # x = 4 t passes x_unreadable = 1.01 in the step from 0.25 s: its
-    # fmi2GetReal fails at t = 0.26 s; the rows up to 0.25 s are kept.
-    code, out = run_trivial(tmp_path, trivial_fmus, {"x_unreadable": 1.01})
-    assert code == 1
-    marker = assert_incomplete_after(out, 26, 0.25)
-    assert marker.startswith("# incomplete: integrator: reading outputs failed at t = 0.26 s")
-    assert "sensor unreadable" in marker
+    marker = assert_incomplete_after(out, rows, (rows - 1) * 0.01)
+    assert marker.startswith(f"# incomplete: integrator: {where}") and why in marker
+    assert f"integrator: {where}" in capsys.readouterr().err
 
 
 def test_any_failure_inside_the_run_marks_the_results_incomplete(trivial_fmus, tmp_path, scratch,
