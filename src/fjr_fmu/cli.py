@@ -63,8 +63,8 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as e:
         if args.debug:
             raise
-        message = "; ".join(line.strip() for line in str(e).splitlines() if line.strip())
-        print(f"fjr-cosim {args.command}: error: {message}", file=sys.stderr)
+        from .results import one_line
+        print(f"fjr-cosim {args.command}: error: {one_line(str(e))}", file=sys.stderr)
         return 1
 
 

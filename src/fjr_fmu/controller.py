@@ -94,8 +94,7 @@ class Controller:
 
     def __init__(self, robot: Robot, wall: Wall, task: Task, gains: Gains, h: float):
         self.robot, self.wall, self.task, self.gains, self.h = robot, wall, task, gains, h
-        self.E = directions(wall)
-        self.dirs = [tuple(map(float, e)) for e in self.E.T]
+        self.dirs = [tuple(map(float, e)) for e in directions(wall).T]
         self.contact = wall.model != "none"
         self.I_p = [0.0] * len(self.dirs)
         self.I_f = 0.0

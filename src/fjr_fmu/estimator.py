@@ -194,10 +194,10 @@ def transform(robot: Robot, wall: Wall, y: Measurement) -> Estimate:
     q, qd, qm, qmd = y.q.tolist(), y.qd.tolist(), y.qm.tolist(), y.qmd.tolist()
     arm = ArmJets(robot, (q, qd, zero, zero))
     D = arm.D()
-    W0 = arm.W(F)[0]                                        # W at q'' = 0
+    W0 = arm.W(F, order=0)[0]                               # W at q'' = 0
     qdd = solve_D(D, (robot.k1 * (qm[0] - q[0]) - W0[0], robot.k2 * (qm[1] - q[1]) - W0[1]))
     arm = ArmJets(robot, (q, qd, qdd, zero))
-    W1 = arm.W(F)[1]                                        # W' at q''' = 0, F' = 0
+    W1 = arm.W(F, order=1)[1]                               # W' at q''' = 0, F' = 0
     r = (robot.k1 * (qmd[0] - qd[0]) - W1[0], robot.k2 * (qmd[1] - qd[1]) - W1[1])
     J11, J12, J21, J22 = arm.J()
     JTn = (J11 * n1 + J21 * n2, J12 * n1 + J22 * n2)

@@ -13,12 +13,17 @@ from pathlib import Path
 import numpy as np
 
 
+def one_line(text: str) -> str:
+    """A message of several lines as one (for stderr and the CSV marker)."""
+    return "; ".join(line.strip() for line in text.splitlines() if line.strip())
+
+
 def _open_part(path: Path, mode: str):
     """``<path>.part``, opened for writing (its folder made if need be)."""
     part = path.with_name(path.name + ".part")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        return part, open(part, mode)
+        return part, open(part, mode, newline=None if "b" in mode else "")
     except OSError as e:
         raise OSError(f"cannot write results to {path}: {e.strerror}") from None
 
@@ -54,8 +59,7 @@ class CSVObserver:
         """Finish the file; None (and no file) if the run failed before its
         first row."""
         if incomplete:
-            reason = "; ".join(line.strip() for line in incomplete.splitlines() if line.strip())
-            self.pending.append(f"# incomplete: {reason}\n")      # one comment line
+            self.pending.append(f"# incomplete: {one_line(incomplete)}\n")
         self.flush()
         self.file.close()
         return _publish(self.part, self.path, self.count > 0)

@@ -76,13 +76,13 @@ class ArmJets:
         det = J11 * J22 - J12 * J21
         return ((J22 * b1 - J12 * b2) / det, (J11 * b2 - J21 * b1) / det)
 
-    def W(self, F, q4=(0.0, 0.0)) -> list[tuple[float, float]]:
-        """W, W', W'' of W = D q'' + C + Bl q' + J^T F (= K (qm - q), eq 1)
-        for q'''' = q4 and the force jet F = (F, F', F'')."""
+    def W(self, F, q4=(0.0, 0.0), order: int = 2) -> list[tuple[float, float]]:
+        """W .. W^(order) (order <= 2) of W = D q'' + C + Bl q' + J^T F
+        (= K (qm - q), eq 1) for q'''' = q4 and the force jet F = (F, F', F'')."""
         q = self.q + [q4]
-        J = [self.J(j) for j in range(3)]
+        J = [self.J(j) for j in range(order + 1)]
         w = self._w(q)
-        return [self._W(k, q, F, J, w) for k in range(3)]
+        return [self._W(k, q, F, J, w) for k in range(order + 1)]
 
     def D(self) -> tuple[float, float, float]:
         """D11, D12, D22 of the inertia matrix (eq 5)."""
