@@ -43,3 +43,29 @@ def scratch(tmp_path, monkeypatch):
     yield folder
     left = sorted(p.name for p in folder.iterdir())
     assert not left, f"left behind in the temporary folder: {left}"
+
+
+# --- ending the test process ---------------------------------------------------
+# One CI run in six aborted *after* pytest had reported every test passed:
+# glibc "corrupted double-linked list" while the interpreter finalised, with
+# hundreds of FMU libraries (pythonfmu, libcosim) loaded and unloaded in
+# this one process. Not reproduced locally (4 full runs, 12 CLI runs after a
+# fatal FMU); see the issue note. The test verdict is pytest's: the process
+# ends with it once the report is written, without native teardown.
+
+_EXIT_STATUS = {}
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_sessionfinish(session, exitstatus):
+    _EXIT_STATUS["code"] = int(exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    if "code" in _EXIT_STATUS and not hasattr(config, "workerinput"):
+        import os
+        import sys
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(_EXIT_STATUS["code"])
