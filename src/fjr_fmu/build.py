@@ -24,11 +24,14 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+from . import native
+
 PACKAGE = Path(__file__).resolve().parent
 SLAVES_DIR = PACKAGE.parents[1] / "fmus"
 SLAVES = {"FjrPlant": "fjr_plant", "FjrEstimator": "fjr_estimator", "FjrController": "fjr_controller"}
 ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 SHIM = PACKAGE / "shim" / "fjr_shim.c"
+KERNELS = PACKAGE / "kernels.c"
 
 
 class BuildError(RuntimeError):
@@ -38,7 +41,7 @@ class BuildError(RuntimeError):
 def source_hash() -> str:
     """Hash of everything an FMU runs: the package and the slave scripts."""
     digest = hashlib.sha256()
-    for path in sorted(PACKAGE.glob("*.py")) + [SHIM] + sorted(SLAVES_DIR.glob("*.py")):
+    for path in sorted(PACKAGE.glob("*.py")) + [KERNELS, SHIM] + sorted(SLAVES_DIR.glob("*.py")):
         digest.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
     return digest.hexdigest()[:12]
 
@@ -91,7 +94,14 @@ def _slave_class(tmp: Path, script: Path, identifier: str):
         spec.loader.exec_module(module)
         return getattr(module, identifier)
     finally:
+        # Forget the modules imported from the temporary folder: an FMU
+        # loaded later in this process must import its own copy (which
+        # also carries the compiled kernels), not find these in sys.modules.
         sys.path.remove(str(tmp))
+        vendored = script.stem.replace(SLAVES[identifier], "fjr_fmu")
+        for name in [n for n in sys.modules if n in (script.stem, vendored)
+                     or n.startswith(vendored + ".")]:
+            del sys.modules[name]
 
 
 def _repack(raw: Path, target: Path, component, digest: str) -> None:
@@ -103,6 +113,7 @@ def _repack(raw: Path, target: Path, component, digest: str) -> None:
     linux = f"binaries/linux64/{identifier}.so"
     entries[f"binaries/linux64/{identifier}_pythonfmu.so"] = entries.pop(linux)
     entries[linux] = compile_shim(identifier, _status_vr(entries["modelDescription.xml"]))
+    entries[f"resources/fjr_fmu_{digest}/{native.SHIPPED.name}"] = compile_kernels()
     tmp_target = target.with_suffix(".fmu.part")
     with zipfile.ZipFile(tmp_target, "w", zipfile.ZIP_DEFLATED) as zout:
         for name in sorted(entries):
@@ -184,6 +195,17 @@ def compile_shim(identifier: str, status_vr: int) -> bytes:
         done = subprocess.run(cmd, capture_output=True, text=True)
         if done.returncode:
             raise BuildError(f"compiling the FMU shim failed: {done.stderr.strip()}")
+        return out.read_bytes()
+
+
+def compile_kernels() -> bytes:
+    """kernels.c for linux64, which the FMU's package copy loads (native.py)."""
+    with tempfile.TemporaryDirectory(prefix="fjr_kernels_") as tmp:
+        out = Path(tmp) / native.SHIPPED.name
+        try:
+            native.compile_to(out)
+        except RuntimeError as e:
+            raise BuildError(f"{e}: the FMUs carry their maths compiled (apt-get install gcc)") from None
         return out.read_bytes()
 
 

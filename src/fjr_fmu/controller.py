@@ -30,10 +30,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import model
+from . import model, native
 from .parameters import Gains, Robot, Setup, Task, Wall
 from .scalar import ArmJets, cond_2x2
-from .trajectory import X_d, f_d
+from .trajectory import S9_DERIVATIVES, X_d, f_d
 
 COND_MAX = 1e6   # cond(J) beyond which the arm is taken to be singular
 
@@ -90,22 +90,40 @@ class Controller:
     """The sliding-mode hybrid controller with its own ("hat") robot model.
 
     One sample is a few dozen floating-point operations per position
-    direction e (a column of E): plain floats, not numpy, at these sizes."""
+    direction e (a column of E): plain floats, not numpy, at these sizes;
+    with the compiled kernels (:mod:`fjr_fmu.native`) kernels.c's
+    ``fjr_controller_update``. Both keep the controller's state in
+    ``kernel.state``: the integrals I_p (one per direction) and I_f, the
+    last sample's z_p and z_f (trapezoid rule), and 1 once there was one."""
 
     def __init__(self, robot: Robot, wall: Wall, task: Task, gains: Gains, h: float):
         self.robot, self.wall, self.task, self.gains, self.h = robot, wall, task, gains, h
         self.dirs = [tuple(map(float, e)) for e in directions(wall).T]
         self.contact = wall.model != "none"
-        self.I_p = [0.0] * len(self.dirs)
-        self.I_f = 0.0
-        self._z_prev = None          # (z_p, z_f) of the last sample, trapezoid rule
+        self.kernel = native.Buffers(params=self._params(), state=np.zeros(7),
+                                     x=np.zeros((4, 2)), out=np.zeros(13))
+        self._packed = gains
+
+    def _params(self) -> list[float]:
+        """ctrl_t of kernels.c."""
+        task, g = self.task, self.gains
+        s9 = [[0.0] * (10 - len(c)) + c for c in S9_DERIVATIVES[:5]]
+        return (native.robot_params(self.robot) + native.wall_params(self.wall)
+                + self.wall.t.tolist() + [task.y_A, task.y_B, task.T_move, task.f0, task.f_max,
+                                          g.kp, g.kf, g.phi_p, g.phi_f, g.Kd_p, g.Kd_f, self.h,
+                                          COND_MAX] + sum(s9, []))
 
     def update(self, t: float, x: np.ndarray, f: float, fd: float) -> Output:
         """Torque from the estimate x = [q, q', q'', q'''] and the force f, f'
         at sample time t."""
         self._check_finite(x, f, fd)
+        lib = native.kernels()
+        if lib is not None:
+            return self._update_compiled(lib, t, x, f, fd)
         arm = ArmJets(self.robot, x)
-        self._check_singular(arm)
+        c = cond_2x2(*arm.J())
+        if c > COND_MAX:
+            raise _singular(x, c)
         g = self.gains
         kp, kf = g.kp, g.kf
         Xd = X_d(self.task, self.wall.x_w, t).tolist()
@@ -113,17 +131,17 @@ class Controller:
         z = [[d[0] * e[0] + d[1] * e[1] for e in self.dirs] for d in dX]   # z .. z''' per e
         fdj = f_d(self.task, t).tolist() if self.contact else [0.0, 0.0, 0.0]
         z_f = (fdj[0] - f, fdj[1] - fd) if self.contact else (0.0, 0.0)
-        self._integrate(z[0], z_f[0])
+        I_p, I_f = self._integrate(z[0], z_f[0])
         S_p, X4 = [], [0.0, 0.0]
         for j, e in enumerate(self.dirs):
             S = (z[3][j] + 4 * kp * z[2][j] + 6 * kp ** 2 * z[1][j] + 4 * kp ** 3 * z[0][j]
-                 + kp ** 4 * self.I_p[j])
+                 + kp ** 4 * I_p[j])
             P4 = (Xd[4][0] * e[0] + Xd[4][1] * e[1] + 4 * kp * z[3][j] + 6 * kp ** 2 * z[2][j]
                   + 4 * kp ** 3 * z[1][j] + kp ** 4 * z[0][j] + g.Kd_p * sat(S / g.phi_p))
             S_p.append(S)
             X4[0] += e[0] * P4
             X4[1] += e[1] * P4
-        S_f = z_f[1] + 2 * kf * z_f[0] + kf ** 2 * self.I_f
+        S_f = z_f[1] + 2 * kf * z_f[0] + kf ** 2 * I_f
         f2 = fdj[2] + 2 * kf * z_f[1] + kf ** 2 * z_f[0] + g.Kd_f * sat(S_f / g.phi_f)
         n1, n2 = self.wall.n
         if self.contact:
@@ -135,12 +153,27 @@ class Controller:
         return Output(np.array(tau), np.array(v), Xd[0][0] * self.wall.t[0] + Xd[0][1] * self.wall.t[1],
                       fdj[0], np.array(S_p), S_f, np.array(z[0]), z_f[0])
 
-    def _integrate(self, z_p, z_f):
-        if self._z_prev is not None:
-            zp0, zf0 = self._z_prev
-            self.I_p = [I + 0.5 * self.h * (a + b) for I, a, b in zip(self.I_p, zp0, z_p)]
-            self.I_f = self.I_f + 0.5 * self.h * (zf0 + z_f)
-        self._z_prev = (z_p, z_f)
+    def _integrate(self, z_p, z_f) -> tuple[list[float], float]:
+        """I_p, I_f by the trapezoid rule up to this sample (kept in the state)."""
+        s, m = self.kernel.state, len(self.dirs)
+        I_p, I_f = s[:m].tolist(), float(s[2])
+        if s[6]:
+            I_p = [I + 0.5 * self.h * (a + b) for I, a, b in zip(I_p, s[3:3 + m].tolist(), z_p)]
+            I_f = I_f + 0.5 * self.h * (float(s[5]) + z_f)
+        s[:m], s[2], s[3:3 + m], s[5], s[6] = I_p, I_f, z_p, z_f, 1.0
+        return I_p, I_f
+
+    def _update_compiled(self, lib, t, x, f, fd) -> Output:
+        b = self.kernel
+        if self._packed is not self.gains:          # the FMU's gains are tunable
+            b.params[:] = self._params()
+            self._packed = self.gains
+        b.x[:] = x
+        if lib.fjr_controller_update(b.at["params"], b.at["state"], t, b.at["x"], f, fd, b.at["out"]):
+            raise _singular(x, float(b.out[12]))
+        o, m = b.out.tolist(), len(self.dirs)
+        return Output(np.array(o[0:2]), np.array(o[2:4]), o[4], o[5], np.array(o[6:6 + m]), o[8],
+                      np.array(o[9:9 + m]), o[11])
 
     @staticmethod
     def _check_finite(x, f, fd):
@@ -148,13 +181,11 @@ class Controller:
             raise ControllerError(f"controller input is not finite: x = {x.tolist()}, "
                                   f"f = {f}, f' = {fd}")
 
-    @staticmethod
-    def _check_singular(arm: ArmJets):
-        c = cond_2x2(*arm.J())
-        if c > COND_MAX:
-            raise ControllerError(f"Jacobian is singular at q = {list(arm.q[0])} rad "
-                                  f"(cond(J) = {c:.3g} > {COND_MAX:g}): the arm is "
-                                  f"stretched or folded, the end effector cannot be steered")
+
+def _singular(x: np.ndarray, c: float) -> ControllerError:
+    return ControllerError(f"Jacobian is singular at q = {x[0].tolist()} rad "
+                           f"(cond(J) = {c:.3g} > {COND_MAX:g}): the arm is "
+                           f"stretched or folded, the end effector cannot be steered")
 
 
 def desired_jets(robot: Robot, setup: Setup, t: float) -> tuple[np.ndarray, np.ndarray]:

@@ -38,6 +38,7 @@ from typing import NamedTuple
 import numpy as np
 import scipy.linalg as sl
 
+from . import native
 from .parameters import Estimation, Robot, Wall
 from .scalar import ArmJets, solve_D
 from .sensors import Measurement
@@ -81,20 +82,32 @@ class ChainKF:
     C and R; each has its process-noise density q_psd[c], so its own
     covariance and gain. The channels are computed together, as stacks of
     matrices: at these sizes numpy's per-call cost, not the arithmetic, is
-    what a filter step costs."""
+    what a filter step costs. With the compiled kernels (:mod:`fjr_fmu.native`)
+    a step after the first is kernels.c's ``fjr_kf_update``, on the same
+    arrays."""
 
     def __init__(self, order: int, measured: int, h: float, q_psd,
                  r_std: np.ndarray, prior_std: np.ndarray):
         q_psd = np.atleast_1d(np.asarray(q_psd, dtype=float))
-        self.A, self.B, unit = chain_matrices(order, h, 1.0)
-        self.Qd = q_psd[:, None, None] * unit                   # (m, n, n)
+        m = len(q_psd)
+        A, B, unit = chain_matrices(order, h, 1.0)
         self.C = np.eye(order)[:measured]
-        self.R = np.diag(np.asarray(r_std, dtype=float) ** 2)
         self.prior = np.diag(np.asarray(prior_std, dtype=float) ** 2)
-        self.eyes = np.repeat(np.eye(order)[None], len(q_psd), axis=0)
-        self.x = None     # estimate, set by the first measurement
-        self.P = None     # (m, n, n)
-        self.gain = None  # (m, n, p)
+        self.eyes = np.repeat(np.eye(order)[None], m, axis=0)
+        # the filter's arrays, shared with the kernel; x, P, L set by the first measurement
+        self.ws = native.Buffers(A=A, B=B, Qd=q_psd[:, None, None] * unit,
+                                 R=np.diag(np.asarray(r_std, dtype=float) ** 2),
+                                 y=np.zeros((measured, m)), u=np.zeros(m), x=np.zeros((order, m)),
+                                 P=np.zeros((m, order, order)), L=np.zeros((m, order, measured)))
+        self.started = False
+
+    A = property(lambda self: self.ws.A)
+    B = property(lambda self: self.ws.B)
+    Qd = property(lambda self: self.ws.Qd)
+    R = property(lambda self: self.ws.R)
+    x = property(lambda self: self.ws.x if self.started else None, doc="estimate (order, m)")
+    P = property(lambda self: self.ws.P if self.started else None, doc="covariance (m, n, n)")
+    gain = property(lambda self: self.ws.L if self.started else None, doc="last gain (m, n, p)")
 
     def steady_state(self, channel: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """Steady-state prior covariance (discrete Riccati) and Kalman gain."""
@@ -120,23 +133,33 @@ class ChainKF:
         at the first call, which starts from y), then correct with y
         (measured, m). C measures the first p orders, so C P C^T, C P and
         L C are slices."""
-        p = len(y)
-        if self.x is None:
-            self.x = np.zeros((self.A.shape[0], y.shape[1]))
-            self.x[:p] = y
-            self.P = np.repeat(self.prior[None], len(self.Qd), axis=0)
-            self.P[:, :p, :p] = self.R
-            return self.x
-        x = self.A @ self.x + self.B * u
-        P = self.A @ self.P @ self.A.T + self.Qd
-        L = P[:, :, :p] @ _inverse(P[:, :p, :p] + self.R)       # P C^T S^-1 (S symmetric)
-        self.x = x + (L @ (y - x[:p]).T[:, :, None])[:, :, 0].T
+        ws, p = self.ws, len(y)
+        if not self.started:
+            ws.x[:] = 0.0
+            ws.x[:p] = y
+            ws.P[:] = self.prior
+            ws.P[:, :p, :p] = ws.R
+            ws.L[:] = 0.0
+            self.started = True
+            return ws.x
+        lib = native.kernels()
+        if lib is not None:
+            ws.y[:] = y
+            ws.u[:] = u
+            at = ws.at
+            lib.fjr_kf_update(ws.x.shape[0], p, ws.x.shape[1], at["A"], at["B"], at["Qd"], at["R"],
+                              at["y"], at["u"], at["x"], at["P"], at["L"])
+            return ws.x
+        x = ws.A @ ws.x + ws.B * u
+        P = ws.A @ ws.P @ ws.A.T + ws.Qd
+        L = P[:, :, :p] @ _inverse(P[:, :p, :p] + ws.R)       # P C^T S^-1 (S symmetric)
+        ws.x[:] = x + (L @ (y - x[:p]).T[:, :, None])[:, :, 0].T
         IKC = self.eyes.copy()
         IKC[:, :, :p] -= L
         LT = L.transpose(0, 2, 1)
-        self.P = IKC @ P @ IKC.transpose(0, 2, 1) + L @ self.R @ LT     # Joseph form
-        self.gain = L
-        return self.x
+        ws.P[:] = IKC @ P @ IKC.transpose(0, 2, 1) + L @ ws.R @ LT     # Joseph form
+        ws.L[:] = L
+        return ws.x
 
 
 _ADJUGATE_SIGNS = np.array([[1.0, -1.0], [-1.0, 1.0]])

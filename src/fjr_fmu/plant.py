@@ -18,13 +18,14 @@ step by root finding on the integrator's own step, not snapped to the grid.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from math import cos, sin
 from typing import NamedTuple
 
 import numpy as np
 from scipy.optimize import brentq
 
-from . import model
+from . import model, native
 from .parameters import Integration, Robot, Setup, Wall
 from .scalar import solve_D
 
@@ -67,6 +68,14 @@ class Plant:
     @classmethod
     def from_setup(cls, setup: Setup, integration: Integration | None = None) -> Plant:
         return cls(setup.plant_robot, setup.wall, integration or Integration())
+
+    @cached_property
+    def kernel_buffers(self) -> native.Buffers:
+        """plant_t of kernels.c, and the arrays of its RK4 step."""
+        w, i = self.wall, self.integration
+        params = (native.robot_params(self.robot) + native.wall_params(w)
+                  + [w.k_w, w.c_w, i.alpha, i.beta])
+        return native.Buffers(params=params, Y=np.zeros(8), tau=np.zeros(2), out=np.zeros(8))
 
     # --- the right-hand side, written out for 2x2 speed ----------------------
     # The integrator calls this 4 times per sub-step; generic jets cost ~100x
@@ -170,6 +179,21 @@ def rk4(plant: Plant, Y: np.ndarray, tau: np.ndarray, contact: bool, h: float) -
     return Y + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
 
 
+def rk4_guard(plant: Plant, Y: np.ndarray, tau: np.ndarray, contact: bool,
+              h: float) -> tuple[np.ndarray, float]:
+    """The RK4 step and the guard at its end: kernels.c's, or :func:`rk4`
+    and :meth:`Plant.guard` without the compiled kernels."""
+    lib = native.kernels()
+    if lib is None:
+        Y1 = rk4(plant, Y, tau, contact, h)
+        return Y1, plant.guard(Y1, contact)
+    b = plant.kernel_buffers
+    b.Y[:] = Y
+    b.tau[:] = tau
+    g = lib.fjr_plant_rk4(b.at["params"], b.at["Y"], b.at["tau"], int(contact), h, b.at["out"])
+    return b.out.copy(), g
+
+
 class Event(NamedTuple):
     t: float            # time of the event, relative to the step start
     contact: bool       # the contact flag after it
@@ -182,8 +206,7 @@ def substep(plant: Plant, state: PlantState, tau: np.ndarray, h: float,
     t, end, events = t0, t0 + h, []
     while t < end:
         left = end - t
-        Y1 = rk4(plant, Y, tau, contact, left)
-        g1 = plant.guard(Y1, contact)
+        Y1, g1 = rk4_guard(plant, Y, tau, contact, left)
         if g1 <= 0.0:
             return PlantState(Y1, contact), events
         if not np.isfinite(g1):
@@ -192,7 +215,7 @@ def substep(plant: Plant, state: PlantState, tau: np.ndarray, h: float,
             raise PlantError(f"contact chatters: {len(events)} events within "
                              f"{h:g} s near t = {t:.9g} s")
         s = _event_time(plant, Y, tau, contact, left)
-        state_after = plant.switch(rk4(plant, Y, tau, contact, s), contact)
+        state_after = plant.switch(rk4_guard(plant, Y, tau, contact, s)[0], contact)
         Y, contact = state_after
         t += s
         events.append(Event(t, contact))
@@ -202,7 +225,7 @@ def substep(plant: Plant, state: PlantState, tau: np.ndarray, h: float,
 def _event_time(plant, Y, tau, contact, left) -> float:
     """First s in (0, left] where the guard of the RK step of length s is 0."""
     def g(s):
-        return plant.guard(rk4(plant, Y, tau, contact, s), contact)
+        return rk4_guard(plant, Y, tau, contact, s)[1]
     if plant.guard(Y, contact) >= 0.0:
         return 0.0
     return brentq(g, 0.0, left, xtol=1e-14, rtol=4 * np.finfo(float).eps)

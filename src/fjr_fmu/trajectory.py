@@ -21,7 +21,7 @@ from .parameters import Task
 
 S9 = Polynomial([0, 0, 0, 0, 0, 126, -420, 540, -315, 70])
 # coefficients of each derivative, highest power first (for Horner's rule)
-_S9_DERIVATIVES = [[float(a) for a in S9.deriv(k).coef[::-1]] for k in range(10)]
+S9_DERIVATIVES = [[float(a) for a in S9.deriv(k).coef[::-1]] for k in range(10)]
 
 
 def _horner(coefficients: list[float], u: float) -> float:
@@ -36,7 +36,7 @@ def s9(u: float, order: int = 4) -> np.ndarray:
     if u >= 1.0:
         return np.array([1.0] + [0.0] * order)
     if u > 0.0:
-        return np.array([_horner(_S9_DERIVATIVES[k], u) for k in range(order + 1)])
+        return np.array([_horner(S9_DERIVATIVES[k], u) for k in range(order + 1)])
     return np.zeros(order + 1)
 
 

@@ -1,0 +1,144 @@
+"""The compiled kernels of kernels.c, or None: then the Python runs.
+
+Each step's maths is a few hundred floating-point operations on 2-vectors
+and 4x4 matrices; interpreted, that is ~100 us per part and per step, most
+of a co-simulation step. kernels.c spells out the three hot parts (the
+plant's RK4 step, the Kalman step, the controller's sample) in C; the
+Python in plant.py, estimator.py and controller.py stays the reference,
+runs wherever the library is missing, and tests/test_kernels.py holds the
+two to rounding.
+
+Where the library comes from:
+
+- inside an FMU: the build compiled it into this package's copy in the
+  FMU's resources (linux64); an FMU never compiles anything on its host;
+- from a source install: compiled on first use with the system C compiler
+  (``$CC``, else ``cc``) into ``$XDG_CACHE_HOME/fjr-cosim`` (default
+  ``~/.cache/fjr-cosim``), named by the hash of kernels.c.
+
+``FJR_KERNELS=python`` in the environment runs the Python reference.
+The library is loaded with ``ctypes.PyDLL``: a call keeps the GIL, so
+kernel calls of FMUs on different host threads never interleave.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import dataclasses
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+SOURCE = Path(__file__).with_name("kernels.c")
+SHIPPED = Path(__file__).with_name("fjr_kernels.so")     # where the FMU build puts it
+CFLAGS = ["-shared", "-fPIC", "-O2", "-ffp-contract=off", "-Wall", "-Werror"]
+
+_p, _i, _d = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
+SIGNATURES = {
+    "fjr_plant_rk4": ([_p, _p, _p, _i, _d, _p], _d),
+    "fjr_kf_update": ([_i, _i, _i, _p, _p, _p, _p, _p, _p, _p, _p, _p], None),
+    "fjr_controller_update": ([_p, _p, _d, _p, _d, _d, _p], _i),
+}
+
+_loaded: dict[str, ctypes.PyDLL | None] = {}
+
+
+def kernels():
+    """The loaded library, or None (no compiler, another platform, or
+    FJR_KERNELS=python)."""
+    if os.environ.get("FJR_KERNELS", "").lower() == "python":
+        return None
+    if "lib" not in _loaded:
+        _loaded["lib"] = _load()
+    return _loaded["lib"]
+
+
+def _load():
+    if SHIPPED.is_file():                  # an FMU's copy of the package: built for linux64
+        linux64 = sys.platform.startswith("linux") and platform.machine() == "x86_64"
+        path = SHIPPED if linux64 else None
+    else:
+        path = _compiled() if __package__ == "fjr_fmu" and os.name == "posix" else None
+    if path is None:
+        return None
+    try:
+        lib = ctypes.PyDLL(str(path))
+    except OSError:
+        return None
+    for name, (argtypes, restype) in SIGNATURES.items():
+        function = getattr(lib, name)
+        function.argtypes, function.restype = argtypes, restype
+    return lib
+
+
+def compile_to(out: Path) -> None:
+    """Compile kernels.c into the shared library ``out`` (BuildError-free:
+    raises RuntimeError with the compiler's message)."""
+    cc = os.environ.get("CC", "cc")
+    if shutil.which(cc) is None:
+        raise RuntimeError(f"no C compiler ({cc}) found")
+    done = subprocess.run([cc, *CFLAGS, str(SOURCE), "-o", str(out), "-lm"],
+                          capture_output=True, text=True)
+    if done.returncode:
+        raise RuntimeError(f"compiling {SOURCE.name} failed: {done.stderr.strip()}")
+
+
+def _compiled() -> Path | None:
+    """The cached library for this kernels.c, compiled if need be; None if
+    that fails (the Python reference then runs)."""
+    digest = hashlib.sha256(SOURCE.read_bytes() + " ".join(CFLAGS).encode()).hexdigest()[:16]
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "fjr-cosim"
+    path = cache / f"kernels-{digest}.so"
+    if path.is_file():
+        return path
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=cache) as tmp:
+            part = Path(tmp) / path.name
+            compile_to(part)
+            part.replace(path)             # atomic: a concurrent process sees all or nothing
+    except (OSError, RuntimeError):
+        return None
+    return path
+
+
+class Buffers:
+    """Arrays a kernel reads and writes, with their addresses taken once
+    (taking an array's address costs more than many a kernel call).
+    Pickles, and so deep-copies, as its arrays."""
+
+    def __init__(self, **arrays):
+        self.__setstate__({name: np.ascontiguousarray(a, dtype=float) for name, a in arrays.items()})
+
+    def __getstate__(self):
+        return self.arrays
+
+    def __setstate__(self, arrays):
+        self.arrays = arrays
+        self.at = {name: a.ctypes.data for name, a in arrays.items()}
+        self.__dict__.update(arrays)
+
+
+WALL_MODELS = {"none": 0.0, "rigid": 1.0, "compliant": 2.0}
+
+
+def robot_params(robot) -> list[float]:
+    """robot_t of kernels.c: the Robot fields in their order."""
+    return [float(getattr(robot, f.name)) for f in dataclasses.fields(robot)]
+
+
+def wall_params(wall) -> list[float]:
+    return [WALL_MODELS[wall.model], wall.x_w, *wall.n.tolist()]
+
+
+if SHIPPED.is_file():
+    # Inside an FMU, load now: pythonfmu keeps this module for the whole
+    # process while the host may delete the folder it was extracted to.
+    _loaded["lib"] = _load()

@@ -1,0 +1,179 @@
+"""kernels.c against the Python it spells out (plant.rk4 and Plant.guard,
+ChainKF.update, Controller.update), where it comes from, and what runs
+without it. The physics tests elsewhere run whichever is in use (the
+compiled kernels wherever a C compiler is); these hold the other to it."""
+
+import sys
+import zipfile
+
+import numpy as np
+import pytest
+
+from fjr_fmu import native
+from fjr_fmu.closedloop import Loop, simulate, tracking_errors
+from fjr_fmu.controller import Controller, ControllerError, desired_jets
+from fjr_fmu.estimator import ChainKF
+from fjr_fmu.parameters import Gains, Payload, Setup, Wall
+from fjr_fmu.plant import Plant, initial_state, rk4, rk4_guard
+from fjr_fmu.scenarios import SCENARIOS
+
+pytestmark = pytest.mark.skipif(native.kernels() is None, reason="no C compiler here")
+
+
+@pytest.fixture
+def python_only(monkeypatch):
+    """Switch the kernels off for what the test calls inside ``with``-less code."""
+    def off(flag=True):
+        if flag:
+            monkeypatch.setenv("FJR_KERNELS", "python")
+        else:
+            monkeypatch.delenv("FJR_KERNELS", raising=False)
+        return native.kernels()
+    return off
+
+
+@pytest.mark.parametrize("wall", ["rigid", "compliant", "none"])
+def test_the_plant_step_is_the_python_reference(wall, python_only):
+    # The same formulas in the same order with the same libm: equal to the
+    # last bit in practice; 4 ulp of slack for another compiler's choices.
+    plant = Plant(robot=Setup(payload=Payload()).plant_robot, wall=Wall(model=wall))
+    rng = np.random.default_rng(3)
+    Y0 = initial_state(Setup()).Y
+    for _ in range(100):
+        Y, tau = Y0 + rng.normal(0.0, 0.1, 8), rng.normal(0.0, 3.0, 2)
+        contact, h = bool(rng.integers(2)), float(rng.uniform(1e-5, 2e-3))
+        assert python_only(False) is not None
+        Y1, g1 = rk4_guard(plant, Y, tau, contact, h)
+        assert python_only() is None
+        Y_ref = rk4(plant, Y, tau, contact, h)
+        np.testing.assert_allclose(Y1, Y_ref, rtol=1e-15, atol=4 * np.spacing(np.abs(Y_ref).max()))
+        assert g1 == pytest.approx(plant.guard(Y_ref, contact), rel=1e-13, abs=1e-15)
+
+
+def _filter_run(kf_args, y_shape, steps, seed):
+    rng = np.random.default_rng(seed)
+    kf = ChainKF(*kf_args)
+    for k in range(steps):
+        kf.update(rng.normal(0.0, 0.1, y_shape), None if k == 0 else rng.normal(0.0, 50.0, y_shape[1]))
+    return kf
+
+
+@pytest.mark.parametrize("kf_args, y_shape", [
+    ((4, 2, 1e-3, [0.1, 0.3], [0.05, 0.01], [0.05, 0.01, 10.0, 100.0]), (2, 2)),   # the arm
+    ((2, 1, 1e-3, 1e6, [0.01], [0.01, 10.0]), (1, 1)),                            # f, f'
+])
+def test_the_kalman_step_is_the_python_reference(kf_args, y_shape, python_only):
+    # numpy's matrix products may sum in another order (or fuse) than the C
+    # loops: the two differ by rounding, and the filter does not amplify it
+    # (its error dynamics I - LC are contractive). Covariances span 1e-10 ..
+    # 1e4: relative 1e-10 per entry.
+    python_only(False)
+    compiled = _filter_run(kf_args, y_shape, 500, 5)
+    python_only()
+    reference = _filter_run(kf_args, y_shape, 500, 5)
+    np.testing.assert_allclose(compiled.x, reference.x, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(compiled.P, reference.P, rtol=1e-10, atol=1e-18)
+    np.testing.assert_allclose(compiled.gain, reference.gain, rtol=1e-10, atol=1e-15)
+
+
+@pytest.mark.parametrize("wall", ["rigid", "none"])
+def test_the_controller_sample_is_the_python_reference(wall, python_only):
+    # 300 samples of a perturbed task state (so S leaves the boundary layer
+    # and sat() saturates), integrals running: same formulas, same order, so
+    # equal to rounding (kp^4 = 3.9e5 multiplies ulp-level differences of z).
+    setup = Setup(wall=Wall(model=wall))
+    gains = Gains()
+    rng = np.random.default_rng(8)
+    made = [Controller(setup.plant_robot, setup.wall, setup.task, gains, 1e-3) for _ in range(2)]
+    outputs = [[], []]
+    for k in range(300):
+        t = k * 1e-2
+        q, F = desired_jets(setup.plant_robot, setup, t)
+        x = q[:4] + rng.normal(0.0, 1.0, (4, 2)) * np.array([[1e-3], [1e-2], [0.1], [1.0]])
+        f, fd = F[0, 0] + rng.normal(0.0, 0.5), F[1, 0] + rng.normal(0.0, 5.0)
+        for i, controller in enumerate(made):
+            python_only(i == 1)
+            outputs[i].append(controller.update(t, x, f, fd))
+    for compiled, reference in zip(*outputs):
+        _assert_same_output(compiled, reference)
+    saturated = [abs(o.S_p[-1]) > gains.phi_p for o in outputs[0]]
+    assert any(saturated) and not all(saturated)
+    np.testing.assert_allclose(made[0].kernel.state, made[1].kernel.state, rtol=1e-12, atol=1e-15)
+
+
+def _assert_same_output(a, b):
+    for field, u, v in zip(a._fields, a, b):
+        np.testing.assert_allclose(u, v, rtol=1e-12, atol=1e-12, err_msg=field)
+
+
+def test_a_singular_jacobian_is_refused_alike_and_leaves_the_state(python_only):
+    setup = Setup()
+    x = np.zeros((4, 2))                       # q2 = 0: the arm stretched out
+    for off in (False, True):
+        python_only(off)
+        controller = Controller(setup.plant_robot, setup.wall, setup.task, Gains(), 1e-3)
+        with pytest.raises(ControllerError, match=r"Jacobian is singular at q = \[0.0, 0.0\]"):
+            controller.update(0.0, x, 1.0, 0.0)
+        assert not controller.kernel.state.any()
+
+
+def test_the_closed_loop_is_the_same_either_way(python_only):
+    # exp2 (LQE, noise, payload) over the whole task: the rounding-level
+    # differences of the Kalman step stay at rounding level in the loop.
+    sc = SCENARIOS["exp2"]
+    python_only(False)
+    compiled = tracking_errors(sc, simulate(sc))
+    python_only()
+    reference = tracking_errors(sc, simulate(sc))
+    for key in compiled:      # x: the constraint error, ~3e-11 m, is itself rounding-level
+        np.testing.assert_allclose(compiled[key], reference[key], rtol=1e-9, atol=1e-15, err_msg=key)
+
+
+def test_gains_changed_while_running_reach_the_compiled_controller():
+    setup = Setup()
+    q, F = desired_jets(setup.plant_robot, setup, 0.5)
+    x = q[:4] + np.array([[1e-3, 0.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]])
+    a = Controller(setup.plant_robot, setup.wall, setup.task, Gains(), 1e-3)
+    b = Controller(setup.plant_robot, setup.wall, setup.task, Gains(kp=30.0), 1e-3)
+    a.gains = Gains(kp=30.0)                   # what FjrController does for gains.*
+    _assert_same_output(a.update(0.5, x, F[0, 0], F[1, 0]), b.update(0.5, x, F[0, 0], F[1, 0]))
+
+
+def test_the_fmus_carry_the_kernels_and_run_them(system, tmp_path):
+    from fjr_fmu.build import source_hash
+    from fjr_fmu.master import Execution
+    from fjr_fmu.ssp_read import load
+    package = f"fjr_fmu_{source_hash()}"
+    with zipfile.ZipFile(system) as ssp:
+        for name in ssp.namelist():
+            if name.endswith(".fmu"):
+                (tmp_path / "f.fmu").write_bytes(ssp.read(name))
+                with zipfile.ZipFile(tmp_path / "f.fmu") as fmu:
+                    assert f"resources/{package}/{native.SHIPPED.name}" in fmu.namelist(), name
+    config = load(system)
+    execution = Execution(config, stop_time=0.002)
+    try:
+        execution.run(type("Rows", (), {"row": lambda self, r: None})())
+    finally:
+        execution.close()
+        config.close()
+    assert sys.modules[f"{package}.native"].kernels() is not None
+
+
+def test_compiled_on_first_use_into_the_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.setattr(native, "_loaded", {})
+    assert native.kernels() is not None
+    assert [p.suffix for p in (tmp_path / "fjr-cosim").iterdir()] == [".so"]
+
+
+def test_without_a_compiler_the_python_runs(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    monkeypatch.setattr(native, "_loaded", {})
+    assert native.kernels() is None
+    assert not (tmp_path / "fjr-cosim").exists() or not any((tmp_path / "fjr-cosim").iterdir())
+    loop = Loop(SCENARIOS["exp2"])            # and the loop runs, in Python
+    for _ in range(20):
+        loop.step(loop.sample()["tau"])
+    assert loop.k == 20 and np.isfinite(loop.state.Y).all()
