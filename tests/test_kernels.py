@@ -3,6 +3,8 @@ ChainKF.update, Controller.update), where it comes from, and what runs
 without it. The physics tests elsewhere run whichever is in use (the
 compiled kernels wherever a C compiler is); these hold the other to it."""
 
+import os
+import subprocess
 import sys
 import zipfile
 
@@ -22,14 +24,12 @@ pytestmark = pytest.mark.skipif(native.kernels() is None, reason="no C compiler 
 
 @pytest.fixture
 def python_only(monkeypatch):
-    """Switch the kernels off for what the test calls inside ``with``-less code."""
-    def off(flag=True):
-        if flag:
-            monkeypatch.setenv("FJR_KERNELS", "python")
-        else:
-            monkeypatch.delenv("FJR_KERNELS", raising=False)
+    """python_only(True) switches the kernels off, python_only(False) on;
+    both return what is then in use."""
+    def switch(off=True):
+        monkeypatch.setattr(native, "PYTHON_ONLY", off)
         return native.kernels()
-    return off
+    return switch
 
 
 @pytest.mark.parametrize("wall", ["rigid", "compliant", "none"])
@@ -44,10 +44,12 @@ def test_the_plant_step_is_the_python_reference(wall, python_only):
         contact, h = bool(rng.integers(2)), float(rng.uniform(1e-5, 2e-3))
         assert python_only(False) is not None
         Y1, g1 = rk4_guard(plant, Y, tau, contact, h)
+        f = plant.contact_force(Y, contact)
         assert python_only() is None
         Y_ref = rk4(plant, Y, tau, contact, h)
         np.testing.assert_allclose(Y1, Y_ref, rtol=1e-15, atol=4 * np.spacing(np.abs(Y_ref).max()))
         assert g1 == pytest.approx(plant.guard(Y_ref, contact), rel=1e-13, abs=1e-15)
+        assert f == pytest.approx(plant.contact_force(Y, contact), rel=1e-13, abs=1e-15)
 
 
 def _filter_run(kf_args, y_shape, steps, seed):
@@ -177,3 +179,11 @@ def test_without_a_compiler_the_python_runs(tmp_path, monkeypatch):
     for _ in range(20):
         loop.step(loop.sample()["tau"])
     assert loop.k == 20 and np.isfinite(loop.state.Y).all()
+
+
+def test_FJR_KERNELS_python_switches_them_off():
+    code = "from fjr_fmu import native; print(native.kernels() is None)"
+    for env, expected in (({"FJR_KERNELS": "python"}, "True"), ({}, "False")):
+        out = subprocess.run([sys.executable, "-c", code], env={**os.environ, **env},
+                             capture_output=True, text=True)
+        assert out.stdout.strip() == expected, out.stderr

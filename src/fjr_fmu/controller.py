@@ -116,10 +116,10 @@ class Controller:
     def update(self, t: float, x: np.ndarray, f: float, fd: float) -> Output:
         """Torque from the estimate x = [q, q', q'', q'''] and the force f, f'
         at sample time t."""
-        self._check_finite(x, f, fd)
         lib = native.kernels()
         if lib is not None:
             return self._update_compiled(lib, t, x, f, fd)
+        self._check_finite(x, f, fd)
         arm = ArmJets(self.robot, x)
         c = cond_2x2(*arm.J())
         if c > COND_MAX:
@@ -169,7 +169,10 @@ class Controller:
             b.params[:] = self._params()
             self._packed = self.gains
         b.x[:] = x
-        if lib.fjr_controller_update(b.at["params"], b.at["state"], t, b.at["x"], f, fd, b.at["out"]):
+        refused = lib.fjr_controller_update(b.at["params"], b.at["state"], t, b.at["x"], f, fd,
+                                            b.at["out"])
+        if refused:
+            self._check_finite(x, f, fd)
             raise _singular(x, float(b.out[12]))
         o, m = b.out.tolist(), len(self.dirs)
         return Output(np.array(o[0:2]), np.array(o[2:4]), o[4], o[5], np.array(o[6:6 + m]), o[8],

@@ -102,6 +102,11 @@ class Component(Fmi2Slave):
                                        getter=lambda: self.values[STATUS]))
         self.t0, self.k, self.h, self.model = 0.0, 0, None, None
         self._groups: dict[str, tuple] = {}
+        self._fields = {}                            # group -> (class, fields, FMI names)
+        for group, cls in self.groups:
+            names = [f.name for f in dataclasses.fields(cls)]
+            self._fields[group] = (cls, names, [f"{group}.{n}" for n in names])
+        self._input_names = [v.name for v in self.inputs]
         self._reals = {vr: v.name for vr, v in self.vars.items() if isinstance(v, Real)}
         self.initialising, self._start_key = False, None
 
@@ -133,9 +138,9 @@ class Component(Fmi2Slave):
     def group(self, name: str):
         """The parameter dataclass of group ``name`` from the current values
         (built, and so validated, only when one of them changed)."""
-        cls = dict(self.groups)[name]
-        names = [f.name for f in dataclasses.fields(cls)]
-        key = tuple(self.values[f"{name}.{n}"] for n in names)
+        cls, names, qualified = self._fields[name]
+        values = self.values
+        key = tuple([values[n] for n in qualified])
         cached = self._groups.get(name)
         if cached is None or cached[0] != key:
             cached = self._groups[name] = (key, cls(**dict(zip(names, key))))
@@ -204,8 +209,9 @@ class Component(Fmi2Slave):
             raise ComponentError(f"unexpected communication point t = {t!r} s, h = {h!r} s: "
                                  f"expected t = {expected!r} s, h = {self.h!r} s "
                                  f"(fixed steps from t0 = {self.t0!r} s)")
-        bad = [v.name for v in self.inputs if not math.isfinite(self.values[v.name])]
-        if bad:
+        values = self.values
+        if not all([math.isfinite(values[n]) for n in self._input_names]):
+            bad = [n for n in self._input_names if not math.isfinite(values[n])]
             raise ComponentError(f"input {', '.join(bad)} is not finite "
                                  f"({', '.join(repr(self.values[b]) for b in bad)})")
         self.values.update(self.advance(t, h))
@@ -265,8 +271,12 @@ def flatten(signals: dict) -> dict[str, float]:
     """Signal dict to FMI names: 2-vectors become name[1], name[2]."""
     flat = {}
     for name, value in signals.items():
-        if isinstance(value, np.ndarray) and value.shape == (2,):
-            flat[f"{name}[1]"], flat[f"{name}[2]"] = value.tolist()
+        if type(value) is np.ndarray and value.shape == (2,):
+            names = _ELEMENTS.get(name) or _ELEMENTS.setdefault(name, (f"{name}[1]", f"{name}[2]"))
+            flat[names[0]], flat[names[1]] = value.tolist()
         else:
             flat[name] = float(value)
     return flat
+
+
+_ELEMENTS: dict[str, tuple[str, str]] = {}      # name -> (name[1], name[2]), made once

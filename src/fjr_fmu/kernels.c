@@ -99,6 +99,16 @@ static double guard(const plant_t *p, const double *Y, int contact)
     return contact ? -t.pen : t.pen;
 }
 
+/* Normal force f the end effector exerts on the wall in state Y
+ * (Plant.contact_force). */
+double fjr_plant_force(const double *params, const double *Y, int contact)
+{
+    const plant_t *p = (const plant_t *)params;
+    terms_t t;
+    terms(p, Y, &t);
+    return force(p, &t, contact);
+}
+
 /* One classical RK4 step of length h in a fixed contact mode (plant.rk4);
  * writes the new state to out and returns the guard there (Plant.guard). */
 double fjr_plant_rk4(const double *params, const double *Y, const double *tau, int contact,
@@ -333,8 +343,9 @@ static void arm_torque(const robot_t *r, const arm_t *a, double F[3][2], double 
 /* One sample of Controller.update. state = [I_p1, I_p2, I_f, z_p1, z_p2,
  * z_f, have_previous] (the integrals and the last errors, trapezoid rule);
  * x = [q, q', q'', q'''] row-major (4, 2). out = [tau1, tau2, v1, v2, P_d,
- * f_d, S_p1, S_p2, S_f, e_P1, e_P2, e_f, cond(J)]. Returns 1 (state
- * untouched, out[12] = cond) when cond(J) > cond_max, else 0. */
+ * f_d, S_p1, S_p2, S_f, e_P1, e_P2, e_f, cond(J)]. Returns 0, or with
+ * the state untouched: 2 if an input is not finite, 1 (out[12] = cond) if
+ * cond(J) > cond_max. */
 int fjr_controller_update(const double *params, double *state, double t, const double *x,
                           double f, double fd, double *out)
 {
@@ -345,6 +356,9 @@ int fjr_controller_update(const double *params, double *state, double t, const d
     double X4[2] = {0.0, 0.0}, S_p[2] = {0.0, 0.0}, F[3][2], J[4], v[2];
     double kp = c->kp, kf = c->kf, S_f, f2, b1, b2, det;
     arm_t a;
+    for (k = 0; k < 8; k++)
+        if (!isfinite(x[k])) return 2;
+    if (!isfinite(f) || !isfinite(fd)) return 2;
     arm_jets(r, x, &a);
     arm_J(r, &a, 0, J);
     out[12] = cond_2x2(J);

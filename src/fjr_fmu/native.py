@@ -43,21 +43,25 @@ CFLAGS = ["-shared", "-fPIC", "-O2", "-ffp-contract=off", "-Wall", "-Werror"]
 _p, _i, _d = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
 SIGNATURES = {
     "fjr_plant_rk4": ([_p, _p, _p, _i, _d, _p], _d),
+    "fjr_plant_force": ([_p, _p, _i], _d),
     "fjr_kf_update": ([_i, _i, _i, _p, _p, _p, _p, _p, _p, _p, _p, _p], None),
     "fjr_controller_update": ([_p, _p, _d, _p, _d, _d, _p], _i),
 }
 
 _loaded: dict[str, ctypes.PyDLL | None] = {}
+PYTHON_ONLY = os.environ.get("FJR_KERNELS", "").lower() == "python"
 
 
 def kernels():
     """The loaded library, or None (no compiler, another platform, or
     FJR_KERNELS=python)."""
-    if os.environ.get("FJR_KERNELS", "").lower() == "python":
+    if PYTHON_ONLY:
         return None
-    if "lib" not in _loaded:
-        _loaded["lib"] = _load()
-    return _loaded["lib"]
+    try:
+        return _loaded["lib"]
+    except KeyError:
+        lib = _loaded["lib"] = _load()
+        return lib
 
 
 def _load():

@@ -121,7 +121,12 @@ class Plant:
 
     def contact_force(self, Y: np.ndarray, contact: bool) -> float:
         """Normal force f the end effector exerts on the wall in state Y."""
-        return self._force(self._terms(Y), contact)
+        lib = native.kernels()
+        if lib is None:
+            return self._force(self._terms(Y), contact)
+        b = self.kernel_buffers
+        b.Y[:] = Y
+        return lib.fjr_plant_force(b.at["params"], b.at["Y"], int(contact))
 
     def rhs(self, Y: np.ndarray, tau, contact: bool) -> np.ndarray:
         """Y' from eqs 1-2: q'' = D^-1 (h1 - J^T n f), Im qm'' = tau - Bm qm'
