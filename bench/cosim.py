@@ -19,6 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from fjr_fmu import native
 from fjr_fmu.build import build_system
 from fjr_fmu.cli import ROBOT_SIGNALS
 from fjr_fmu.closedloop import Loop, record
@@ -81,12 +82,35 @@ class TimedExecution(Execution):
         self._timed("read", super()._read, i, t)
 
 
-def fjr_cosim(ssp: Path, out: Path, cls=Execution, record=tuple(ROBOT_SIGNALS)):
-    """(set-up s, run s, recording s, execution, columns) of one fjr-cosim run."""
+def python_in_process() -> float:
+    """Wall time of the in-process loop on the Python reference maths."""
+    native.PYTHON_ONLY = True
+    try:
+        return in_process()[0]
+    finally:
+        native.PYTHON_ONLY = False
+
+
+def _no_maths(execution) -> None:
+    """Make the loaded FMUs' steps empty (their outputs hold): what is left
+    is the FMI layer, pythonfmu's and ours, and the master."""
+    for module in list(sys.modules.values()):
+        for name in ("FjrPlant", "FjrEstimator", "FjrController"):
+            cls = getattr(module, name, None)
+            if cls is not None and module.__name__.startswith("fjr_"):
+                cls.advance = lambda self, t, h: {}
+
+
+def fjr_cosim(ssp: Path, out: Path, cls=Execution, record=tuple(ROBOT_SIGNALS), hollow=False):
+    """(set-up s, run s, recording s, execution, columns) of one fjr-cosim
+    run; ``hollow``: with the FMUs' maths taken out (and left out for the
+    rest of this process)."""
     t0 = time.perf_counter()
     config = load(ssp)
     execution = cls(config, record=record)
     observer = CSVObserver(out, execution.columns())
+    if hollow:
+        _no_maths(execution)
     t1 = time.perf_counter()
     rows = observer.row
     spent = [0.0]
@@ -163,9 +187,13 @@ def main():
         if not best or run < best["run"]:
             best = figures
     b = best
+    wall_py = python_in_process()
     n = round(T_TASK / 1e-3)
-    print(f"exp2, {T_TASK:g} s at 1 ms ({n} steps), {b['columns'] - 1} recorded variables")
+    lib = native.kernels()
+    print(f"exp2, {T_TASK:g} s at 1 ms ({n} steps), {b['columns'] - 1} recorded variables; "
+          f"kernels: {'compiled, ' + lib._name if lib else 'none (Python maths)'}")
     print(f"  in-process loop         {b['wall_ip']:.3f} s   real-time factor {T_TASK / b['wall_ip']:.2f}")
+    print(f"  in-process, Python maths {wall_py:.3f} s   real-time factor {T_TASK / wall_py:.2f}")
     print(f"  fjr-cosim run           {b['run']:.3f} s   real-time factor {T_TASK / b['run']:.2f}"
           f"   (+ {b['setup']:.3f} s load, extract, instantiate)")
     print(f"  libcosim, no observer   {b['lc_bare']:.3f} s   (+ {b['lc_setup']:.3f} s set-up)")
@@ -194,6 +222,10 @@ def main():
         for names in ((), tuple(ROBOT_SIGNALS), tuple(dict.fromkeys(ROBOT_SIGNALS + everything))):
             _, run, _, _, columns = fjr_cosim(ssp, work / "c.csv", record=names)
             print(f"  {len(columns) - 1:4d}  {run:.3f}")
+    # last: the FMU classes stay hollow in this process
+    _, hollow, _, _, _ = fjr_cosim(ssp, work / "h.csv", hollow=True)
+    print(f"fjr-cosim run with empty FMU steps: {hollow:.3f} s "
+          f"(the FMI layer and the master alone, {1e6 * hollow / n:.1f} us per step)")
 
 
 if __name__ == "__main__":
