@@ -83,8 +83,8 @@ def _load():
 
 
 def compile_to(out: Path) -> None:
-    """Compile kernels.c into the shared library ``out`` (BuildError-free:
-    raises RuntimeError with the compiler's message)."""
+    """Compile kernels.c into the shared library ``out``; RuntimeError
+    with the compiler's message if that fails."""
     cc = os.environ.get("CC", "cc")
     if shutil.which(cc) is None:
         raise RuntimeError(f"no C compiler ({cc}) found")
