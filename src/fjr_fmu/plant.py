@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
-from math import cos, sin
+from math import cos, isfinite, sin
 from typing import NamedTuple
 
 import numpy as np
@@ -241,7 +241,7 @@ def advance(plant: Plant, state: PlantState, tau, h: float) -> tuple[PlantState,
     torque ``tau`` held constant (zero-order hold). Returns the new state and
     the contact events inside the step (times relative to its start)."""
     tau = np.asarray(tau, dtype=float)
-    if tau.shape != (2,) or not np.all(np.isfinite(tau)):
+    if tau.shape != (2,) or not all(map(isfinite, tau.tolist())):
         raise PlantError(f"torque must be two finite numbers, got {tau.tolist()}")
     n = plant.integration.substeps
     events: list[Event] = []
@@ -258,11 +258,11 @@ SPEEDS = ("qd[1]", "qd[2]", "qmd[1]", "qmd[2]")
 
 
 def _check_diverged(plant: Plant, state: PlantState) -> None:
-    if not np.all(np.isfinite(state.Y)):
+    Y = state.Y.tolist()
+    if not all(map(isfinite, Y)):
         raise PlantError("plant state is no longer finite")
     omega_max = plant.integration.omega_max
-    speeds = state.Y[4:].tolist()
-    for name, w in zip(SPEEDS, speeds):
+    for name, w in zip(SPEEDS, Y[4:]):
         if abs(w) > omega_max:
             raise PlantError(f"the loop diverged: {name} = {w:.4g} rad/s "
                              f"exceeds Integration.omega_max = {omega_max:g} rad/s")

@@ -22,6 +22,9 @@ class Measurement(NamedTuple):
     f: float
 
 
+_AS_MEASURED = np.array([0, 1, 4, 5, 2, 3, 6, 7])   # Y = [q, qm, q', qm'] -> [q, q', qm, qm']
+
+
 class Sensors:
     """Seeded noise source; its generator state is the whole of its state."""
 
@@ -33,7 +36,7 @@ class Sensors:
 
     def measure(self, Y: np.ndarray, f: float) -> Measurement:
         """Noisy reading of the plant state Y = [q, qm, q', qm'] and force f."""
-        e = self._scale * self.rng.standard_normal(9)
-        true = np.concatenate([Y[0:2], Y[4:6], Y[2:4], Y[6:8], [f]])
-        m = true + e
+        m = self._scale * self.rng.standard_normal(9)          # the noise, then
+        m[:8] += Y[_AS_MEASURED]                                # + the true q, q', qm, qm'
+        m[8] += f
         return Measurement(m[0:2], m[2:4], m[4:6], m[6:8], float(m[8]))
