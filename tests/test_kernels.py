@@ -1,7 +1,8 @@
-"""kernels.c against the Python it spells out (plant.rk4 and Plant.guard,
-ChainKF.update, Controller.update), where it comes from, and what runs
-without it. The physics tests elsewhere run whichever is in use (the
-compiled kernels wherever a C compiler is); these hold the other to it."""
+"""kernels.c against the Python it spells out (plant.rk4, Plant.guard and
+contact_force, ChainKF.update, estimator.transform, Controller.update),
+where it comes from, and what runs without it. The physics tests
+elsewhere run whichever is in use (the compiled kernels wherever a C
+compiler is); these hold the other to it."""
 
 import os
 import subprocess
@@ -14,10 +15,11 @@ import pytest
 from fjr_fmu import native
 from fjr_fmu.closedloop import Loop, simulate, tracking_errors
 from fjr_fmu.controller import Controller, ControllerError, desired_jets
-from fjr_fmu.estimator import ChainKF
-from fjr_fmu.parameters import Gains, Payload, Setup, Wall
+from fjr_fmu.estimator import ChainKF, Transform
+from fjr_fmu.parameters import Gains, Payload, Robot, Setup, Wall
 from fjr_fmu.plant import Plant, initial_state, rk4, rk4_guard
 from fjr_fmu.scenarios import SCENARIOS
+from fjr_fmu.sensors import Measurement
 
 pytestmark = pytest.mark.skipif(native.kernels() is None, reason="no C compiler here")
 
@@ -76,6 +78,25 @@ def test_the_kalman_step_is_the_python_reference(kf_args, y_shape, python_only):
     np.testing.assert_allclose(compiled.x, reference.x, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(compiled.P, reference.P, rtol=1e-10, atol=1e-18)
     np.testing.assert_allclose(compiled.gain, reference.gain, rtol=1e-10, atol=1e-15)
+
+
+@pytest.mark.parametrize("wall", ["rigid", "none"])
+def test_the_transform_estimator_is_the_python_reference(wall, python_only):
+    # Perturbed readings around the task, pressing (f > 0, f' from the
+    # constraint) and not (f <= 0: f' = 0). Same formulas, same order.
+    setup = Setup(payload=Payload(), wall=Wall(model=wall))
+    estimator = Transform(Robot(), setup.wall)
+    rng = np.random.default_rng(4)
+    for k in range(200):
+        Y = initial_state(setup).Y + rng.normal(0.0, 0.05, 8)
+        y = Measurement(Y[0:2], Y[4:6], Y[2:4], Y[6:8], float(rng.normal(2.0, 3.0)))
+        python_only(False)
+        compiled = estimator.update(y)
+        python_only()
+        reference = estimator.update(y)
+        np.testing.assert_allclose(compiled.x, reference.x, rtol=1e-13, atol=1e-12)
+        assert compiled.fd == pytest.approx(reference.fd, rel=1e-12, abs=1e-12)
+        assert (compiled.fd == 0.0) == (wall == "none" or y.f <= 0)
 
 
 @pytest.mark.parametrize("wall", ["rigid", "none"])

@@ -191,13 +191,24 @@ class LQE:
 
 
 class Transform:
-    """Experiment 1: x from the full measured state through the inverse of T."""
+    """Experiment 1: x from the full measured state through the inverse of T
+    (kernels.c's ``fjr_transform`` where the compiled kernels are, else
+    :func:`transform`)."""
 
     def __init__(self, robot: Robot, wall: Wall):
         self.robot, self.wall = robot, wall
+        self.kernel = native.Buffers(params=native.robot_params(robot) + native.wall_params(wall),
+                                     y=np.zeros(9), out=np.zeros(9))
 
     def update(self, y: Measurement, v_prev=None) -> Estimate:
-        return transform(self.robot, self.wall, y)
+        lib = native.kernels()
+        if lib is None:
+            return transform(self.robot, self.wall, y)
+        b = self.kernel
+        b.y[:8] = np.concatenate([y.q, y.qd, y.qm, y.qmd])
+        b.y[8] = y.f
+        lib.fjr_transform(b.at["params"], b.at["y"], b.at["out"])
+        return Estimate(b.out[:8].reshape(4, 2).copy(), float(y.f), float(b.out[8]))
 
 
 def transform(robot: Robot, wall: Wall, y: Measurement) -> Estimate:

@@ -1,5 +1,6 @@
-/* The three per-step kernels in C: the plant's RK4 step, the Kalman step
- * of the integrator chains, the controller's sample.
+/* The per-step kernels in C: the plant's RK4 step (and contact force), the
+ * Kalman step of the integrator chains, the transform estimator, the
+ * controller's sample.
  *
  * The Python in plant.py, estimator.py and controller.py (with scalar.py
  * and trajectory.py) is the reference: this file spells the same formulas
@@ -321,21 +322,34 @@ static void arm_W(const robot_t *r, const arm_t *a, int k, double J[3][4], doubl
     out[1] = W2;
 }
 
-/* ArmJets.torque: eq 20 at q'''' = a->q[4] for the force jet F */
-static void arm_torque(const robot_t *r, const arm_t *a, double F[3][2], double tau[2])
+/* ArmJets._w: the jet (order 2) of w = [-(2 q1' q2' + q2'^2), q1'^2] */
+static void arm_w(const arm_t *a, double w[3][2])
 {
-    double J[3][4], w[3][2], W[3][2];
     double a1 = a->q[1][0], b1 = a->q[1][1], a2 = a->q[2][0], b2 = a->q[2][1];
     double a3 = a->q[3][0], b3 = a->q[3][1];
-    int k;
-    for (k = 0; k < 3; k++) arm_J(r, a, k, J[k]);
     w[0][0] = -(2.0 * a1 * b1 + b1 * b1);
     w[0][1] = a1 * a1;
     w[1][0] = -(2.0 * (a2 * b1 + a1 * b2) + 2.0 * b1 * b2);
     w[1][1] = 2.0 * a1 * a2;
     w[2][0] = -(2.0 * (a3 * b1 + 2.0 * a2 * b2 + a1 * b3) + 2.0 * (b2 * b2 + b1 * b3));
     w[2][1] = 2.0 * (a2 * a2 + a1 * a3);
-    for (k = 0; k < 3; k++) arm_W(r, a, k, J, w, F, W[k]);
+}
+
+/* ArmJets.W: W .. W^(order) (order <= 2) for the force jet F */
+static void arm_Ws(const robot_t *r, const arm_t *a, int order, double F[3][2], double W[3][2])
+{
+    double J[3][4], w[3][2];
+    int k;
+    for (k = 0; k <= order; k++) arm_J(r, a, k, J[k]);
+    arm_w(a, w);
+    for (k = 0; k <= order; k++) arm_W(r, a, k, J, w, F, W[k]);
+}
+
+/* ArmJets.torque: eq 20 at q'''' = a->q[4] for the force jet F */
+static void arm_torque(const robot_t *r, const arm_t *a, double F[3][2], double tau[2])
+{
+    double W[3][2];
+    arm_Ws(r, a, 2, F, W);
     tau[0] = r->Im1 * (a->q[2][0] + W[2][0] / r->k1) + r->bm1 * (a->q[1][0] + W[1][0] / r->k1) + W[0][0];
     tau[1] = r->Im2 * (a->q[2][1] + W[2][1] / r->k2) + r->bm2 * (a->q[1][1] + W[1][1] / r->k2) + W[0][1];
 }
@@ -429,4 +443,44 @@ int fjr_controller_update(const double *params, double *state, double t, const d
     out[10] = ndir > 1 ? z[0][1] : 0.0;
     out[11] = z_f[0];
     return 0;
+}
+
+/* --- transform estimator (estimator.transform, the inverse of T, eq 19) ----- */
+
+typedef struct { robot_t r; double wall, x_w, nx, ny; } transform_t;
+
+/* From the measured y = [q, q', qm, qm', f] (9): out = [q, q', q'', q''']
+ * row-major (4, 2), then f'. */
+void fjr_transform(const double *params, const double *y, double *out)
+{
+    const transform_t *p = (const transform_t *)params;
+    const robot_t *r = &p->r;
+    double n1 = p->nx, n2 = p->ny, f = y[8];
+    double F[3][2] = {{n1 * f, n2 * f}, {0.0, 0.0}, {0.0, 0.0}};
+    double x[8] = {y[0], y[1], y[2], y[3], 0.0, 0.0, 0.0, 0.0}, W[3][2], J[4];
+    double e, D11, D12, D22, rr[2], JTn[2], fd = 0.0;
+    arm_t a;
+    int i;
+    arm_jets(r, x, &a);
+    e = r->d2 * a.c2[0];                                          /* ArmJets.D */
+    D11 = r->d1 + 2.0 * e;
+    D12 = r->d3 + e;
+    D22 = r->d3;
+    arm_Ws(r, &a, 0, F, W);                                       /* W at q'' = 0 */
+    solve_D(D11, D12, D22, r->k1 * (y[4] - y[0]) - W[0][0], r->k2 * (y[5] - y[1]) - W[0][1], x + 4);
+    arm_jets(r, x, &a);
+    arm_Ws(r, &a, 1, F, W);                                       /* W' at q''' = 0, F' = 0 */
+    rr[0] = r->k1 * (y[6] - y[2]) - W[1][0];
+    rr[1] = r->k2 * (y[7] - y[3]) - W[1][1];
+    arm_J(r, &a, 0, J);
+    JTn[0] = J[0] * n1 + J[2] * n2;
+    JTn[1] = J[1] * n1 + J[3] * n2;
+    if (p->wall != 0.0 && f > 0) {
+        double DJ[2], a3 = a.X[3][0] * n1 + a.X[3][1] * n2;
+        solve_D(D11, D12, D22, JTn[0], JTn[1], DJ);
+        fd = (DJ[0] * rr[0] + DJ[1] * rr[1] + a3) / (JTn[0] * DJ[0] + JTn[1] * DJ[1]);
+    }
+    solve_D(D11, D12, D22, rr[0] - JTn[0] * fd, rr[1] - JTn[1] * fd, x + 6);
+    for (i = 0; i < 8; i++) out[i] = x[i];
+    out[8] = fd;
 }

@@ -2,8 +2,9 @@
 
 Each step's maths is a few hundred floating-point operations on 2-vectors
 and 4x4 matrices; interpreted, that is ~100 us per part and per step, most
-of a co-simulation step. kernels.c spells out the three hot parts (the
-plant's RK4 step, the Kalman step, the controller's sample) in C; the
+of a co-simulation step. kernels.c spells out the hot parts (the plant's
+RK4 step, the Kalman step, the transform estimator, the controller's
+sample) in C; the
 Python in plant.py, estimator.py and controller.py stays the reference,
 runs wherever the library is missing, and tests/test_kernels.py holds the
 two to rounding.
@@ -46,6 +47,7 @@ SIGNATURES = {
     "fjr_plant_force": ([_p, _p, _i], _d),
     "fjr_kf_update": ([_i, _i, _i, _p, _p, _p, _p, _p, _p, _p, _p, _p], None),
     "fjr_controller_update": ([_p, _p, _d, _p, _d, _d, _p], _i),
+    "fjr_transform": ([_p, _p, _p], None),
 }
 
 _loaded: dict[str, ctypes.PyDLL | None] = {}
