@@ -8,6 +8,7 @@ import copy
 
 import numpy as np
 
+from fjr_fmu import native
 from fjr_fmu.closedloop import controller_signals
 from fjr_fmu.controller import Controller
 from fjr_fmu.fmi import Component, Var, flatten, vector
@@ -52,3 +53,7 @@ class FjrController(Component):
         if gains != self.model.gains:
             self.model.gains = gains
         return self._update(self.model, t)
+
+    def fast_arrays(self):
+        # the step Python just took packed the current gains into kernel.params
+        return native.CONTROLLER, self.model.kernel.arrays, 0

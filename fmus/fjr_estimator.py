@@ -8,8 +8,9 @@ import copy
 
 import numpy as np
 
+from fjr_fmu import native
 from fjr_fmu.closedloop import estimate_signals
-from fjr_fmu.estimator import make_estimator
+from fjr_fmu.estimator import LQE, make_estimator
 from fjr_fmu.fmi import Component, Var, flatten, vector
 from fjr_fmu.parameters import Estimation, Robot, Sampling, Setup, Wall
 from fjr_fmu.plant import initial_state
@@ -51,3 +52,10 @@ class FjrEstimator(Component):
     def advance(self, t, h):
         v_prev = None if self.k == 0 else np.array(self.vec("v"))
         return flatten(estimate_signals(self.model.update(self._reading(), v_prev)))
+
+    def fast_arrays(self):
+        e = self.model
+        if isinstance(e, LQE):
+            return native.LQE, {f"{name}.{a}": getattr(kf.ws, a) for name, kf in
+                                (("arm", e.arm), ("force", e.force)) for a in kf.ws.arrays}, 0
+        return native.TRANSFORM, e.kernel.arrays, 0

@@ -4,10 +4,13 @@ Input tau (held over the step); outputs the true state, the end effector,
 the contact force and the noisy sensor readings at the end of the step.
 """
 
+import numpy as np
+
+from fjr_fmu import native
 from fjr_fmu.closedloop import plant_signals
 from fjr_fmu.fmi import Component, Var, flatten, vector
 from fjr_fmu.parameters import Integration, Noise, Payload, Robot, Setup, Task, Wall
-from fjr_fmu.plant import Plant, advance, initial_state
+from fjr_fmu.plant import Plant, PlantState, advance, initial_state
 from fjr_fmu.sensors import Sensors
 
 _AT_A = initial_state(Setup())
@@ -34,17 +37,32 @@ class FjrPlant(Component):
 
     def build(self, p):
         setup = Setup(robot=p["robot"], payload=p["payload"], wall=p["wall"], task=p["task"])
-        return {"plant": Plant.from_setup(setup, p["integration"]),
-                "state": initial_state(setup), "sensors": Sensors(p["noise"])}
+        start = initial_state(setup)
+        # the state in arrays the compiled step shares (fast_arrays)
+        return {"plant": Plant.from_setup(setup, p["integration"]), "sensors": Sensors(p["noise"]),
+                "Y": start.Y.copy(), "contact": np.array([float(start.contact)])}
+
+    def _state(self) -> PlantState:
+        return PlantState(self.model["Y"].copy(), bool(self.model["contact"][0]))
 
     def outputs_at_start(self):
         return self._signals()
 
     def advance(self, t, h):
-        self.model["state"], _ = advance(self.model["plant"], self.model["state"], self.vec("tau"), h)
+        state, _ = advance(self.model["plant"], self._state(), self.vec("tau"), h)
+        self.model["Y"][:] = state.Y
+        self.model["contact"][0] = state.contact
         return self._signals()
 
     def _signals(self):
-        plant, state = self.model["plant"], self.model["state"]
+        plant, state = self.model["plant"], self._state()
         f = plant.contact_force(state.Y, state.contact)
         return flatten(plant_signals(plant, state, f, self.model["sensors"].measure(state.Y, f)))
+
+    def fast_arrays(self):
+        plant, draws = self.model["plant"], self.model["sensors"].draws
+        return native.PLANT, {"params": plant.kernel_buffers.params, "Y": self.model["Y"],
+                              "contact": self.model["contact"], "scale": draws.scale,
+                              "rows": draws.rows, "cursor": draws.cursor,
+                              "limits": np.array([plant.integration.omega_max])}, \
+            plant.integration.substeps

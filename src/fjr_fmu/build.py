@@ -41,7 +41,7 @@ class BuildError(RuntimeError):
 def source_hash() -> str:
     """Hash of everything an FMU runs: the package and the slave scripts."""
     digest = hashlib.sha256()
-    for path in sorted(PACKAGE.glob("*.py")) + [KERNELS, SHIM] + sorted(SLAVES_DIR.glob("*.py")):
+    for path in sorted(PACKAGE.glob("*.py")) + [KERNELS, native.HEADER, SHIM] + sorted(SLAVES_DIR.glob("*.py")):
         digest.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
     return digest.hexdigest()[:12]
 
@@ -189,7 +189,7 @@ def compile_shim(identifier: str, status_vr: int) -> bytes:
     headers = Path(fmpy.__file__).parent / "c-code"
     with tempfile.TemporaryDirectory(prefix="fjr_shim_") as tmp:
         out = Path(tmp) / f"{identifier}.so"
-        cmd = [cc, "-shared", "-fPIC", "-O2", "-Wall", "-Werror", f"-I{headers}",
+        cmd = [cc, "-shared", "-fPIC", "-O2", "-Wall", "-Werror", f"-I{headers}", f"-I{PACKAGE}",
                f'-DLIBPYTHON="{libpython}"', f'-DREAL_LIB="{identifier}_pythonfmu.so"',
                f"-DSTATUS_VR={status_vr}", str(SHIM), "-o", str(out), "-ldl"]
         done = subprocess.run(cmd, capture_output=True, text=True)

@@ -19,6 +19,7 @@ no algebraic loop.
 from __future__ import annotations
 
 import copy
+import ctypes
 import dataclasses
 import math
 import pickle
@@ -30,6 +31,7 @@ from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Integer, Real, String
 
+from . import native
 from .parameters import ParameterError
 
 STATUS = "status"      # local Integer: the fmi2Status of the last call (see shim)
@@ -80,44 +82,54 @@ class Component(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.values: dict[str, Any] = {}
+        variables = []                               # (name, start, causality, variability, doc)
         for group, cls in self.groups:
             default = cls()
             for f in dataclasses.fields(cls):
-                self._register(f"{group}.{f.name}", getattr(default, f.name),
-                               Fmi2Causality.parameter,
-                               Fmi2Variability.tunable if group in self.tunable else Fmi2Variability.fixed,
-                               f"{f.metadata['doc']} [{f.metadata['unit']}]")
+                variables.append((f"{group}.{f.name}", getattr(default, f.name),
+                                  Fmi2Causality.parameter,
+                                  Fmi2Variability.tunable if group in self.tunable else Fmi2Variability.fixed,
+                                  f"{f.metadata['doc']} [{f.metadata['unit']}]"))
         for v in self.inputs:
-            self._register(v.name, v.start, Fmi2Causality.input, Fmi2Variability.continuous,
-                           f"{v.doc} [{v.unit}]")
-        self._independent = list(self.values)       # parameters and inputs
+            variables.append((v.name, v.start, Fmi2Causality.input, Fmi2Variability.continuous,
+                              f"{v.doc} [{v.unit}]"))
         for v in self.outputs:
-            self._register(v.name, 0.0, Fmi2Causality.output, Fmi2Variability.continuous,
-                           f"{v.doc} [{v.unit}]", getter=self._output_getter(v.name))
-        self.values[STATUS] = 0
+            variables.append((v.name, 0.0, Fmi2Causality.output, Fmi2Variability.continuous,
+                              f"{v.doc} [{v.unit}]"))
+        self.values = Values(len(variables) + 1)
+        kinds = []
+        for name, start, causality, variability, doc in variables:
+            kinds.append(self._register(name, start, causality, variability, doc))
+        self.values.add(STATUS, len(self.vars), 0)
         self.register_variable(Integer(STATUS, causality=Fmi2Causality.local,
                                        variability=Fmi2Variability.discrete,
                                        description="fmi2Status of the last call (0 ok, 3 error)",
                                        getter=lambda: self.values[STATUS]))
-        self.t0, self.k, self.h, self.model = 0.0, 0, None, None
+        self._independent = [v[0] for v in variables if v[2] != Fmi2Causality.output]
+        self.t0, self.h, self.model = 0.0, None, None
         self._groups: dict[str, tuple] = {}
         self._fields = {}                            # group -> (class, fields, FMI names)
         for group, cls in self.groups:
             names = [f.name for f in dataclasses.fields(cls)]
             self._fields[group] = (cls, names, [f"{group}.{n}" for n in names])
         self._input_names = [v.name for v in self.inputs]
-        self._reals = {vr: v.name for vr, v in self.vars.items() if isinstance(v, Real)}
+        self._real_vrs = frozenset(self.values.vr.values())
         self.initialising, self._start_key = False, None
+        self._fast_init(kinds + [0])
 
-    def _register(self, name, start, causality, variability, doc, getter=None):
-        self.values[name] = start
+    def _register(self, name, start, causality, variability, doc) -> int:
+        """Register one variable; its kind for the shim (native.Fast.kind)."""
         kind = String if isinstance(start, str) else Integer if isinstance(start, int) \
             and not isinstance(start, bool) else Real
-        getter = getter or (lambda: self.values[name])
+        self.values.add(name, len(self.vars), start if kind is not Real else float(start))
+        if causality == Fmi2Causality.output:
+            getter = self._output_getter(name)
+        else:
+            getter = (lambda: self.values[name])
         setter = (lambda value: self.values.__setitem__(name, value))
         self.register_variable(kind(name, causality=causality, variability=variability,
                                     description=doc, getter=getter, setter=setter))
+        return 0 if kind is not Real else 1 if causality == Fmi2Causality.input else 2
 
     # --- hooks --------------------------------------------------------------
 
@@ -154,20 +166,20 @@ class Component(Fmi2Slave):
     def get_real(self, vrs):
         """pythonfmu's get_real, without a getter call per variable outside
         initialisation mode (where outputs are calculated on demand)."""
-        if self.initialising:
+        if self.initialising or not self._real_vrs.issuperset(vrs):
             return super().get_real(vrs)
-        values, names = self.values, self._reals
-        return [values[names[vr]] for vr in vrs]
+        return self.values.reals[vrs].tolist()
 
     def set_real(self, vrs, values):
-        names = self._reals
-        for vr, value in zip(vrs, values):
-            self.values[names[vr]] = value
+        if not self._real_vrs.issuperset(vrs):
+            return super().set_real(vrs, values)
+        self.values.reals[vrs] = values
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.t0 = float(start_time)
 
     def enter_initialization_mode(self):
+        self.fast.ready = 0
         self.initialising = True
 
     def exit_initialization_mode(self):
@@ -199,6 +211,7 @@ class Component(Fmi2Slave):
         return self._guard(f"step at t = {current_time!r} s", self._step, current_time, step_size)
 
     def _step(self, t, h):
+        self.fast.ready = 0
         if self.model is None:
             raise ComponentError("doStep before initialisation finished")
         if self.h is None:
@@ -216,6 +229,7 @@ class Component(Fmi2Slave):
                                  f"({', '.join(repr(self.values[b]) for b in bad)})")
         self.values.update(self.advance(t, h))
         self.k += 1
+        self._arm()
 
     def _check_step_size(self, h):
         if self.step_size_group:
@@ -237,6 +251,45 @@ class Component(Fmi2Slave):
         self.values[STATUS] = int(Fmi2Status.ok)
         return True
 
+    # --- the shim's fast path (native.Fast, fast.h) -----------------------------
+
+    def fast_arrays(self) -> tuple[int, dict[str, np.ndarray], int] | None:
+        """(component, its arrays by native.FAST_ARGS name, RK4 sub-steps)
+        for fjr_fast_step, or None: every step then runs in Python."""
+        return None
+
+    k = property(lambda self: self.fast.k, lambda self, k: setattr(self.fast, "k", k),
+                 doc="steps done (shared with the compiled step)")
+
+    def _fast_init(self, kinds: list[int]) -> None:
+        self.fast = native.Fast(n_vars=len(kinds))
+        self._fast_keep = {"kind": np.array(kinds, dtype=np.int8),
+                           "in_vr": np.array([self.values.vr[v.name] for v in self.inputs], dtype=np.intc),
+                           "out_vr": np.array([self.values.vr[v.name] for v in self.outputs], dtype=np.intc)}
+        f, keep = self.fast, self._fast_keep
+        f.kind, f.in_vr, f.out_vr = (keep[n].ctypes.data for n in ("kind", "in_vr", "out_vr"))
+        f.n_in, f.n_out = len(self.inputs), len(self.outputs)
+        self._attached = native.attach_shim(self.resources, type(self).__name__, f)
+
+    def _arm(self) -> None:
+        """After a step Python took: let the shim take the next ones in C,
+        where it carries this FMU and the compiled kernels are in use."""
+        lib = native.kernels() if self._attached else None
+        plan = self.fast_arrays() if lib is not None else None
+        if plan is None:
+            return
+        component, arrays, n_sub = plan
+        f = self.fast
+        for slot, name in enumerate(native.FAST_ARGS[component]):
+            a = arrays[name]
+            assert a.dtype == np.float64 and a.flags.c_contiguous, name
+            f.arg[slot] = a.ctypes.data
+        self._fast_keep["arrays"] = arrays, self.values.reals      # alive while the C holds them
+        f.reals = self.values.reals.ctypes.data
+        f.component, f.n_sub, f.t0, f.h = component, n_sub, self.t0, self.h
+        f.step = ctypes.cast(lib.fjr_fast_step, ctypes.c_void_p).value
+        f.ready = 1
+
     # --- state ------------------------------------------------------------------
 
     def _get_fmu_state(self):
@@ -244,6 +297,7 @@ class Component(Fmi2Slave):
                               "h": self.h, "model": self.model})
 
     def _set_fmu_state(self, state):
+        self.fast.ready = 0
         state = copy.deepcopy(state)
         self.values, self.t0, self.k = state["values"], state["t0"], state["k"]
         self.h, self.model = state["h"], state["model"]
@@ -265,6 +319,39 @@ class Component(Fmi2Slave):
                  for f in dataclasses.fields(c)}
         units.update({v.name: v.unit for v in cls.inputs + cls.outputs})
         return {k: u for k, u in units.items() if u != "-"}
+
+
+class Values:
+    """The variables' values by name. The Reals live in one float array by
+    value reference (``reals``), which the C shim serves while it may
+    (native.Fast); the others (Integers, Strings) in a dict."""
+
+    def __init__(self, n: int):
+        self.reals = np.zeros(n)
+        self.vr: dict[str, int] = {}             # Real name -> value reference
+        self.other: dict[str, Any] = {}
+
+    def add(self, name: str, vr: int, value) -> None:
+        if isinstance(value, float):
+            self.vr[name] = vr
+            self.reals[vr] = value
+        else:
+            self.other[name] = value
+
+    def __getitem__(self, name: str):
+        vr = self.vr.get(name)
+        return self.other[name] if vr is None else self.reals.item(vr)
+
+    def __setitem__(self, name: str, value) -> None:
+        vr = self.vr.get(name)
+        if vr is None:
+            self.other[name] = value
+        else:
+            self.reals[vr] = value
+
+    def update(self, items: dict) -> None:
+        for name, value in items.items():
+            self[name] = value
 
 
 def flatten(signals: dict) -> dict[str, float]:

@@ -8,11 +8,17 @@
  * two together. No state lives here: every array belongs to the caller.
  * Parameter arrays are laid out as native.py packs them (the structs below).
  *
+ * The last section, fjr_fast_step, is a whole FMU step (fast.h): what
+ * the FMU scripts in fmus/ do in Python, made of the kernels above.
+ *
  * Compiled by fjr_fmu.native (on first use) and fjr_fmu.build (into each
  * FMU) with -O2 -ffp-contract=off: no fused multiply-adds, so the sums
  * round as Python's do.
  */
 #include <math.h>
+#include <string.h>
+
+#include "fast.h"
 
 typedef struct {               /* fjr_fmu.parameters.Robot, field order */
     double l1, l2, d1, d2, d3, bl1, bl2, bm1, bm2, k1, k2, Im1, Im2;
@@ -484,3 +490,132 @@ void fjr_transform(const double *params, const double *y, double *out)
     for (i = 0; i < 8; i++) out[i] = x[i];
     out[8] = fd;
 }
+
+/* --- a whole FMU step: the C shim's fast path (fast.h) ---------------------- */
+
+/* Slots of fjr_fast_t.arg, as native.FAST_ARGS names them. */
+enum { PL_PARAMS, PL_Y, PL_CONTACT, PL_SCALE, PL_ROWS, PL_CURSOR, PL_LIMITS };
+enum { KF_A, KF_B, KF_QD, KF_R, KF_Y, KF_U, KF_X, KF_P, KF_L, KF_SLOTS };
+enum { TR_PARAMS, TR_Y, TR_OUT };
+enum { CT_PARAMS, CT_STATE, CT_X, CT_OUT };
+
+static const int AS_MEASURED[8] = {0, 1, 4, 5, 2, 3, 6, 7};   /* sensors._AS_MEASURED */
+
+/* FjrPlant.advance and _signals: plant.advance without contact events,
+ * then Plant.contact_force, Sensors.measure and scalar.end_effector.
+ * Declines an event, a diverged state (Python names it) and an empty
+ * noise block (Python draws the next). */
+static int plant_step(fjr_fast_t *f, const double *in, double *out, double h)
+{
+    double **a = f->arg, Y[8], Y1[8], m[9], tau[2] = {in[0], in[1]};
+    const robot_t *r = (const robot_t *)a[PL_PARAMS];
+    int contact = a[PL_CONTACT][0] != 0.0, n = f->n_sub, i;
+    long used = (long)a[PL_CURSOR][0];
+    if (used >= (long)a[PL_CURSOR][1]) return FJR_FAST_DECLINED;
+    memcpy(Y, a[PL_Y], sizeof Y);
+    for (i = 0; i < n; i++) {                /* plant.advance and substep, no event */
+        double t_i = (double)i * h / (double)n, t_next = (double)(i + 1) * h / (double)n;
+        double h_i = t_next - t_i, left = (t_i + h_i) - t_i;
+        if (!(fjr_plant_rk4(a[PL_PARAMS], Y, tau, contact, left, Y1) <= 0.0))
+            return FJR_FAST_DECLINED;
+        memcpy(Y, Y1, sizeof Y);
+    }
+    for (i = 0; i < 8; i++)                  /* plant._check_diverged */
+        if (!isfinite(Y[i]) || (i >= 4 && fabs(Y[i]) > a[PL_LIMITS][0])) return FJR_FAST_DECLINED;
+    memcpy(a[PL_Y], Y, sizeof Y);
+    double force = fjr_plant_force(a[PL_PARAMS], Y, contact);
+    const double *z = a[PL_ROWS] + 9 * used;
+    for (i = 0; i < 9; i++) m[i] = a[PL_SCALE][i] * z[i];
+    for (i = 0; i < 8; i++) m[i] += Y[AS_MEASURED[i]];
+    m[8] += force;
+    a[PL_CURSOR][0] = (double)(used + 1);
+    double q1 = Y[0], q12 = Y[0] + Y[1], w1 = Y[4], w12 = Y[4] + Y[5];
+    double s1 = sin(q1), c1 = cos(q1), s12 = sin(q12), c12 = cos(q12), l1 = r->l1, l2 = r->l2;
+    double signals[23] = {Y[0], Y[1], Y[4], Y[5], Y[2], Y[3], Y[6], Y[7],
+                          l1 * c1 + l2 * c12, l1 * s1 + l2 * s12,
+                          -l1 * s1 * w1 - l2 * s12 * w12, l1 * c1 * w1 + l2 * c12 * w12,
+                          force, (double)contact,
+                          m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8]};
+    memcpy(out, signals, sizeof signals);
+    return 0;
+}
+
+/* LQE.update after the first sample: the arm's filter on y = [q, q'],
+ * u = v, then the force's on y = f, u = 0. */
+static int lqe_step(fjr_fast_t *f, const double *in, double *out)
+{
+    double **arm = f->arg, **frc = f->arg + KF_SLOTS;
+    int i;
+    if (f->k == 0) return FJR_FAST_DECLINED;  /* the first sample starts the filters */
+    for (i = 0; i < 4; i++) arm[KF_Y][i] = in[i];
+    arm[KF_U][0] = in[9];
+    arm[KF_U][1] = in[10];
+    fjr_kf_update(4, 2, 2, arm[KF_A], arm[KF_B], arm[KF_QD], arm[KF_R], arm[KF_Y], arm[KF_U],
+                  arm[KF_X], arm[KF_P], arm[KF_L]);
+    frc[KF_Y][0] = in[8];
+    frc[KF_U][0] = 0.0;
+    fjr_kf_update(2, 1, 1, frc[KF_A], frc[KF_B], frc[KF_QD], frc[KF_R], frc[KF_Y], frc[KF_U],
+                  frc[KF_X], frc[KF_P], frc[KF_L]);
+    for (i = 0; i < 8; i++) out[i] = arm[KF_X][i];
+    out[8] = frc[KF_X][0];
+    out[9] = frc[KF_X][1];
+    return 0;
+}
+
+/* Transform.update: y = the nine measured inputs, in their order. */
+static int transform_step(fjr_fast_t *f, const double *in, double *out)
+{
+    double **a = f->arg;
+    memcpy(a[TR_Y], in, 9 * sizeof(double));
+    fjr_transform(a[TR_PARAMS], a[TR_Y], a[TR_OUT]);
+    memcpy(out, a[TR_OUT], 8 * sizeof(double));
+    out[8] = in[8];
+    out[9] = a[TR_OUT][8];
+    return 0;
+}
+
+/* FjrController.advance with unchanged gains (a new gain reaches Python
+ * first: the shim forwards setting a parameter). Declines a refusal. */
+static int controller_step(fjr_fast_t *f, double t, const double *in, double *out)
+{
+    double **a = f->arg, *o = a[CT_OUT];
+    int ndir = ((const ctrl_t *)a[CT_PARAMS])->wall != 0.0 ? 1 : 2;
+    memcpy(a[CT_X], in, 8 * sizeof(double));
+    if (fjr_controller_update(a[CT_PARAMS], a[CT_STATE], t, a[CT_X], in[8], in[9], o))
+        return FJR_FAST_DECLINED;
+    double signals[10] = {o[0], o[1], o[2], o[3], o[4], o[5], o[6 + ndir - 1], o[8],
+                          o[9 + ndir - 1], o[11]};
+    memcpy(out, signals, sizeof signals);
+    return 0;
+}
+
+/* One communication step from t (fmi.Component._step): the same checks
+ * of the communication point and the inputs, then the component's step.
+ * The outputs are written only when the step is taken. */
+int fjr_fast_step(fjr_fast_t *f, double t, double h)
+{
+    double in[16], out[32], expected = f->t0 + (double)f->k * f->h;
+    int i, declined;
+    if (f->n_in > 16 || f->n_out > 32) return FJR_FAST_DECLINED;
+    if (fabs(h - f->h) > 1e-9 * f->h || fabs(t - expected) > 1e-9 * fmax(1.0, fabs(expected)))
+        return FJR_FAST_DECLINED;
+    for (i = 0; i < f->n_in; i++) {
+        in[i] = f->reals[f->in_vr[i]];
+        if (!isfinite(in[i])) return FJR_FAST_DECLINED;
+    }
+    switch (f->component) {
+    case FJR_PLANT: declined = plant_step(f, in, out, h); break;
+    case FJR_LQE: declined = lqe_step(f, in, out); break;
+    case FJR_TRANSFORM: declined = transform_step(f, in, out); break;
+    case FJR_CONTROLLER: declined = controller_step(f, t, in, out); break;
+    default: declined = FJR_FAST_DECLINED;
+    }
+    if (declined) return declined;
+    for (i = 0; i < f->n_out; i++) f->reals[f->out_vr[i]] = out[i];
+    f->k++;
+    f->fast_steps++;
+    return 0;
+}
+
+/* sizeof(fjr_fast_t), for native.Fast to check its mirror against. */
+int fjr_fast_size(void) { return (int)sizeof(fjr_fast_t); }

@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 SOURCE = Path(__file__).with_name("kernels.c")
+HEADER = Path(__file__).with_name("fast.h")         # shared with the FMU shim
 SHIPPED = Path(__file__).with_name("fjr_kernels.so")     # where the FMU build puts it
 CFLAGS = ["-shared", "-fPIC", "-O2", "-ffp-contract=off", "-Wall", "-Werror"]
 
@@ -48,6 +49,8 @@ SIGNATURES = {
     "fjr_kf_update": ([_i, _i, _i, _p, _p, _p, _p, _p, _p, _p, _p, _p], None),
     "fjr_controller_update": ([_p, _p, _d, _p, _d, _d, _p], _i),
     "fjr_transform": ([_p, _p, _p], None),
+    "fjr_fast_step": ([_p, _d, _d], _i),
+    "fjr_fast_size": ([], _i),
 }
 
 _loaded: dict[str, ctypes.PyDLL | None] = {}
@@ -90,7 +93,7 @@ def compile_to(out: Path) -> None:
     cc = os.environ.get("CC", "cc")
     if shutil.which(cc) is None:
         raise RuntimeError(f"no C compiler ({cc}) found")
-    done = subprocess.run([cc, *CFLAGS, str(SOURCE), "-o", str(out), "-lm"],
+    done = subprocess.run([cc, *CFLAGS, f"-I{SOURCE.parent}", str(SOURCE), "-o", str(out), "-lm"],
                           capture_output=True, text=True)
     if done.returncode:
         raise RuntimeError(f"compiling {SOURCE.name} failed: {done.stderr.strip()}")
@@ -99,7 +102,8 @@ def compile_to(out: Path) -> None:
 def _compiled() -> Path | None:
     """The cached library for this kernels.c, compiled if need be; None if
     that fails (the Python reference then runs)."""
-    digest = hashlib.sha256(SOURCE.read_bytes() + " ".join(CFLAGS).encode()).hexdigest()[:16]
+    digest = hashlib.sha256(SOURCE.read_bytes() + HEADER.read_bytes()
+                            + " ".join(CFLAGS).encode()).hexdigest()[:16]
     cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "fjr-cosim"
     path = cache / f"kernels-{digest}.so"
     if path.is_file():
@@ -130,6 +134,52 @@ class Buffers:
         self.arrays = arrays
         self.at = {name: a.ctypes.data for name, a in arrays.items()}
         self.__dict__.update(arrays)
+
+
+class Fast(ctypes.Structure):
+    """fjr_fast_t of fast.h: one FMU instance's state as its C shim and
+    fjr_fast_step see it (the arrays it points to belong to the Python)."""
+
+    _fields_ = [("ready", _i), ("n_vars", _i), ("reals", _p), ("kind", _p), ("step", _p),
+                ("component", _i), ("n_in", _i), ("n_out", _i), ("in_vr", _p), ("out_vr", _p),
+                ("t0", _d), ("h", _d), ("k", ctypes.c_longlong), ("fast_steps", ctypes.c_longlong),
+                ("n_sub", _i), ("arg", _p * 18)]
+
+
+def attach_shim(resources: str | None, identifier: str, fast: Fast) -> bool:
+    """Hand ``fast`` to the FMU's C shim, which is instantiating us: the
+    binary beside ``resources`` (binaries/linux64/<identifier>.so), if the
+    host has loaded it. False where there is none (another platform,
+    another host, an older shim): every call then goes to Python."""
+    if resources is None or not (sys.platform.startswith("linux") and platform.machine() == "x86_64"):
+        return False
+    binary = Path(resources).parent / "binaries" / "linux64" / f"{identifier}.so"
+    try:
+        shim = ctypes.CDLL(str(binary), mode=os.RTLD_NOLOAD | os.RTLD_NOW)
+    except OSError:
+        return False
+    try:
+        attach = getattr(shim, "fjr_shim_attach", None)
+        if attach is None:
+            return False
+        attach.argtypes, attach.restype = [ctypes.c_void_p], None
+        attach(ctypes.addressof(fast))
+        return True
+    finally:
+        import _ctypes
+        _ctypes.dlclose(shim._handle)        # the host's own reference keeps it loaded
+
+
+# fast.h's components, and the arrays each one's step reads and writes,
+# in the order of the slots of fjr_fast_t.arg (kernels.c names them too)
+PLANT, LQE, TRANSFORM, CONTROLLER = range(4)
+_KF = ("A", "B", "Qd", "R", "y", "u", "x", "P", "L")
+FAST_ARGS = {
+    PLANT: ("params", "Y", "contact", "scale", "rows", "cursor", "limits"),
+    LQE: tuple(f"arm.{n}" for n in _KF) + tuple(f"force.{n}" for n in _KF),
+    TRANSFORM: ("params", "y", "out"),
+    CONTROLLER: ("params", "state", "x", "out"),
+}
 
 
 WALL_MODELS = {"none": 0.0, "rigid": 1.0, "compliant": 2.0}

@@ -1,0 +1,39 @@
+/* What an FMU instance shares between its C shim (shim/fjr_shim.c), its
+ * compiled step (kernels.c, fjr_fast_step) and its Python (fmi.Component,
+ * which owns every array here and mirrors this struct as native.Fast).
+ *
+ * While `ready` is 1 the shim serves fmi2GetReal, fmi2SetReal of inputs
+ * and fmi2DoStep itself, from `reals`, without entering Python. The shim
+ * clears `ready` before it forwards any other call to Python; Python sets
+ * it again after a step it took itself. A step the C cannot take exactly
+ * as the Python would (a contact event, new noise to draw, the first
+ * sample, a bad input or communication point) it declines, untouched, and
+ * Python takes it.
+ */
+#ifndef FJR_FAST_H
+#define FJR_FAST_H
+
+#define FJR_FAST_ARGS 18
+#define FJR_FAST_DECLINED 1
+
+enum { FJR_PLANT, FJR_LQE, FJR_TRANSFORM, FJR_CONTROLLER };
+
+typedef struct fjr_fast fjr_fast_t;
+struct fjr_fast {
+    int ready;                     /* 1: the shim may serve this instance */
+    int n_vars;                    /* value references 0 .. n_vars - 1 */
+    double *reals;                 /* every Real variable, by value reference */
+    const signed char *kind;       /* per reference: 1 Real input, 2 other Real, 0 not Real */
+    int (*step)(fjr_fast_t *f, double t, double h);   /* 0: done; else Python's to take */
+    /* what the step needs (set by Python, see native.FAST_ARGS) */
+    int component;                 /* FJR_PLANT ... */
+    int n_in, n_out;
+    const int *in_vr, *out_vr;     /* the inputs and outputs, in their declared order */
+    double t0, h;                  /* communication points t0 + k h */
+    long long k;                   /* steps done */
+    long long fast_steps;          /* of which the C took */
+    int n_sub;                     /* plant: RK4 sub-steps per step */
+    double *arg[FJR_FAST_ARGS];    /* the component's arrays */
+};
+
+#endif
