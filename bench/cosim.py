@@ -24,9 +24,10 @@ from fjr_fmu.build import build_system
 from fjr_fmu.cli import ROBOT_SIGNALS
 from fjr_fmu.closedloop import Loop, record
 from fjr_fmu.master import Execution
-from fjr_fmu.results import CSVObserver
+from fjr_fmu.results import CSVObserver, Fanout
 from fjr_fmu.scenarios import DEFAULT, SCENARIOS
 from fjr_fmu.ssp_read import load
+from fjr_fmu.summary import RobotSummary
 
 T_TASK = 3.0
 
@@ -91,39 +92,26 @@ def python_in_process() -> float:
         native.PYTHON_ONLY = False
 
 
-def _no_maths(execution) -> None:
-    """Make the loaded FMUs' steps empty (their outputs hold): what is left
-    is the FMI layer, pythonfmu's and ours, and the master."""
-    for module in list(sys.modules.values()):
-        for name in ("FjrPlant", "FjrEstimator", "FjrController"):
-            cls = getattr(module, name, None)
-            if cls is not None and module.__name__.startswith("fjr_"):
-                cls.advance = lambda self, t, h: {}
-
-
-def fjr_cosim(ssp: Path, out: Path, cls=Execution, record=tuple(ROBOT_SIGNALS), hollow=False):
+def fjr_cosim(ssp: Path, out: Path, cls=Execution, record=tuple(ROBOT_SIGNALS)):
     """(set-up s, run s, recording s, execution, columns) of one fjr-cosim
-    run; ``hollow``: with the FMUs' maths taken out (and left out for the
-    rest of this process)."""
+    run, recorded as ``fjr-cosim run`` does: the CSV and the summary."""
     t0 = time.perf_counter()
     config = load(ssp)
     execution = cls(config, record=record)
-    observer = CSVObserver(out, execution.columns())
-    if hollow:
-        _no_maths(execution)
+    observer = Fanout(CSVObserver(out, execution.columns()), RobotSummary(execution.columns()))
     t1 = time.perf_counter()
-    rows = observer.row
+    rows = observer.rows
     spent = [0.0]
 
-    def timed_row(values):
+    def timed_rows(block):
         t = time.perf_counter()
-        rows(values)
+        rows(block)
         spent[0] += time.perf_counter() - t
-    observer.row = timed_row
+    observer.rows = timed_rows
     execution.run(observer)
     t2 = time.perf_counter()
     columns = execution.columns()
-    observer.close()
+    observer.observers[0].close()
     execution.close()
     config.close()
     return t1 - t0, t2 - t1, spent[0], execution, columns
@@ -204,13 +192,11 @@ def main():
     print("per step (us):")
     for name, us in b["parts"].items():
         print(f"  in-process {name:11s} {us:7.1f}")
-    maths = sum(v for k, v in b["parts"].items() if k != "recording")
     spent = {k: 1e6 * v / n for k, v in b["spent"].items()}
-    print(f"  fjr-cosim doStep (FMU maths + wrapper)  {spent['doStep']:7.1f}"
-          f"   of which not maths: {spent['doStep'] - maths:7.1f}")
-    print(f"  fjr-cosim feed (fmi2SetReal)            {spent['feed']:7.1f}")
-    print(f"  fjr-cosim read (fmi2GetReal)            {spent['read']:7.1f}")
-    print(f"  fjr-cosim recording (CSV row)           {1e6 * b['recording'] / n:7.1f}")
+    print(f"  fjr-cosim doStep (the FMUs' compiled steps) {spent['doStep']:7.1f}")
+    print(f"  fjr-cosim feed (gather, fmi2SetReal)        {spent['feed']:7.1f}")
+    print(f"  fjr-cosim read (fmi2GetReal, finite check)  {spent['read']:7.1f}")
+    print(f"  fjr-cosim recording (CSV and summary)       {1e6 * b['recording'] / n:7.1f}")
     if args.scaling:
         print("stop time (fresh process each): wall s, peak RSS MiB, us per step")
         for stop in (3.0, 30.0, 300.0):
@@ -222,10 +208,6 @@ def main():
         for names in ((), tuple(ROBOT_SIGNALS), tuple(dict.fromkeys(ROBOT_SIGNALS + everything))):
             _, run, _, _, columns = fjr_cosim(ssp, work / "c.csv", record=names)
             print(f"  {len(columns) - 1:4d}  {run:.3f}")
-    # last: the FMU classes stay hollow in this process
-    _, hollow, _, _, _ = fjr_cosim(ssp, work / "h.csv", hollow=True)
-    print(f"fjr-cosim run with empty FMU steps: {hollow:.3f} s "
-          f"(the FMI layer and the master alone, {1e6 * hollow / n:.1f} us per step)")
 
 
 if __name__ == "__main__":

@@ -176,7 +176,7 @@ def test_the_fmus_carry_the_kernels_and_run_them(system, tmp_path):
     config = load(system)
     execution = Execution(config, stop_time=0.002)
     try:
-        execution.run(type("Rows", (), {"row": lambda self, r: None})())
+        execution.run(type("Rows", (), {"rows": lambda self, block: None})())
     finally:
         execution.close()
         config.close()

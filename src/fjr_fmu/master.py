@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 import shutil
-from ctypes import POINTER, c_double, c_int, c_size_t, c_uint, c_void_p
+from ctypes import c_double, c_int, c_size_t, c_uint, c_void_p
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -40,6 +40,7 @@ ALGORITHMS = ("gauss-seidel", "jacobi")
 TIME_BASES = ("float", "nanoseconds")
 DEFAULT_STEP = 1e-3
 SETTLE_ROUNDS = 50
+ROWS_PER_BLOCK = 500      # rows recorded between two hand-overs to the observer
 
 
 class MasterError(RuntimeError):
@@ -138,39 +139,38 @@ class RealPort:
 
     fmpy's FMU2Slave.getReal/setReal/doStep build ctypes arrays and lists
     and pass a logging hook on every call; at our 1 ms steps that costs more
-    than the FMUs' own maths. Here the value-reference arrays are made once,
-    reads land in place in ``view`` (a slice of the master's value buffer)
-    and feeds are gathered from that buffer with one numpy call. The
-    functions are the FMI 2.0 standard signatures looked up in the FMU's
-    shared library; a status above fmi2Warning raises fmpy's
+    than the FMUs' own maths. Here every argument is a ctypes object made
+    once (the functions are called without argtypes, which halves ctypes'
+    cost per call), reads land in place in ``view`` (a slice of the
+    master's value buffer) and feeds are gathered from that buffer with one
+    numpy call. The functions are the FMI 2.0 standard signatures looked up
+    in the FMU's shared library; a status above fmi2Warning raises fmpy's
     FMICallException, as fmpy itself would."""
 
     def __init__(self, fmu, read_vrs: list[int], view: np.ndarray,
                  feeds: list[tuple[int, int, float, float]]):
-        self.component, self.read_vrs, self.view = fmu.component, read_vrs, view
-        self._get = _c_function(fmu.dll, "fmi2GetReal", [c_void_p, POINTER(c_uint), c_size_t,
-                                                          POINTER(c_double)])
-        self._set = _c_function(fmu.dll, "fmi2SetReal", [c_void_p, POINTER(c_uint), c_size_t,
-                                                          POINTER(c_double)])
-        self._step = _c_function(fmu.dll, "fmi2DoStep", [c_void_p, c_double, c_double, c_int])
-        self.n_read = len(read_vrs)
-        self.read_vr = (c_uint * self.n_read)(*read_vrs)
-        self.read_into = (c_double * self.n_read).from_buffer(view) if self.n_read else None
-        self.n_feed = len(feeds)
-        self.feed_vr = (c_uint * self.n_feed)(*[vr for vr, _, _, _ in feeds])
+        self.component, self.read_vrs, self.view = c_void_p(fmu.component), read_vrs, view
+        self._get, self._set, self._step = (_c_function(fmu.dll, name) for name in
+                                            ("fmi2GetReal", "fmi2SetReal", "fmi2DoStep"))
+        self.n_read = c_size_t(len(read_vrs))
+        self.read_vr = (c_uint * len(read_vrs))(*read_vrs)
+        self.read_into = (c_double * len(read_vrs)).from_buffer(view) if read_vrs else None
+        self.n_feed = c_size_t(len(feeds))
+        self.feed_vr = (c_uint * len(feeds))(*[vr for vr, _, _, _ in feeds])
         self.feed_index = np.array([slot for _, slot, _, _ in feeds], dtype=np.intp)
         self.factor = np.array([f for _, _, f, _ in feeds])
         self.offset = np.array([o for _, _, _, o in feeds])
         self.identity = bool(np.all(self.factor == 1.0) and np.all(self.offset == 0.0))
-        self.feed_values = np.zeros(self.n_feed)
-        self.feed_from = (c_double * self.n_feed).from_buffer(self.feed_values) if self.n_feed else None
+        self.feed_values = np.zeros(len(feeds))
+        self.feed_from = (c_double * len(feeds)).from_buffer(self.feed_values) if feeds else None
+        self.no_prior = c_int(1)
 
     def read(self) -> None:
-        if self.n_read:
+        if self.read_into is not None:
             _check("fmi2GetReal", self._get(self.component, self.read_vr, self.n_read, self.read_into))
 
     def feed(self, values: np.ndarray) -> None:
-        if self.n_feed:
+        if self.feed_from is not None:
             np.take(values, self.feed_index, out=self.feed_values)
             if not self.identity:
                 self.feed_values *= self.factor
@@ -178,12 +178,18 @@ class RealPort:
             _check("fmi2SetReal", self._set(self.component, self.feed_vr, self.n_feed, self.feed_from))
 
     def do_step(self, t: float, h: float) -> None:
-        _check("fmi2DoStep", self._step(self.component, t, h, 1))
+        _check("fmi2DoStep", self._step(self.component, c_double(t), c_double(h), self.no_prior))
+
+    def finite(self) -> bool:
+        """Whether every value read is finite. The sum of finite values is
+        finite unless it overflows, so only a sum that is not is looked at
+        value by value (a numpy reduction costs more than the sum)."""
+        return math.isfinite(sum(self.view.tolist())) or bool(np.isfinite(self.view).all())
 
 
-def _c_function(dll, name: str, argtypes):
+def _c_function(dll, name: str):
     f = dll[name]                    # a fresh pointer: fmpy's own keeps its prototype
-    f.argtypes, f.restype = argtypes, c_int
+    f.restype = c_int
     return f
 
 
@@ -191,8 +197,6 @@ def _check(name: str, status: int) -> None:
     if status > 1:                   # fmi2OK 0, fmi2Warning 1
         from fmpy.fmi1 import FMICallException
         raise FMICallException(function=name, status=status)
-
-
 @dataclass
 class Link:
     """A resolved connection: source output -> target input."""
@@ -384,8 +388,11 @@ class Execution:
     def _read(self, i: int, t: float) -> None:
         """Read slave i's values at communication point t into the buffer."""
         port = self.ports[i]
-        self._call(self.slaves[i], "reading outputs", t, port.read)
-        if not np.isfinite(port.view).all():
+        try:
+            port.read()
+        except Exception as e:
+            self._failed(self.slaves[i], "reading outputs", t, e)
+        if not port.finite():
             self._not_finite(i, t)
 
     def _not_finite(self, i: int, t: float) -> None:
@@ -399,12 +406,12 @@ class Execution:
 
     def _feed(self, i: int, t: float) -> None:
         """Set slave i's inputs for the step from t."""
-        self._call(self.slaves[i], "setting inputs", t, self._feed_values, i)
-
-    def _feed_values(self, i: int) -> None:
-        self.ports[i].feed(self.values)
-        for link in self.other_links[i]:
-            self._set(link, self._get(link.source, [link.source_vr], link.type)[0])
+        try:
+            self.ports[i].feed(self.values)
+            for link in self.other_links[i]:
+                self._set(link, self._get(link.source, [link.source_vr], link.type)[0])
+        except Exception as e:
+            self._failed(self.slaves[i], "setting inputs", t, e)
 
     # --- the run ------------------------------------------------------------------
 
@@ -419,12 +426,16 @@ class Execution:
     def _call(self, slave: Slave, what: str, t: float, fn, *args):
         try:
             return fn(*args)
-        except MasterError:
-            raise
         except Exception as e:
-            slave.fatal = slave.fatal or getattr(e, "status", None) == 4
-            raise MasterError(f"{slave.name}: {what} failed at t = {t:.9g} s: {slave.last_error()} "
-                              f"({e})", slave.name, t) from None
+            self._failed(slave, what, t, e)
+
+    def _failed(self, slave: Slave, what: str, t: float, e: Exception):
+        """Raise the MasterError for an FMU call that failed with ``e``."""
+        if isinstance(e, MasterError):
+            raise e
+        slave.fatal = slave.fatal or getattr(e, "status", None) == 4
+        raise MasterError(f"{slave.name}: {what} failed at t = {t:.9g} s: {slave.last_error()} "
+                          f"({e})", slave.name, t) from None
 
     def _get(self, slave_index: int, vrs, kind="Real"):
         fmu = self.slaves[slave_index].fmu
@@ -473,9 +484,10 @@ class Execution:
         for i in range(len(self.slaves)):
             self._read(i, t)
 
-    def row(self, k: int) -> np.ndarray:
+    def _record(self, row: np.ndarray, k: int) -> None:
         """time, then the recorded variables, at communication point k."""
-        return np.concatenate(([self.time(k)], self.values[self.record_index]))
+        row[0] = self.time(k)
+        np.take(self.values, self.record_index, out=row[1:])
 
     def step(self, k: int) -> None:
         """One communication step from t_k."""
@@ -502,24 +514,38 @@ class Execution:
             {"Integer": fmu.setInteger, "Boolean": fmu.setBoolean}[link.type]([link.target_vr], [value])
 
     def _do_step(self, i: int, t: float, h: float) -> None:
-        self._call(self.slaves[i], "doStep", t, self.ports[i].do_step, t, h)
+        try:
+            self.ports[i].do_step(t, h)
+        except Exception as e:
+            self._failed(self.slaves[i], "doStep", t, e)
 
     def run(self, observer, progress: Callable[[int, int], None] | None = None,
             stop_requested: Callable[[], bool] = lambda: False) -> None:
-        """Initialise, then step to the stop time; every communication point
-        goes to ``observer.row``. On failure the rows so far are kept.
+        """Initialise, then step to the stop time. The communication points
+        go to ``observer.rows`` as blocks (arrays of rows, ROWS_PER_BLOCK
+        at most, reused: an observer copies what it keeps); on failure the
+        rows so far are handed over before the error goes on.
         ``stop_requested`` is asked between steps (never inside an FMU call,
         where an exception would reach the FMU's own Python code): when it
         says yes, the run ends with KeyboardInterrupt."""
         self.initialise()
-        observer.row(self.row(0))
-        for k in range(self.steps):
-            if stop_requested():
-                raise KeyboardInterrupt
-            self.step(k)
-            observer.row(self.row(k + 1))
-            if progress:
-                progress(k + 1, self.steps)
+        block = np.empty((ROWS_PER_BLOCK, 1 + len(self.record_index)))
+        self._record(block[0], 0)
+        n = 1
+        try:
+            for k in range(self.steps):
+                if stop_requested():
+                    raise KeyboardInterrupt
+                self.step(k)
+                if n == ROWS_PER_BLOCK:
+                    observer.rows(block)
+                    n = 0
+                self._record(block[n], k + 1)
+                n += 1
+                if progress:
+                    progress(k + 1, self.steps)
+        finally:
+            observer.rows(block[:n])
 
     def close(self) -> None:
         for slave in self.slaves:

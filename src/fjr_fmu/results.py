@@ -29,38 +29,31 @@ def _open_part(path: Path, mode: str):
 
 
 class CSVObserver:
-    """Rows go to ``<name>.part`` in whole lines, ``flush_every`` rows at a
-    time, so the file on disk always ends with a complete row; nothing of a
-    row stays in memory after its flush (memory is flat in the run's
-    length). Numbers have 17 significant digits: they read back to the same
-    double."""
+    """Rows go to ``<name>.part`` in whole lines, a block at a time (see
+    Execution.run), flushed, so the file on disk always ends with a
+    complete row; nothing of a block stays in memory after it is written
+    (memory is flat in the run's length). Numbers have 17 significant
+    digits: they read back to the same double."""
 
-    def __init__(self, path: str | Path, columns: list[str], flush_every: int = 500):
+    def __init__(self, path: str | Path, columns: list[str]):
         self.path = Path(path)
         self.part, self.file = _open_part(self.path, "w")
         self.columns = columns
-        self.pending = [",".join(columns) + "\n"]
-        self.flush_every = flush_every
+        self.file.write(",".join(columns) + "\n")
         self.count = 0
         self.format = ",".join(["%.17g"] * len(columns)) + "\n"
 
-    def row(self, values) -> None:
-        self.pending.append(self.format % tuple(values.tolist()))
-        self.count += 1
-        if len(self.pending) >= self.flush_every:
-            self.flush()
-
-    def flush(self) -> None:
-        self.file.write("".join(self.pending))
+    def rows(self, block: np.ndarray) -> None:
+        fmt = self.format
+        self.file.write("".join([fmt % tuple(r) for r in block.tolist()]))
         self.file.flush()
-        self.pending.clear()
+        self.count += len(block)
 
     def close(self, incomplete: str | None = None) -> Path | None:
         """Finish the file; None (and no file) if the run failed before its
         first row."""
         if incomplete:
-            self.pending.append(f"# incomplete: {one_line(incomplete)}\n")
-        self.flush()
+            self.file.write(f"# incomplete: {one_line(incomplete)}\n")
         self.file.close()
         return _publish(self.part, self.path, self.count > 0)
 
@@ -75,29 +68,27 @@ class MATObserver:
     fails before the run, not after it."""
 
     def __init__(self, path: str | Path, columns: list[str]):
-        self.path, self.columns, self.rows = Path(path), columns, []
+        self.path, self.columns, self.blocks = Path(path), columns, []
         self.part, self.file = _open_part(self.path, "wb")
+        self.count = 0
 
-    @property
-    def count(self) -> int:
-        return len(self.rows)
-
-    def row(self, values) -> None:
-        self.rows.append(values)
+    def rows(self, block: np.ndarray) -> None:
+        self.blocks.append(block.copy())
+        self.count += len(block)
 
     def close(self, incomplete: str | None = None) -> Path | None:
         from scipy.io import savemat
-        data = np.array(self.rows)
+        data = self.array()
         names = [c.replace(".", "_").replace("[", "_").replace("]", "") for c in self.columns]
-        content = {n: data[:, i] if len(data) else np.zeros(0) for i, n in enumerate(names)}
+        content = {n: data[:, i] for i, n in enumerate(names)}
         content["columns"] = np.array(self.columns, dtype=object)
         content["incomplete"] = incomplete or ""
         with self.file as f:
             savemat(f, content)
-        return _publish(self.part, self.path, bool(self.rows))
+        return _publish(self.part, self.path, self.count > 0)
 
     def array(self) -> np.ndarray:
-        return np.array(self.rows)
+        return np.concatenate(self.blocks) if self.blocks else np.zeros((0, len(self.columns)))
 
 
 class Fanout:
@@ -106,9 +97,9 @@ class Fanout:
     def __init__(self, *observers):
         self.observers = observers
 
-    def row(self, values) -> None:
+    def rows(self, block: np.ndarray) -> None:
         for observer in self.observers:
-            observer.row(values)
+            observer.rows(block)
 
 
 def _publish(part: Path, path: Path, has_rows: bool) -> Path | None:

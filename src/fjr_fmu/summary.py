@@ -1,6 +1,6 @@
 """The end-of-run summary, for the robot system (columns it recognises).
 
-Computed row by row as the run goes (memory does not grow with its length):
+Computed block by block as the run goes (memory does not grow with its length):
 max tracking errors, max torques and min contact force, where the recorded
 columns allow. P error = controller.P_d - plant.y, force error =
 controller.f_d - plant.f, each sampler value on the time it was computed at
@@ -19,45 +19,52 @@ COLUMNS = {"P_d": "controller.P_d", "y": "plant.y", "yd": "plant.yd", "f_d": "co
 
 
 class RobotSummary:
-    """Feed it every row of a run (``row``); ``result`` gives the figures."""
+    """Feed it every row of a run, a block at a time (``rows``); ``result``
+    gives the figures."""
 
     def __init__(self, columns: list[str]):
         at = {c: i for i, c in enumerate(columns)}
         self.i = {key: at.get(name) for key, name in COLUMNS.items()}
-        self.before: list = []          # the last two rows
-        self.rows, self.h = 0, None
+        self.tail = np.zeros((0, len(columns)))     # the last two rows before this block
+        self.count, self.h = 0, None
         self.max = dict.fromkeys(("P", "V", "f", "tau1", "tau2"), 0.0)
         self.min_f = np.inf
 
     def has(self, *keys: str) -> bool:
         return all(self.i[k] is not None for k in keys)
 
-    def row(self, r) -> None:
+    def rows(self, block: np.ndarray) -> None:
+        if not len(block):
+            return
         i, m = self.i, self.max
-        if self.before:
-            last = self.before[-1]
-            if self.h is None:
-                self.h = r[0] - last[0]
-            if self.has("P_d", "y"):                 # P_d of t_k (recorded at t_k+1) - y(t_k)
-                m["P"] = max(m["P"], abs(r[i["P_d"]] - last[i["y"]]))
-            if self.has("f_d", "f"):
-                m["f"] = max(m["f"], abs(r[i["f_d"]] - last[i["f"]]))
-        if self.rows >= 3 and self.has("P_d", "yd"):
+        X = np.concatenate([self.tail, block])      # X[j] is row k[j] of the run
+        k = self.count - len(self.tail) + np.arange(len(X))
+        new = k >= self.count
+        if self.h is None and len(X) >= 2:          # k[0] = 0 until there are two rows
+            self.h = X[1, 0] - X[0, 0]
+
+        def peak(key, values):
+            if len(values):
+                m[key] = max(m[key], float(np.abs(values).max()))
+        if self.has("P_d", "y"):                    # P_d of t_k (recorded at t_k+1) - y(t_k)
+            peak("P", (X[1:, i["P_d"]] - X[:-1, i["y"]])[new[1:]])
+        if self.has("f_d", "f"):
+            peak("f", (X[1:, i["f_d"]] - X[:-1, i["f"]])[new[1:]])
+        if self.has("P_d", "yd") and len(X) >= 3:
             # P_d' at t_k-2 by the central difference of P_d(t_k-3) and
             # P_d(t_k-1), recorded at rows k-2 and k; against yd(t_k-2), row k-2
-            first = self.before[0]
-            rate = (r[i["P_d"]] - first[i["P_d"]]) / (2.0 * self.h)
-            m["V"] = max(m["V"], abs(rate - first[i["yd"]]))
-        for k in ("tau1", "tau2"):
-            if self.has(k):
-                m[k] = max(m[k], abs(r[i[k]]))
+            rate = (X[2:, i["P_d"]] - X[:-2, i["P_d"]]) / (2.0 * self.h)
+            peak("V", (rate - X[:-2, i["yd"]])[new[2:] & (k[2:] >= 3)])
+        for key in ("tau1", "tau2"):
+            if self.has(key):
+                peak(key, block[:, i[key]])
         if self.has("f"):
-            self.min_f = min(self.min_f, r[i["f"]])
-        self.before = (self.before + [r])[-2:]
-        self.rows += 1
+            self.min_f = min(self.min_f, float(block[:, i["f"]].min()))
+        self.tail = X[-2:].copy()
+        self.count += len(block)
 
     def result(self) -> dict[str, float]:
-        if self.rows < 3:
+        if self.count < 3:
             return {}
         out = {}
         if self.has("P_d", "y"):
@@ -77,6 +84,5 @@ class RobotSummary:
 def robot_summary(columns: list[str], data: np.ndarray) -> dict[str, float]:
     """The summary of a whole results table."""
     summary = RobotSummary(columns)
-    for r in data:
-        summary.row(r)
+    summary.rows(data)
     return summary.result()
