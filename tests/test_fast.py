@@ -1,0 +1,154 @@
+"""The FMUs' fast path (fast.h): the C shim serves fmi2GetReal, fmi2SetReal
+of inputs and fmi2DoStep from the compiled step, and Python takes every
+step the C declines. It must change nothing but the speed."""
+
+import ctypes
+import sys
+
+import numpy as np
+import pytest
+
+from fmu_host import Instance
+from fjr_fmu import native
+from fjr_fmu.build import source_hash
+from fjr_fmu.cli import ROBOT_SIGNALS
+from fjr_fmu.master import Execution
+from fjr_fmu.results import MATObserver
+from fjr_fmu.sensors import BLOCK
+from fjr_fmu.ssp_read import load
+
+H = 1e-3
+
+
+def _fmu_module(name: str):
+    """A module of the package copy the FMUs of this build carry (loaded
+    into this process by the first instance)."""
+    return sys.modules[f"fjr_fmu_{source_hash()}.{name}"]
+
+
+@pytest.fixture
+def python_steps(system, monkeypatch):
+    """Counts, per FMU class, the steps Python takes (Component._step)."""
+    _run(system, "exp1", 0.002)                  # loads the FMUs' package
+    component = _fmu_module("fmi").Component
+    counts = {}
+    step = component._step
+
+    def counted(self, t, h):
+        counts[type(self).__name__] = counts.get(type(self).__name__, 0) + 1
+        return step(self, t, h)
+    monkeypatch.setattr(component, "_step", counted)
+    return counts
+
+
+def _run(ssp, scenario, stop):
+    config = load(ssp)
+    execution = Execution(config, scenario, stop_time=stop, record=tuple(ROBOT_SIGNALS))
+    observer = MATObserver(ssp.parent / f"fast-{scenario}.mat", execution.columns())
+    try:
+        execution.run(observer)
+    finally:
+        observer.close()
+        execution.close()
+        config.close()
+    return observer.array()
+
+
+def test_the_mirror_of_fast_h_has_its_layout():
+    assert ctypes.sizeof(native.Fast) == native.kernels().fjr_fast_size()
+
+
+def test_after_the_first_step_the_shim_takes_the_steps(system, python_steps):
+    steps = 1200                                # crosses one block of noise draws
+    _run(system, "exp2", steps * H)
+    # The first step is Python's in each FMU (it arms the fast path; the
+    # estimator's first sample starts the Kalman filters). The plant's
+    # Python also draws each new block of noise: the first block is drawn
+    # at initialisation, one sample per step after it. exp2 presses the
+    # wall throughout: no contact event sends a step to Python.
+    assert python_steps == {"FjrEstimator": 1, "FjrController": 1, "FjrPlant": 1 + steps // BLOCK}
+
+
+@pytest.mark.parametrize("scenario", ["exp2", "exp1-payload", "free"])
+def test_the_fast_path_gives_the_python_steps_bit_for_bit(system, scenario, monkeypatch):
+    # The C step calls the kernels the Python steps call, in the same order,
+    # and spells out the rest (sensors, end effector) in the same order of
+    # operations: nothing may differ, not even in the last bit.
+    fast = _run(system, scenario, 0.6)
+    monkeypatch.setattr(_fmu_module("fmi").Component, "_arm", lambda self: None)
+    np.testing.assert_array_equal(_run(system, scenario, 0.6), fast)
+
+
+def _lift_off_and_back(fmus):
+    """The plant FMU pulled off the wall, then pushed back: a lift-off and
+    an impact (contact 1 -> 0 -> 1)."""
+    p = Instance(fmus["FjrPlant"]).initialize()
+    hold = p.get(("tau[1]", "tau[2]"))
+    rows = []
+    for k in range(600):
+        d = 3.0 if k < 150 else -3.0
+        p.set({"tau[1]": hold[0] + d, "tau[2]": hold[1] + d})
+        p.step()
+        rows.append(p.get(("q[1]", "q[2]", "qd[1]", "qd[2]", "f", "contact", "q_meas[1]")))
+    p.free()
+    return np.array(rows)
+
+
+def test_contact_events_go_to_python_and_agree_bit_for_bit(fmus, python_steps, monkeypatch):
+    fast = _lift_off_and_back(fmus)
+    contact = fast[:, 5]
+    assert contact[0] == 1 and contact[-1] == 1 and (contact == 0).any()
+    changes = int(np.count_nonzero(np.diff(contact)))
+    assert changes == 2
+    # Python's first step, and each step with a contact event in it (the
+    # 601 noise samples fit in the first block)
+    assert python_steps["FjrPlant"] == 1 + changes
+    monkeypatch.setattr(_fmu_module("fmi").Component, "_arm", lambda self: None)
+    np.testing.assert_array_equal(_lift_off_and_back(fmus), fast)
+
+
+def _controller_run(fmus, change_at=None, steps=40):
+    c = Instance(fmus["FjrController"]).initialize()
+    rows = []
+    for k in range(steps):
+        if k == change_at:
+            c.set({"gains.kp": 35.0, "gains.Kd_f": 90.0})
+        c.set({"q_hat[1]": -1.08 + 1e-4 * k, "f_meas": 1.0 + 0.01 * k})
+        c.step()
+        rows.append(c.get(("tau[1]", "tau[2]", "S_p", "S_f")))
+    c.free()
+    return np.array(rows)
+
+
+@pytest.fixture(scope="module")
+def fmus(system, tmp_path_factory):
+    import zipfile
+    out = tmp_path_factory.mktemp("fast_fmus")
+    with zipfile.ZipFile(system) as z:
+        names = [n for n in z.namelist() if n.endswith(".fmu")]
+        z.extractall(out, names)
+    return {n.rsplit("/", 1)[-1][:-4]: out / n for n in names}
+
+
+def test_a_gain_set_between_fast_steps_reaches_the_controller(fmus, system, monkeypatch):
+    changed = _controller_run(fmus, change_at=20)
+    unchanged = _controller_run(fmus)
+    np.testing.assert_array_equal(changed[:20], unchanged[:20])
+    assert np.abs(changed[21:] - unchanged[21:]).max() > 1e-3       # the new gains act
+    monkeypatch.setattr(_fmu_module("fmi").Component, "_arm", lambda self: None)
+    np.testing.assert_array_equal(_controller_run(fmus, change_at=20), changed)
+
+
+def test_an_output_read_between_fast_steps_is_the_step_just_taken(fmus):
+    # The shim answers fmi2GetReal from the values the C step wrote; an
+    # input set in C is what the next step reads.
+    p = Instance(fmus["FjrPlant"]).initialize()
+    p.step()
+    seen = []
+    for k in range(5):
+        p.set({"tau[1]": 2.0 * k, "tau[2]": -1.0})
+        p.step()
+        seen.append(p.get(("tau[1]", "qmd[1]")))
+    p.free()
+    assert [s[0] for s in seen] == [0.0, 2.0, 4.0, 6.0, 8.0]
+    assert len({s[1] for s in seen}) == 5                 # the motor answers every new torque
