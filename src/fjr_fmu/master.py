@@ -30,7 +30,7 @@ import math
 import shutil
 from ctypes import c_double, c_int, c_size_t, c_uint, c_void_p
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -134,6 +134,22 @@ def _instantiate(name: str, path) -> Slave:
     return slave
 
 
+class Feed(NamedTuple):
+    """Inputs of one slave set by one fmi2SetReal: from ``values[start:stop]``
+    of the master's value buffer, through value = factor * source + offset
+    unless ``identity``."""
+
+    vrs: list[int]
+    start: int
+    stop: int
+    factor: np.ndarray
+    offset: np.ndarray
+
+    @property
+    def identity(self) -> bool:
+        return bool(np.all(self.factor == 1.0) and np.all(self.offset == 0.0))
+
+
 class RealPort:
     """One slave's Real traffic through the FMI C functions themselves.
 
@@ -141,41 +157,43 @@ class RealPort:
     and pass a logging hook on every call; at our 1 ms steps that costs more
     than the FMUs' own maths. Here every argument is a ctypes object made
     once (the functions are called without argtypes, which halves ctypes'
-    cost per call), reads land in place in ``view`` (a slice of the
-    master's value buffer) and feeds are gathered from that buffer with one
-    numpy call. The functions are the FMI 2.0 standard signatures looked up
-    in the FMU's shared library; a status above fmi2Warning raises fmpy's
-    FMICallException, as fmpy itself would."""
+    cost per call): reads land in place in ``view`` (the slave's slice of
+    the master's value buffer), and each feed is set straight from the
+    slice that holds its source values (see Execution._plan_transfers), or
+    from a transformed copy of it. The functions are the FMI 2.0 standard
+    signatures looked up in the FMU's shared library; a status above
+    fmi2Warning raises fmpy's FMICallException, as fmpy itself would."""
 
-    def __init__(self, fmu, read_vrs: list[int], view: np.ndarray,
-                 feeds: list[tuple[int, int, float, float]]):
-        self.component, self.read_vrs, self.view = c_void_p(fmu.component), read_vrs, view
+    def __init__(self, fmu, read_vrs: list[int], values: np.ndarray, start: int, feeds: list[Feed]):
+        self.component, self.read_vrs = c_void_p(fmu.component), read_vrs
+        self.view = values[start:start + len(read_vrs)]
         self._get, self._set, self._step = (_c_function(fmu.dll, name) for name in
                                             ("fmi2GetReal", "fmi2SetReal", "fmi2DoStep"))
         self.n_read = c_size_t(len(read_vrs))
         self.read_vr = (c_uint * len(read_vrs))(*read_vrs)
-        self.read_into = (c_double * len(read_vrs)).from_buffer(view) if read_vrs else None
-        self.n_feed = c_size_t(len(feeds))
-        self.feed_vr = (c_uint * len(feeds))(*[vr for vr, _, _, _ in feeds])
-        self.feed_index = np.array([slot for _, slot, _, _ in feeds], dtype=np.intp)
-        self.factor = np.array([f for _, _, f, _ in feeds])
-        self.offset = np.array([o for _, _, _, o in feeds])
-        self.identity = bool(np.all(self.factor == 1.0) and np.all(self.offset == 0.0))
-        self.feed_values = np.zeros(len(feeds))
-        self.feed_from = (c_double * len(feeds)).from_buffer(self.feed_values) if feeds else None
+        self.read_into = (c_double * len(read_vrs)).from_buffer(self.view) if read_vrs else None
+        self.values = values
+        self.direct, self.transformed = [], []
+        for f in feeds:
+            args = (c_uint * len(f.vrs))(*f.vrs), c_size_t(len(f.vrs))
+            if f.identity:
+                self.direct.append(args + ((c_double * len(f.vrs)).from_buffer(values[f.start:f.stop]),))
+            else:
+                copy = np.zeros(len(f.vrs))
+                self.transformed.append((f, copy, args + ((c_double * len(f.vrs)).from_buffer(copy),)))
         self.no_prior = c_int(1)
 
     def read(self) -> None:
         if self.read_into is not None:
             _check("fmi2GetReal", self._get(self.component, self.read_vr, self.n_read, self.read_into))
 
-    def feed(self, values: np.ndarray) -> None:
-        if self.feed_from is not None:
-            np.take(values, self.feed_index, out=self.feed_values)
-            if not self.identity:
-                self.feed_values *= self.factor
-                self.feed_values += self.offset
-            _check("fmi2SetReal", self._set(self.component, self.feed_vr, self.n_feed, self.feed_from))
+    def feed(self) -> None:
+        for vr, n, source in self.direct:
+            _check("fmi2SetReal", self._set(self.component, vr, n, source))
+        for f, copy, (vr, n, source) in self.transformed:
+            np.multiply(self.values[f.start:f.stop], f.factor, out=copy)
+            copy += f.offset
+            _check("fmi2SetReal", self._set(self.component, vr, n, source))
 
     def do_step(self, t: float, h: float) -> None:
         _check("fmi2DoStep", self._step(self.component, c_double(t), c_double(h), self.no_prior))
@@ -355,32 +373,38 @@ class Execution:
         return order
 
     def _plan_transfers(self) -> None:
-        """Batch the Real traffic (see :class:`RealPort`): after a slave
-        steps, one fmi2GetReal reads everything taken from it (connected
-        outputs, recorded variables) into its slice of one value buffer;
-        before a slave steps, one fmi2SetReal feeds all its Real inputs,
-        gathered from that buffer. Other types go one by one."""
+        """Batch the Real traffic (see :class:`RealPort`). After a slave
+        steps, one fmi2GetReal reads everything taken from it into its
+        slice of one value buffer: for each slave it feeds, the sources of
+        those inputs in a run of their own (a value that feeds two slaves
+        is read twice), then what is only recorded. Before a slave steps,
+        one fmi2SetReal per source sets its inputs straight from that run.
+        Other types go one by one."""
         n = len(self.slaves)
         read_vrs: list[list[int]] = [[] for _ in range(n)]
-        where: list[dict[int, int]] = [{} for _ in range(n)]
-
-        def slot(i: int, vr: int) -> tuple[int, int]:
-            if vr not in where[i]:
-                where[i][vr] = len(read_vrs[i])
-                read_vrs[i].append(vr)
-            return i, where[i][vr]
-        record = [slot(i, self.slaves[i].variables[name].valueReference)
-                  for i, names in enumerate(self.recorded) for name in names]
-        feeds = [[] for _ in range(n)]                      # (target vr, source slot, factor, offset)
-        for link in self.links:
-            if link.type == "Real":
-                feeds[link.target].append((link.target_vr, slot(link.source, link.source_vr),
-                                           link.factor, link.offset))
+        runs = [[] for _ in range(n)]                 # target -> (source, vrs, first slot, links)
+        for target in range(n):
+            for source in range(n):
+                links = [k for k in self.links if k.type == "Real" and k.target == target
+                         and k.source == source]
+                if links:
+                    runs[target].append((source, len(read_vrs[source]), links))
+                    read_vrs[source] += [k.source_vr for k in links]
+        record = []
+        for i, names in enumerate(self.recorded):
+            for name in names:
+                vr = self.slaves[i].variables[name].valueReference
+                if vr not in read_vrs[i]:
+                    read_vrs[i].append(vr)
+                record.append((i, read_vrs[i].index(vr)))
         start = np.cumsum([0] + [len(v) for v in read_vrs])
         self.values = np.zeros(start[-1])
         self.record_index = np.array([start[i] + p for i, p in record], dtype=np.intp)
-        self.ports = [RealPort(s.fmu, read_vrs[i], self.values[start[i]:start[i + 1]],
-                               [(vr, start[j] + p, f, o) for vr, (j, p), f, o in feeds[i]])
+        feeds = [[Feed([k.target_vr for k in links], start[source] + first,
+                       start[source] + first + len(links), np.array([k.factor for k in links]),
+                       np.array([k.offset for k in links])) for source, first, links in runs[i]]
+                 for i in range(n)]
+        self.ports = [RealPort(s.fmu, read_vrs[i], self.values, start[i], feeds[i])
                       for i, s in enumerate(self.slaves)]
         self.other_links = [[link for link in self.links if link.type != "Real" and link.target == i]
                             for i in range(n)]
@@ -407,7 +431,7 @@ class Execution:
     def _feed(self, i: int, t: float) -> None:
         """Set slave i's inputs for the step from t."""
         try:
-            self.ports[i].feed(self.values)
+            self.ports[i].feed()
             for link in self.other_links[i]:
                 self._set(link, self._get(link.source, [link.source_vr], link.type)[0])
         except Exception as e:
