@@ -162,6 +162,7 @@ def main():
     parser.add_argument("--scaling", action="store_true", help="also stop time 3/30/300 s, columns")
     parser.add_argument("--repeat", type=int, default=1, help="best of N for the 3 s figures")
     args = parser.parse_args()
+    native.kernels()                  # compiled on first use: not inside a timing
     work = Path(tempfile.mkdtemp(prefix="fjr_bench_"))
     ssp = build_system(work / "build")
     best = {}

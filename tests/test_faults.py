@@ -189,3 +189,19 @@ def test_an_interrupted_run_keeps_valid_results_and_cleans_up(unpacked, tmp_path
     np.testing.assert_allclose(np.diff(data[:, 0]), 1e-3, rtol=1e-9)      # every step kept
     assert not part.exists()
     assert not list(scratch.iterdir()), "extraction folders left behind"
+
+
+def test_a_results_write_that_fails_is_an_error_not_a_silent_gap(tmp_path, monkeypatch):
+    # /dev/full fails every write with ENOSPC, as a full disk does; the
+    # writer thread's failure must reach the run.
+    from fjr_fmu import results
+    monkeypatch.setattr(results, "_open_part", lambda path, mode: (tmp_path / "r.part",
+                                                                    open("/dev/full", mode)))
+    observer = results.CSVObserver(tmp_path / "r.csv", ["time", "x"])
+    observer.rows(np.zeros((3, 2)))
+    with pytest.raises(OSError, match="cannot write results to .*No space left"):
+        for _ in range(10):                     # the failure shows at a later call
+            time.sleep(0.05)
+            observer.rows(np.zeros((3, 2)))
+    with pytest.raises(OSError):
+        observer.close()

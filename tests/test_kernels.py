@@ -208,3 +208,19 @@ def test_FJR_KERNELS_python_switches_them_off():
         out = subprocess.run([sys.executable, "-c", code], env={**os.environ, **env},
                              capture_output=True, text=True)
         assert out.stdout.strip() == expected, out.stderr
+
+
+def test_csv_rows_are_written_as_python_writes_them(python_only):
+    # awkward doubles: signed zero, subnormal, extremes, long mantissas, integers
+    rng = np.random.default_rng(3)
+    block = np.concatenate([
+        [[0.0, -0.0, 5e-324, 2.2250738585072014e-308, 1.7976931348623157e308, -1e-5, 1 / 3]],
+        [[1.0, -2.0, 1e16, 123456789012345678.0, 0.1, 1e-300, np.pi]],
+        rng.standard_normal((50, 7)) * 10.0 ** rng.integers(-20, 20, (50, 7))])
+    assert python_only(False) is not None
+    compiled = native.format_rows(block)
+    python_only(True)
+    assert native.format_rows(block) == compiled
+    back = np.loadtxt(compiled.splitlines(), delimiter=",")
+    np.testing.assert_array_equal(back, block)                  # 17 digits read back exactly
+    assert np.signbit(back[0, 1])

@@ -8,14 +8,16 @@
  * two together. No state lives here: every array belongs to the caller.
  * Parameter arrays are laid out as native.py packs them (the structs below).
  *
- * The last section, fjr_fast_step, is a whole FMU step (fast.h): what
- * the FMU scripts in fmus/ do in Python, made of the kernels above.
+ * fjr_fast_step is a whole FMU step (fast.h): what the FMU scripts in
+ * fmus/ do in Python, made of the kernels above. fjr_format_rows writes
+ * results as CSV text.
  *
  * Compiled by fjr_fmu.native (on first use) and fjr_fmu.build (into each
  * FMU) with -O2 -ffp-contract=off: no fused multiply-adds, so the sums
  * round as Python's do.
  */
 #include <math.h>
+#include <stdio.h>
 #include <string.h>
 
 #include "fast.h"
@@ -619,3 +621,20 @@ int fjr_fast_step(fjr_fast_t *f, double t, double h)
 
 /* sizeof(fjr_fast_t), for native.Fast to check its mirror against. */
 int fjr_fast_size(void) { return (int)sizeof(fjr_fast_t); }
+
+/* --- results (results.CSVObserver) ------------------------------------------ */
+
+/* n rows of cols doubles as CSV lines, each number as Python's "%.17g"
+ * writes it; returns the length written to out, or 0 if cap is too small
+ * (26 bytes per number are always enough). Called without the GIL. */
+size_t fjr_format_rows(const double *rows, int n, int cols, char *out, size_t cap)
+{
+    size_t at = 0;
+    int i;
+    for (i = 0; i < n * cols; i++) {
+        if (cap - at < 26) return 0;
+        at += (size_t)snprintf(out + at, 26, "%.17g", rows[i]);
+        out[at++] = (i + 1) % cols ? ',' : '\n';
+    }
+    return at;
+}

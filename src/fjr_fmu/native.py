@@ -119,6 +119,34 @@ def _compiled() -> Path | None:
     return path
 
 
+def format_rows(block: np.ndarray) -> str:
+    """Rows as CSV lines, each number as "%.17g" writes it: by kernels.c's
+    fjr_format_rows, which runs without the GIL (so a thread can format
+    while the run goes on), else by Python."""
+    fn = _formatter()
+    if fn is None:
+        line = ",".join(["%.17g"] * block.shape[1]) + "\n"
+        return "".join([line % tuple(r) for r in block.tolist()])
+    block = np.ascontiguousarray(block, dtype=float)
+    cap = 26 * block.size + 1
+    out = ctypes.create_string_buffer(cap)
+    n = fn(block.ctypes.data, block.shape[0], block.shape[1], out, cap)
+    return out.raw[:n].decode("ascii")
+
+
+def _formatter():
+    lib = kernels()
+    if lib is None:
+        return None
+    try:
+        return _loaded["format"]
+    except KeyError:
+        fn = ctypes.CDLL(lib._name).fjr_format_rows        # CDLL: the call releases the GIL
+        fn.argtypes, fn.restype = [_p, _i, _i, ctypes.c_char_p, ctypes.c_size_t], ctypes.c_size_t
+        _loaded["format"] = fn
+        return fn
+
+
 class Buffers:
     """Arrays a kernel reads and writes, with their addresses taken once
     (taking an array's address costs more than many a kernel call).

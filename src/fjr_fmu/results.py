@@ -8,9 +8,13 @@ that fails still keeps every row it computed, with a last line
 from __future__ import annotations
 
 import os
+import queue
+import threading
 from pathlib import Path
 
 import numpy as np
+
+from . import native
 
 
 def one_line(text: str) -> str:
@@ -33,7 +37,11 @@ class CSVObserver:
     Execution.run), flushed, so the file on disk always ends with a
     complete row; nothing of a block stays in memory after it is written
     (memory is flat in the run's length). Numbers have 17 significant
-    digits: they read back to the same double."""
+    digits: they read back to the same double.
+
+    A thread of its own formats and writes the blocks (native.format_rows
+    releases the GIL): the run goes on meanwhile. A write that fails is
+    raised by the next ``rows`` or by ``close``."""
 
     def __init__(self, path: str | Path, columns: list[str]):
         self.path = Path(path)
@@ -41,20 +49,41 @@ class CSVObserver:
         self.columns = columns
         self.file.write(",".join(columns) + "\n")
         self.count = 0
-        self.format = ",".join(["%.17g"] * len(columns)) + "\n"
+        self.blocks: queue.Queue = queue.Queue(maxsize=2)
+        self.failure: OSError | None = None
+        self.writer = threading.Thread(target=self._write, name="csv-writer", daemon=True)
+        self.writer.start()
 
     def rows(self, block: np.ndarray) -> None:
-        fmt = self.format
-        self.file.write("".join([fmt % tuple(r) for r in block.tolist()]))
-        self.file.flush()
-        self.count += len(block)
+        self._raise_failure()
+        if len(block):
+            self.blocks.put(block.copy())
+            self.count += len(block)
+
+    def _write(self) -> None:
+        while (block := self.blocks.get()) is not None:
+            if self.failure is None:
+                try:
+                    self.file.write(native.format_rows(block))
+                    self.file.flush()
+                except OSError as e:
+                    self.failure = e
+
+    def _raise_failure(self) -> None:
+        if self.failure is not None:
+            raise OSError(f"cannot write results to {self.part}: {self.failure}") from None
 
     def close(self, incomplete: str | None = None) -> Path | None:
         """Finish the file; None (and no file) if the run failed before its
         first row."""
-        if incomplete:
-            self.file.write(f"# incomplete: {one_line(incomplete)}\n")
-        self.file.close()
+        self.blocks.put(None)
+        self.writer.join()
+        try:
+            self._raise_failure()
+            if incomplete:
+                self.file.write(f"# incomplete: {one_line(incomplete)}\n")
+        finally:
+            self.file.close()
         return _publish(self.part, self.path, self.count > 0)
 
     def array(self) -> np.ndarray:
