@@ -165,17 +165,17 @@ def main():
     native.kernels()                  # compiled on first use: not inside a timing
     work = Path(tempfile.mkdtemp(prefix="fjr_bench_"))
     ssp = build_system(work / "build")
-    best = {}
-    for _ in range(args.repeat):
+    runs = []
+    for _ in range(args.repeat):       # each figure the best of the repeats (the machine is shared)
         wall_ip, parts = in_process()
-        setup, run, recording, ex, columns = fjr_cosim(ssp, work / "r.csv", TimedExecution)
+        setup, run, recording, _, columns = fjr_cosim(ssp, work / "r.csv")
+        _, _, _, timed, _ = fjr_cosim(ssp, work / "t.csv", TimedExecution)
         lc_setup, lc_bare, lc_observed = libcosim(ssp, columns)
-        figures = dict(wall_ip=wall_ip, parts=parts, setup=setup, run=run, recording=recording,
-                       spent=ex.spent, columns=len(columns), lc_setup=lc_setup,
-                       lc_bare=lc_bare, lc_observed=lc_observed)
-        if not best or run < best["run"]:
-            best = figures
-    b = best
+        runs.append(dict(wall_ip=wall_ip, setup=setup, run=run, recording=recording,
+                         lc_setup=lc_setup, lc_bare=lc_bare, lc_observed=lc_observed,
+                         parts=parts, spent=timed.spent, columns=len(columns)))
+    b = {key: min(r[key] for r in runs) for key in runs[0] if key not in ("parts", "spent")}
+    b.update(parts=runs[0]["parts"], spent=runs[0]["spent"], columns=runs[0]["columns"])
     wall_py = python_in_process()
     n = round(T_TASK / 1e-3)
     lib = native.kernels()
@@ -193,9 +193,10 @@ def main():
     print("per step (us):")
     for name, us in b["parts"].items():
         print(f"  in-process {name:11s} {us:7.1f}")
+    print("  (the fjr-cosim parts from a run with a clock around each call, which adds ~1 us a call)")
     spent = {k: 1e6 * v / n for k, v in b["spent"].items()}
     print(f"  fjr-cosim doStep (the FMUs' compiled steps) {spent['doStep']:7.1f}")
-    print(f"  fjr-cosim feed (gather, fmi2SetReal)        {spent['feed']:7.1f}")
+    print(f"  fjr-cosim feed (fmi2SetReal)                {spent['feed']:7.1f}")
     print(f"  fjr-cosim read (fmi2GetReal, finite check)  {spent['read']:7.1f}")
     print(f"  fjr-cosim recording (CSV and summary)       {1e6 * b['recording'] / n:7.1f}")
     if args.scaling:

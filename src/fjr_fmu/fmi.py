@@ -9,6 +9,14 @@ points (t = t0 + k h from an integer counter) and the inputs, turns every
 failure into a logged error and ``status = 3`` (fmi2Error) instead of an
 exception, and saves and restores the complete state.
 
+The fast path (fast.h): the Real values live in one array by value
+reference (:class:`Values`). A component that names the arrays of its
+maths (``fast_arrays``) hands them and that array to the FMU's C shim
+after every step Python takes (``_arm``); the shim then serves fmi2GetReal,
+fmi2SetReal of inputs and fmi2DoStep from kernels.c's fjr_fast_step until
+it forwards any other call, or the C declines a step. Python stays the
+authority: it takes every step the C cannot take exactly as it would.
+
 Timing (engineering notes section 6): a sampled component (estimator,
 controller) computes, in the step from t_k, from its inputs at t_k, and
 holds the result as its output; its outputs never depend directly on its
