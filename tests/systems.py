@@ -1,9 +1,13 @@
-"""Small SSP systems of the trivial FMUs, written for the master's tests."""
+"""Small SSP systems of the trivial FMUs, written for the master's tests,
+and a co-simulation run of a system as the tests make it."""
 
 import shutil
 from pathlib import Path
 
-from fjr_fmu.ssp_read import NS
+from fjr_fmu.cli import ROBOT_SIGNALS
+from fjr_fmu.master import Execution
+from fjr_fmu.results import CSVObserver
+from fjr_fmu.ssp_read import NS, load
 
 # component -> (model identifier, [(connector, kind, type)])
 TRIVIAL = {"gain": ("TrivialGain", [("u", "input", "Real"), ("y", "output", "Real")]),
@@ -50,3 +54,18 @@ def trivial_ssd(folder: Path, fmus, connections, bindings="", experiment=True, t
         f'<ssd:Elements>{comps}</ssd:Elements><ssd:Connections>{links}</ssd:Connections>'
         f'</ssd:System>{exp}</ssd:SystemStructureDescription>')
     return folder
+
+
+def cosim(ssp, scenario=None, tmp=None, **kw):
+    """(columns, rows) of a run of ``ssp`` recording the robot's signals."""
+    config = load(ssp)
+    execution = Execution(config, scenario, record=tuple(ROBOT_SIGNALS), **kw)
+    observer = CSVObserver(Path(tmp or ssp.parent) / f"{scenario}-{kw.get('algorithm', 'gs')}.csv",
+                           execution.columns())
+    try:
+        execution.run(observer)
+    finally:
+        observer.close()
+        execution.close()
+        config.close()
+    return observer.columns, observer.array()

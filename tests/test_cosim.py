@@ -3,35 +3,20 @@
 import re
 import zipfile
 from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from fjr_fmu.cli import ROBOT_SIGNALS, main
+from fjr_fmu.cli import main
 from fjr_fmu.closedloop import simulate
 from fjr_fmu.master import Execution, MasterError
 from fjr_fmu.results import CSVObserver, load_csv
 from fjr_fmu.scenarios import DEFAULT, SCENARIOS
 from fjr_fmu.ssp_read import NS, load, parse
-from systems import trivial_ssd
+from systems import cosim, trivial_ssd
 
 H = 1e-3
 SAMPLERS = ("estimator", "controller")
-
-
-def cosim(ssp, scenario=None, tmp=None, **kw):
-    config = load(ssp)
-    execution = Execution(config, scenario, record=tuple(ROBOT_SIGNALS), **kw)
-    observer = CSVObserver(Path(tmp or ssp.parent) / f"{scenario}-{kw.get('algorithm', 'gs')}.csv",
-                           execution.columns())
-    try:
-        execution.run(observer)
-    finally:
-        observer.close()
-        execution.close()
-        config.close()
-    return observer.columns, observer.array()
 
 
 @lru_cache(maxsize=None)

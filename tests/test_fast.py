@@ -11,11 +11,8 @@ import pytest
 from fmu_host import Instance
 from fjr_fmu import native
 from fjr_fmu.build import source_hash
-from fjr_fmu.cli import ROBOT_SIGNALS
-from fjr_fmu.master import Execution
-from fjr_fmu.results import MATObserver
 from fjr_fmu.sensors import BLOCK
-from fjr_fmu.ssp_read import load
+from systems import cosim
 
 H = 1e-3
 
@@ -42,16 +39,7 @@ def python_steps(system, monkeypatch):
 
 
 def _run(ssp, scenario, stop):
-    config = load(ssp)
-    execution = Execution(config, scenario, stop_time=stop, record=tuple(ROBOT_SIGNALS))
-    observer = MATObserver(ssp.parent / f"fast-{scenario}.mat", execution.columns())
-    try:
-        execution.run(observer)
-    finally:
-        observer.close()
-        execution.close()
-        config.close()
-    return observer.array()
+    return cosim(ssp, scenario, tmp=ssp.parent, stop_time=stop)[1]
 
 
 def test_the_mirror_of_fast_h_has_its_layout():

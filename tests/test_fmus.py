@@ -1,7 +1,6 @@
 """The three FMUs: compliance, behaviour a host relies on, other hosts."""
 
 import dataclasses
-import os
 import shutil
 import subprocess
 import sys
