@@ -36,7 +36,6 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-import scipy.linalg as sl
 
 from . import native
 from .parameters import Estimation, Robot, Wall
@@ -111,6 +110,7 @@ class ChainKF:
 
     def steady_state(self, channel: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """Steady-state prior covariance (discrete Riccati) and Kalman gain."""
+        import scipy.linalg as sl        # here: scipy costs an FMU 0.3 s of start-up
         P = sl.solve_discrete_are(self.A.T, self.C.T, self.Qd[channel], self.R)
         return P, P @ self.C.T @ np.linalg.inv(self.C @ P @ self.C.T + self.R)
 

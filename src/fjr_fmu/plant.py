@@ -23,7 +23,6 @@ from math import cos, isfinite, sin
 from typing import NamedTuple
 
 import numpy as np
-from scipy.optimize import brentq
 
 from . import model, native
 from .parameters import Integration, Robot, Setup, Wall
@@ -233,6 +232,7 @@ def _event_time(plant, Y, tau, contact, left) -> float:
         return rk4_guard(plant, Y, tau, contact, s)[1]
     if plant.guard(Y, contact) >= 0.0:
         return 0.0
+    from scipy.optimize import brentq    # here, at the first event: 0.35 s of start-up otherwise
     return brentq(g, 0.0, left, xtol=1e-14, rtol=4 * np.finfo(float).eps)
 
 
