@@ -49,9 +49,12 @@ def scratch(tmp_path, monkeypatch):
 # One CI run in six aborted *after* pytest had reported every test passed:
 # glibc "corrupted double-linked list" while the interpreter finalised, with
 # hundreds of FMU libraries (pythonfmu, libcosim) loaded and unloaded in
-# this one process. Not reproduced locally (4 full runs, 12 CLI runs after a
-# fatal FMU); see the issue note. The test verdict is pytest's: the process
-# ends with it once the report is written, without native teardown.
+# this one process. The likely cause came to light later: pythonfmu's
+# library frees its PyState pointer twice at exit, which the FMU shim now
+# prevents (fjr_shim.c, point 3; a C host aborted with "corrupted unsorted
+# chunks" before, and the c_host tests caught it). Until CI has shown it
+# gone, the test verdict stays pytest's: the process ends with it once the
+# report is written, without native teardown.
 
 _EXIT_STATUS = {}
 

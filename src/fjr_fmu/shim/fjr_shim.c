@@ -11,7 +11,15 @@
  *    False) or fmi2Fatal (an exception). The slaves never raise; they log
  *    and set the Integer variable STATUS_VR to 3. After the calls that can
  *    fail, the shim reads it and returns fmi2Error.
- * 3. The fast path (fast.h): while the instance's Python has handed it a
+ * 3. pythonfmu's library empties its static PyState pointer from an ELF
+ *    destructor, which runs after the C++ destructor of that pointer: a
+ *    use after free at process exit (valgrind: invalid read in
+ *    finalizePythonInterpreter) that corrupts the heap, and aborts the
+ *    host in some later free ("corrupted unsorted chunks"). The shim calls
+ *    that finalizePythonInterpreter first, from an exit handler
+ *    registered after the library is loaded (so it runs before the
+ *    library's own): both then find the pointer empty.
+ * 4. The fast path (fast.h): while the instance's Python has handed it a
  *    ready fjr_fast_t, the shim serves fmi2GetReal, fmi2SetReal of inputs
  *    and fmi2DoStep in C; a Python call per variable and step costs more
  *    than the step's maths. Everything else, and every step the C
@@ -99,6 +107,12 @@ static void load_libpython(void)
     start_python(found);
 }
 
+static void release_pystate(void)
+{
+    void (*release)(void) = (void (*)(void))dlsym(real, "finalizePythonInterpreter");
+    if (release) release();
+}
+
 static int load(void)
 {
     if (real) return 1;
@@ -110,8 +124,12 @@ static int load(void)
     int dir_len = slash ? (int)(slash - self.dli_fname) + 1 : 0;   /* keeps the '/' */
     snprintf(lib, sizeof lib, "%.*s%s", dir_len, self.dli_fname, REAL_LIB);
     real = dlopen(lib, RTLD_NOW | RTLD_LOCAL);
-    if (!real) fprintf(stderr, "fjr-cosim FMU: cannot load %s: %s\n", lib, dlerror());
-    return real != NULL;
+    if (!real) {
+        fprintf(stderr, "fjr-cosim FMU: cannot load %s: %s\n", lib, dlerror());
+        return 0;
+    }
+    atexit(release_pystate);
+    return 1;
 }
 
 #define RESOLVE(name, fail)                                              \
