@@ -31,7 +31,6 @@ struct fjr_fast {
     const int *in_vr, *out_vr;     /* the inputs and outputs, in their declared order */
     double t0, h;                  /* communication points t0 + k h */
     long long k;                   /* steps done */
-    long long fast_steps;          /* of which the C took */
     int n_sub;                     /* plant: RK4 sub-steps per step */
     double *arg[FJR_FAST_ARGS];    /* the component's arrays */
 };

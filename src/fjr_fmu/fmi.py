@@ -108,7 +108,7 @@ class Component(Fmi2Slave):
         kinds = []
         for name, start, causality, variability, doc in variables:
             kinds.append(self._register(name, start, causality, variability, doc))
-        self.values.add(STATUS, len(self.vars), 0)
+        self.values.add(STATUS, len(self.vars), 0, real=False)
         self.register_variable(Integer(STATUS, causality=Fmi2Causality.local,
                                        variability=Fmi2Variability.discrete,
                                        description="fmi2Status of the last call (0 ok, 3 error)",
@@ -129,7 +129,7 @@ class Component(Fmi2Slave):
         """Register one variable; its kind for the shim (native.Fast.kind)."""
         kind = String if isinstance(start, str) else Integer if isinstance(start, int) \
             and not isinstance(start, bool) else Real
-        self.values.add(name, len(self.vars), start if kind is not Real else float(start))
+        self.values.add(name, len(self.vars), float(start) if kind is Real else start, kind is Real)
         if causality == Fmi2Causality.output:
             getter = self._output_getter(name)
         else:
@@ -290,7 +290,8 @@ class Component(Fmi2Slave):
         f = self.fast
         for slot, name in enumerate(native.FAST_ARGS[component]):
             a = arrays[name]
-            assert a.dtype == np.float64 and a.flags.c_contiguous, name
+            if a.dtype != np.float64 or not a.flags.c_contiguous:
+                raise ComponentError(f"the compiled step needs {name} as contiguous floats")
             f.arg[slot] = a.ctypes.data
         self._fast_keep["arrays"] = arrays, self.values.reals      # alive while the C holds them
         f.reals = self.values.reals.ctypes.data
@@ -339,8 +340,8 @@ class Values:
         self.vr: dict[str, int] = {}             # Real name -> value reference
         self.other: dict[str, Any] = {}
 
-    def add(self, name: str, vr: int, value) -> None:
-        if isinstance(value, float):
+    def add(self, name: str, vr: int, value, real: bool) -> None:
+        if real:
             self.vr[name] = vr
             self.reals[vr] = value
         else:

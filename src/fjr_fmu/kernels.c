@@ -615,7 +615,6 @@ int fjr_fast_step(fjr_fast_t *f, double t, double h)
     if (declined) return declined;
     for (i = 0; i < f->n_out; i++) f->reals[f->out_vr[i]] = out[i];
     f->k++;
-    f->fast_steps++;
     return 0;
 }
 

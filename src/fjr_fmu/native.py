@@ -4,10 +4,11 @@ Each step's maths is a few hundred floating-point operations on 2-vectors
 and 4x4 matrices; interpreted, that is ~100 us per part and per step, most
 of a co-simulation step. kernels.c spells out the hot parts (the plant's
 RK4 step, the Kalman step, the transform estimator, the controller's
-sample) in C; the
-Python in plant.py, estimator.py and controller.py stays the reference,
-runs wherever the library is missing, and tests/test_kernels.py holds the
-two to rounding.
+sample) in C; the Python in plant.py, estimator.py and controller.py stays
+the reference, runs wherever the library is missing, and
+tests/test_kernels.py holds the two to rounding. The same library holds
+fjr_fast_step, a whole FMU step that an FMU's shim calls without Python
+(:class:`Fast`, fast.h), and the CSV formatter (:func:`format_rows`).
 
 Where the library comes from:
 
@@ -19,7 +20,9 @@ Where the library comes from:
 
 ``FJR_KERNELS=python`` in the environment runs the Python reference.
 The library is loaded with ``ctypes.PyDLL``: a call keeps the GIL, so
-kernel calls of FMUs on different host threads never interleave.
+kernel calls of FMUs on different host threads never interleave (the
+shim's calls of fjr_fast_step need no GIL: each touches only its own
+instance's arrays).
 """
 
 from __future__ import annotations
@@ -170,8 +173,7 @@ class Fast(ctypes.Structure):
 
     _fields_ = [("ready", _i), ("n_vars", _i), ("reals", _p), ("kind", _p), ("step", _p),
                 ("component", _i), ("n_in", _i), ("n_out", _i), ("in_vr", _p), ("out_vr", _p),
-                ("t0", _d), ("h", _d), ("k", ctypes.c_longlong), ("fast_steps", ctypes.c_longlong),
-                ("n_sub", _i), ("arg", _p * 18)]
+                ("t0", _d), ("h", _d), ("k", ctypes.c_longlong), ("n_sub", _i), ("arg", _p * 18)]
 
 
 def attach_shim(resources: str | None, identifier: str, fast: Fast) -> bool:
