@@ -239,6 +239,29 @@ def test_unexpected_communication_point_is_fmi2_error(fmus):
     assert any("sampling.h = 0.001" in msg for _, msg in logs), logs
 
 
+@pytest.mark.parametrize("name, parameter, value", [
+    ("FjrPlant", "robot.k1", 50.0), ("FjrPlant", "noise.seed", 3),
+    ("FjrEstimator", "estimation.mode", "transform"), ("FjrController", "wall.x_w", 0.6)])
+def test_a_fixed_parameter_set_after_initialisation_is_refused(fmus, name, parameter, value):
+    # FMI 2.0 allows it only before initialisation ends: the maths built
+    # from it would not follow. Inputs and tunable parameters still change.
+    logs = []
+    inst = Instance(fmus[name], logs=logs).initialize()
+    inst.step()
+    inputs, outputs = DRIVE[name]
+    before = inst.get(outputs)
+    with pytest.raises(FMICallException, match="status 3"):
+        inst.set({parameter: value})
+    assert any(status == 3 and f"{parameter} cannot change after initialisation" in msg
+               for status, msg in logs), logs
+    inst.set(inputs(1))                          # the instance goes on as before
+    if name == "FjrController":
+        inst.set({"gains.kp": 30.0})
+    inst.step()
+    assert inst.get(outputs) != before
+    inst.free()
+
+
 @pytest.mark.parametrize("name, parameter, value, fragment", [
     ("FjrPlant", "robot.k1", -5.0, "Robot.k1 = -5.0 is outside the allowed range (0, inf)"),
     ("FjrPlant", "wall.x_w", 0.9, "Wall.x_w = 0.9 is outside the allowed range"),

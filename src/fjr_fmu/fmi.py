@@ -122,6 +122,8 @@ class Component(Fmi2Slave):
             self._fields[group] = (cls, names, [f"{group}.{n}" for n in names])
         self._input_names = [v.name for v in self.inputs]
         self._real_vrs = frozenset(self.values.vr.values())
+        self._fixed_vrs = frozenset(vr for vr, v in self.vars.items()
+                                    if v.variability == Fmi2Variability.fixed)
         self.initialising, self._start_key = False, None
         self._fast_init(kinds + [0])
 
@@ -181,14 +183,40 @@ class Component(Fmi2Slave):
     def set_real(self, vrs, values):
         if not self._real_vrs.issuperset(vrs):
             return super().set_real(vrs, values)
-        self.values.reals[vrs] = values
+        if self._guard("setting variables", self._check_settable, vrs):
+            self.values.reals[vrs] = values
+
+    def set_integer(self, vrs, values):
+        if self._guard("setting variables", self._check_settable, vrs):
+            super().set_integer(vrs, values)
+
+    def set_string(self, vrs, values):
+        if self._guard("setting variables", self._check_settable, vrs):
+            super().set_string(vrs, values)
+
+    def set_boolean(self, vrs, values):
+        if self._guard("setting variables", self._check_settable, vrs):
+            super().set_boolean(vrs, values)
+
+    def _check_settable(self, vrs) -> None:
+        """FMI 2.0: a fixed parameter may not change once initialised (the
+        maths built from it would not follow)."""
+        if self.model is None or self.initialising:
+            return
+        fixed = [self.vars[vr].name for vr in vrs if vr in self._fixed_vrs]
+        if fixed:
+            tunable = ", ".join(f"{g}.*" for g in self.tunable) or "none"
+            raise ComponentError(f"{', '.join(fixed)} cannot change after initialisation: "
+                                 f"fixed parameters (tunable: {tunable})")
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.t0 = float(start_time)
+        self.values[STATUS] = int(Fmi2Status.ok)      # every call the shim checks sets it
 
     def enter_initialization_mode(self):
         self.fast.ready = 0
         self.initialising = True
+        self.values[STATUS] = int(Fmi2Status.ok)
 
     def exit_initialization_mode(self):
         self.initialising = False

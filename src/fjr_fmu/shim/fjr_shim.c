@@ -255,11 +255,11 @@ FORWARD_READ(fmi2Status, fmi2GetBoolean, fmi2Error,
         (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]), (PY(c), vr, n, v))
 FORWARD_READ(fmi2Status, fmi2GetString, fmi2Error,
         (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]), (PY(c), vr, n, v))
-FORWARD_C(fmi2Status, fmi2SetInteger, fmi2Error,
+FORWARD_CHECKED(fmi2SetInteger,
         (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]), (PY(c), vr, n, v))
-FORWARD_C(fmi2Status, fmi2SetBoolean, fmi2Error,
+FORWARD_CHECKED(fmi2SetBoolean,
         (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]), (PY(c), vr, n, v))
-FORWARD_C(fmi2Status, fmi2SetString, fmi2Error,
+FORWARD_CHECKED(fmi2SetString,
         (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]), (PY(c), vr, n, v))
 FORWARD_READ(fmi2Status, fmi2GetFMUstate, fmi2Error, (fmi2Component c, fmi2FMUstate *s), (PY(c), s))
 FORWARD_C(fmi2Status, fmi2SetFMUstate, fmi2Error, (fmi2Component c, fmi2FMUstate s), (PY(c), s))
@@ -318,7 +318,7 @@ FMI2_Export fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[
         if (vr[i] >= (fmi2ValueReference)f->n_vars || f->kind[vr[i]] != 1) f = NULL;
     if (!f) {                                  /* a parameter: Python sees it before the next step */
         to_python(c);
-        return fn(PY(c), vr, n, v);
+        return checked(c, fn(PY(c), vr, n, v));
     }
     for (i = 0; i < n; i++) f->reals[vr[i]] = v[i];
     return fmi2OK;
