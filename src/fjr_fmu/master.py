@@ -215,6 +215,8 @@ def _check(name: str, status: int) -> None:
     if status > 1:                   # fmi2OK 0, fmi2Warning 1
         from fmpy.fmi1 import FMICallException
         raise FMICallException(function=name, status=status)
+
+
 @dataclass
 class Link:
     """A resolved connection: source output -> target input."""
@@ -382,7 +384,7 @@ class Execution:
         Other types go one by one."""
         n = len(self.slaves)
         read_vrs: list[list[int]] = [[] for _ in range(n)]
-        runs = [[] for _ in range(n)]                 # target -> (source, vrs, first slot, links)
+        runs = [[] for _ in range(n)]         # target -> [(source, first slot in its reads, links)]
         for target in range(n):
             for source in range(n):
                 links = [k for k in self.links if k.type == "Real" and k.target == target
