@@ -145,6 +145,28 @@ def libcosim(ssp: Path, columns: list[str]) -> tuple[float, float, float]:
     return t1 - t0, t2 - t1, t4 - t3
 
 
+FRESH_SETUP = """
+import sys, time
+t0 = time.perf_counter()
+from fjr_fmu.master import Execution
+from fjr_fmu.ssp_read import load
+t1 = time.perf_counter()
+execution = Execution(load(sys.argv[1]))
+t2 = time.perf_counter()
+print(t1 - t0, t2 - t1)
+execution.close()
+"""
+
+
+def fresh_setup(ssp: Path) -> tuple[float, float]:
+    """(imports s, load + extract + instantiate s) in a fresh process, where
+    the FMUs' first import of their package copy and numpy counts too."""
+    done = subprocess.run([sys.executable, "-c", FRESH_SETUP, str(ssp)], capture_output=True,
+                          text=True, check=True)
+    imports, setup = map(float, done.stdout.split())
+    return imports, setup
+
+
 def peak_rss_run(ssp: Path, stop: float, out: Path, extra=()) -> tuple[float, float]:
     """(wall s, peak RSS MiB) of ``fjr-cosim run`` in a fresh process."""
     t0 = time.perf_counter()
@@ -177,6 +199,7 @@ def main():
     b = {key: min(r[key] for r in runs) for key in runs[0] if key not in ("parts", "spent")}
     b.update(parts=runs[0]["parts"], spent=runs[0]["spent"], columns=runs[0]["columns"])
     wall_py = python_in_process()
+    imports, fresh = fresh_setup(ssp)
     n = round(T_TASK / 1e-3)
     lib = native.kernels()
     print(f"exp2, {T_TASK:g} s at 1 ms ({n} steps), {b['columns'] - 1} recorded variables; "
@@ -185,6 +208,7 @@ def main():
     print(f"  in-process, Python maths {wall_py:.3f} s   real-time factor {T_TASK / wall_py:.2f}")
     print(f"  fjr-cosim run           {b['run']:.3f} s   real-time factor {T_TASK / b['run']:.2f}"
           f"   (+ {b['setup']:.3f} s load, extract, instantiate)")
+    print(f"  (in a fresh process: {imports:.3f} s imports, {fresh:.3f} s load, extract, instantiate)")
     print(f"  libcosim, no observer   {b['lc_bare']:.3f} s   (+ {b['lc_setup']:.3f} s set-up)")
     print(f"  libcosim, same columns  {b['lc_observed']:.3f} s")
     print(f"  co-simulation / in-process      {b['run'] / b['wall_ip']:.2f}")
