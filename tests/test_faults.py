@@ -140,7 +140,10 @@ def test_a_diverging_loop_is_reported_at_its_first_bad_step(system, tmp_path, sc
 
 def test_a_results_file_under_its_final_name_is_always_complete(unpacked, tmp_path):
     # A crash (SIGKILL: no handler runs) mid-run: the previous results stay
-    # as they were, the rows so far are in results.csv.part, whole lines only.
+    # as they were, the rows so far are in results.csv.part. A kill in the
+    # middle of a write leaves the kernel's copy of it up to a page boundary
+    # (Linux checks for a fatal signal between pages), so the last line may
+    # be cut short; every line before it is whole, and load_csv drops it.
     out = tmp_path / "r.csv"
     out.write_text("previous results\n")
     part = tmp_path / "r.csv.part"
@@ -152,9 +155,20 @@ def test_a_results_file_under_its_final_name_is_always_complete(unpacked, tmp_pa
     proc.wait(timeout=60)
     assert out.read_text() == "previous results\n"
     text = part.read_text()
-    assert text.endswith("\n")
+    lines = text.split("\n")
     columns, data = load_csv(part)
     assert len(data) > 100 and data.shape[1] == len(columns)
+    assert len(data) == len(lines) - 2                   # the header, and what follows the last newline
+    assert lines[-1].count(",") < len(columns) - 1       # "" after a whole last row, else cut short
+
+
+@pytest.mark.parametrize("tail, rows", [("2,5", 2), ("2,5,6\n", 3), ("# incomplete: x\n", 2), ("", 2)])
+def test_reading_results_drops_only_a_last_line_cut_short(tmp_path, tail, rows):
+    path = tmp_path / "r.csv.part"
+    path.write_text("time,a,b\n0,1,2\n1,3,4\n" + tail)
+    columns, data = load_csv(path)
+    assert columns == ["time", "a", "b"] and data.shape == (rows, 3)
+    assert data[-1].tolist() == ([2.0, 5.0, 6.0] if rows == 3 else [1.0, 3.0, 4.0])
 
 
 def _wait_for(part: Path, proc, size: int = 200_000) -> None:

@@ -1,4 +1,4 @@
-"""Recording a run: CSV streamed to disk (valid at every flush), or MAT.
+"""Recording a run: CSV streamed to disk (whole rows at every flush), or MAT.
 
 A CSV is written to ``<name>.part`` and renamed when the run ends; a run
 that fails still keeps every row it computed, with a last line
@@ -34,9 +34,10 @@ def _open_part(path: Path, mode: str):
 
 class CSVObserver:
     """Rows go to ``<name>.part`` in whole lines, a block at a time (see
-    Execution.run), flushed, so the file on disk always ends with a
-    complete row; nothing of a block stays in memory after it is written
-    (memory is flat in the run's length). Numbers have 17 significant
+    Execution.run), flushed, so the file on disk ends with a complete row
+    after every flush (a process killed in the middle of a write can leave
+    the last one cut short: load_csv drops it); nothing of a block stays in
+    memory after it is written (memory is flat in the run's length). Numbers have 17 significant
     digits: they read back to the same double.
 
     A thread of its own formats and writes the blocks (native.format_rows
@@ -146,10 +147,18 @@ def observer_for(path: str | Path, columns: list[str]):
 
 
 def load_csv(path: str | Path) -> tuple[list[str], np.ndarray]:
-    """Columns and data of a results CSV (the incomplete marker is skipped)."""
-    with open(path) as f:
-        columns = f.readline().strip().split(",")
-    data = np.loadtxt(path, delimiter=",", skiprows=1, comments="#", ndmin=2)
+    """Columns and data of a results CSV. The incomplete marker is skipped,
+    and so is a last line cut short: all that a crash in the middle of a
+    write (kill -9, power loss) can leave at the end of a ``.part`` file."""
+    with open(path, "rb") as f:
+        columns = f.readline().decode().strip().split(",")
+        whole = None                                 # rows to read: all, unless the last is cut short
+        end = f.seek(0, os.SEEK_END)
+        f.seek(max(end - 1, 0))
+        if f.read(1) not in (b"\n", b""):
+            f.seek(0)
+            whole = sum(chunk.count(b"\n") for chunk in iter(lambda: f.read(1 << 20), b"")) - 1
+    data = np.loadtxt(path, delimiter=",", skiprows=1, comments="#", ndmin=2, max_rows=whole)
     return columns, data
 
 
