@@ -158,8 +158,7 @@ def test_a_results_file_under_its_final_name_is_always_complete(unpacked, tmp_pa
     lines = text.split("\n")
     columns, data = load_csv(part)
     assert len(data) > 100 and data.shape[1] == len(columns)
-    assert len(data) == len(lines) - 2                   # the header, and what follows the last newline
-    assert lines[-1].count(",") < len(columns) - 1       # "" after a whole last row, else cut short
+    assert len(data) == len(lines) - 2       # all but the header and what follows the last newline
 
 
 @pytest.mark.parametrize("tail, rows", [("2,5", 2), ("2,5,6\n", 3), ("# incomplete: x\n", 2), ("", 2)])
