@@ -450,6 +450,9 @@ class Execution:
         return ["time"] + [f"{s.name}.{v}" for s, names in zip(self.slaves, self.recorded) for v in names]
 
     def _call(self, slave: Slave, what: str, t: float, fn, *args):
+        """``fn(*args)``, its failure a MasterError. The per-step calls
+        (_feed, _do_step, _read) spell the try out themselves: at nine calls
+        a step this extra layer cost about a tenth of a step."""
         try:
             return fn(*args)
         except Exception as e:
