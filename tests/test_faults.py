@@ -187,7 +187,10 @@ def test_an_interrupted_run_keeps_valid_results_and_cleans_up(unpacked, tmp_path
     ssp = tmp_path / "system.ssp"
     shutil.make_archive(str(ssp.with_suffix("")), "zip", unpacked)
     shutil.move(str(ssp.with_suffix(".zip")), ssp)
-    proc = subprocess.Popen([sys.executable, "-m", "fjr_fmu", "run", str(ssp), "-o", str(out)],
+    # 30 s of simulated time: the 3 s task runs in about 0.1 s, often over
+    # before the poll below sees the .part file grow
+    proc = subprocess.Popen([sys.executable, "-m", "fjr_fmu", "run", str(ssp), "-o", str(out),
+                             "--stop-time", "30"],
                             env=dict(os.environ, TMPDIR=str(scratch)),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     _wait_for(part, proc)
@@ -198,7 +201,7 @@ def test_an_interrupted_run_keeps_valid_results_and_cleans_up(unpacked, tmp_path
     lines = out.read_text().splitlines()
     assert lines[-1] == "# incomplete: interrupted"
     _, data = load_csv(out)
-    assert 10 < len(data) < 3001
+    assert 10 < len(data) < 30001
     np.testing.assert_allclose(np.diff(data[:, 0]), 1e-3, rtol=1e-9)      # every step kept
     assert not part.exists()
     assert not list(scratch.iterdir()), "extraction folders left behind"
