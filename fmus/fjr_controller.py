@@ -35,7 +35,8 @@ class FjrController(Component):
                   Var("S_p", "m/s3", "position sliding surface"),
                   Var("S_f", "N/s", "force sliding surface"),
                   Var("e_P", "m", "position error (desired - estimated) along the wall"),
-                  Var("e_f", "N", "force error (desired - measured)")])
+                  Var("e_f", "N", "force error (desired - measured)"),
+                  Var("P_d_dot", "m/s", "desired velocity along the wall")])
 
     def build(self, p):
         return Controller(p["robot"], p["wall"], p["task"], p["gains"], p["sampling"].h)

@@ -52,26 +52,55 @@ def test_free_motion_tracks_both_coordinates():
 
 
 @pytest.mark.slow
-def test_payload_stays_within_the_paper_experimental_bounds():
-    e = errors("exp1-payload")
-    assert e["P"] <= EXP_P and e["V"] <= EXP_V and e["f"] <= SIM_F, e
+@pytest.mark.parametrize("name", ["exp1-payload", "exp1-mismatch"])
+def test_model_error_with_the_true_state_meets_the_paper_simulation_figures(name):
+    # Experiment 1's premise: the full state of the plant as it is (the
+    # transform through the plant's true parameters); the controller keeps
+    # its nominal model, and the switching term absorbs the difference.
+    e = errors(name)
+    assert e["P"] <= SIM_P and e["V"] <= SIM_V and e["f"] <= SIM_F, e
+    assert_inside_the_boundary_layer_after(name)
+
+
+@pytest.mark.slow
+def test_the_transform_through_the_nominal_model_is_worse_but_within_the_experimental_bounds():
+    # Under the block the nominal-model transform misreads q'' and q''' by
+    # about 8 %, which by eq 71 widens the layer beyond phi_p: an order of
+    # magnitude worse than the true state, still inside the experiment's.
+    true, nominal = errors("exp1-payload"), errors("exp1-payload-nominal")
+    assert nominal["P"] <= EXP_P and nominal["V"] <= EXP_V, nominal
+    assert nominal["P"] > 10 * true["P"] and nominal["V"] > 10 * true["V"], (true, nominal)
+    late = run("exp1-payload-nominal")["time"] > 0.1
+    assert np.abs(run("exp1-payload-nominal")["S_p"][late]).max() > SCENARIOS["exp1"].gains.phi_p
+
+
+@pytest.mark.slow
+def test_the_stiffness_error_breaks_the_transform_through_the_nominal_model():
+    # I-DEAS k1 is 58 % above the sine sweep's: read through it, the state
+    # is so wrong that the arm is not controlled (exp1-mismatch-nominal).
+    e = errors("exp1-mismatch-nominal")
+    assert e["P"] > EXP_P and e["f"] > 1.0, e
 
 
 @pytest.mark.slow
 def test_payload_with_a_model_free_estimate_meets_the_simulation_figures():
-    # The eq 19 transform reads q'', q''' through the nominal model; under
-    # the payload that error keeps S out of the layer (eq 71). Estimated
-    # without the model, the same controller holds S inside it.
+    # The LQE on the noise-free q, q' uses no model at all: the same
+    # controller holds S inside the layer with it too.
     e = errors("exp1-payload-lqe")
     assert e["P"] <= SIM_P and e["V"] <= SIM_V and e["f"] <= SIM_F, e
     assert_inside_the_boundary_layer_after("exp1-payload-lqe")
 
 
 @pytest.mark.slow
-def test_the_switching_term_buys_accuracy_under_the_payload():
-    with_smc, without = errors("exp1-payload"), errors("exp1-payload-nosmc")
-    assert without["P"] > 2 * with_smc["P"], (with_smc, without)
-    assert without["f"] > 5 * with_smc["f"], (with_smc, without)
+@pytest.mark.parametrize("with_smc, without", [("exp1", "exp1-nosmc"),
+                                               ("exp1-payload", "exp1-payload-nosmc")])
+def test_the_switching_term_buys_accuracy(with_smc, without):
+    # Kd = 0 leaves the surfaces to the linear terms alone: even without
+    # model error (exp1) the sampled loop's own error is not pushed back.
+    a, b = errors(with_smc), errors(without)
+    assert b["P"] > 10 * a["P"] and b["V"] > 10 * a["V"] and b["f"] > 5 * a["f"], (a, b)
+    sc = SCENARIOS[without]
+    assert sc.gains.Kd_p == sc.gains.Kd_f == 0.0 and SCENARIOS[with_smc].gains.Kd_p > 0
 
 
 @pytest.mark.slow

@@ -60,6 +60,16 @@ def test_parameter_sets_carry_the_scenarios(system):
         ctrl = {p.name: p.values for p in config.components["controller"].parameter_sets}
         assert ctrl["exp1-mismatch"]["robot.k1"] == ("Real", 198.49)
         assert ctrl["exp1-payload-nosmc"]["gains.Kd_p"] == ("Real", 0.0)
+        # Experiment 1 reads the plant as it is: the estimator's robot is the
+        # sine sweep plus the block (notes 1: d = 2.254, 0.2552, 0.0942),
+        # the -nominal sets keep the controller's.
+        est = {p.name: p.values for p in config.components["estimator"].parameter_sets}
+        for name, d1 in (("exp1-payload", 2.254), ("exp1-payload-nominal", 2.087)):
+            assert est[name]["robot.d1"][1] == pytest.approx(d1, abs=5e-4), name
+        assert est["exp1-payload"]["robot.d2"][1] == pytest.approx(0.2552, abs=5e-5)
+        assert est["exp1-payload"]["robot.d3"][1] == pytest.approx(0.0942, abs=5e-5)
+        assert est["exp1-mismatch"]["robot.k1"] == ("Real", 125.56)
+        assert est["exp1-mismatch-nominal"]["robot.k1"] == ("Real", 198.49)
     finally:
         config.close()
 
@@ -242,3 +252,57 @@ def test_each_component_logs_to_its_own_list(system):
     finally:
         execution.close()
         config.close()
+
+
+# --- fjr-cosim run against the paper and the in-process loop -------------------------
+
+SIM_P, SIM_V, SIM_F = 0.25e-3, 1.25e-3, 0.006      # the paper's simulation figures
+
+
+def _run_cli(system, name, out, capsys):
+    assert main(["run", str(system), "--parameter-set", name, "-o", str(out)]) == 0
+    printed = {}
+    for line in capsys.readouterr().out.splitlines():
+        if line.startswith("  "):
+            key, value = line.strip().rsplit(" ", 1)
+            printed[key.strip()] = value
+    return printed, *load_csv(out)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["exp1", "exp1-payload"])
+def test_run_meets_the_paper_simulation_figures_inside_the_boundary_layer(system, name, tmp_path,
+                                                                          capsys):
+    printed, columns, data = _run_cli(system, name, tmp_path / "r.csv", capsys)
+    assert float(printed["max |P_d - P| (m)"]) <= SIM_P
+    assert float(printed["max |P_d' - P'| (m/s)"]) <= SIM_V
+    assert float(printed["max |f_d - f| (N)"]) <= SIM_F
+    gains = SCENARIOS[name].gains
+    late = data[:, 0] > 0.1 + H                # S of t_k is recorded at t_k+1
+    assert np.abs(data[late, columns.index("controller.S_p")]).max() <= gains.phi_p
+    assert np.abs(data[late, columns.index("controller.S_f")]).max() <= gains.phi_f
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_the_run_summary_equals_the_in_process_figures(system, name, tmp_path, capsys):
+    # The in-process loop measures on the analytic P_d, P_d' of the
+    # trajectory; the run must print the same figures (P_d' from the
+    # controller's P_d_dot, not a difference quotient), to 1e-9 in value
+    # and digit for digit as printed.
+    from fjr_fmu.closedloop import tracking_errors
+    from fjr_fmu.summary import RobotSummary
+    printed, columns, data = _run_cli(system, name, tmp_path / "r.csv", capsys)
+    ref = reference(name)
+    e = tracking_errors(SCENARIOS[name], ref)
+    expected = {"max |P_d - P| (m)": e["P"], "max |P_d' - P'| (m/s)": e["V"],
+                "max |f_d - f| (N)": e["f"], "max |tau[1]| (N m)": e["tau"][0],
+                "max |tau[2]| (N m)": e["tau"][1], "min f (N)": ref["f"].min()}
+    summary = RobotSummary(columns)
+    for start in range(0, len(data), 7):       # in blocks, as the run feeds it
+        summary.rows(data[start:start + 7])
+    figures = summary.result()
+    assert set(printed) == set(figures) == set(expected)
+    for key, value in expected.items():
+        assert figures[key] == pytest.approx(value, rel=0, abs=1e-9), key
+        assert printed[key] == f"{value:.6g}", key

@@ -31,7 +31,7 @@ class Loop:
         self.plant = Plant.from_setup(sc.setup, sc.integration)
         self.state = initial_state(sc.setup)
         self.sensors = Sensors(sc.noise)
-        self.estimator = make_estimator(sc.estimation, sc.controller_robot, sc.setup.wall, sc.sampling.h)
+        self.estimator = make_estimator(sc.estimation, sc.estimator_robot, sc.setup.wall, sc.sampling.h)
         self.controller = Controller(sc.controller_robot, sc.setup.wall, sc.setup.task,
                                      sc.gains, sc.sampling.h)
         self.k = 0
@@ -76,7 +76,8 @@ def controller_signals(out) -> dict:
     """The controller's outputs; S_p, e_P along the path (the last position
     direction: the tangent, also in free motion)."""
     return {"tau": out.tau, "v": out.v, "P_d": out.P_d, "f_d": out.f_d,
-            "S_p": float(out.S_p[-1]), "S_f": out.S_f, "e_P": float(out.e_P[-1]), "e_f": out.e_f}
+            "S_p": float(out.S_p[-1]), "S_f": out.S_f, "e_P": float(out.e_P[-1]), "e_f": out.e_f,
+            "P_d_dot": out.P_d_dot}
 
 
 def simulate(sc: Scenario, progress: Callable[[int, int], None] | None = None) -> dict:

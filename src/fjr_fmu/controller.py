@@ -51,6 +51,7 @@ class Output(NamedTuple):
     S_f: float           # force sliding surface
     e_P: np.ndarray      # position error(s) z_p
     e_f: float           # force error z_f
+    P_d_dot: float       # desired tangential velocity P_d'
 
 
 def sat(x: float) -> float:
@@ -101,7 +102,7 @@ class Controller:
         self.dirs = [tuple(map(float, e)) for e in directions(wall).T]
         self.contact = wall.model != "none"
         self.kernel = native.Buffers(params=self._params(), state=np.zeros(7),
-                                     x=np.zeros((4, 2)), out=np.zeros(13))
+                                     x=np.zeros((4, 2)), out=np.zeros(14))
         self._packed = gains
 
     def _params(self) -> list[float]:
@@ -150,8 +151,9 @@ class Controller:
             F = ((0.0, 0.0),) * 3
         v = arm.q4(X4)                                           # eq 27, then eq 20
         tau = arm.torque(v, F)
-        return Output(np.array(tau), np.array(v), Xd[0][0] * self.wall.t[0] + Xd[0][1] * self.wall.t[1],
-                      fdj[0], np.array(S_p), S_f, np.array(z[0]), z_f[0])
+        t1, t2 = self.wall.t
+        return Output(np.array(tau), np.array(v), Xd[0][0] * t1 + Xd[0][1] * t2,
+                      fdj[0], np.array(S_p), S_f, np.array(z[0]), z_f[0], Xd[1][0] * t1 + Xd[1][1] * t2)
 
     def _integrate(self, z_p, z_f) -> tuple[list[float], float]:
         """I_p, I_f by the trapezoid rule up to this sample (kept in the state)."""
@@ -176,7 +178,7 @@ class Controller:
             raise _singular(x, float(b.out[12]))
         o, m = b.out.tolist(), len(self.dirs)
         return Output(np.array(o[0:2]), np.array(o[2:4]), o[4], o[5], np.array(o[6:6 + m]), o[8],
-                      np.array(o[9:9 + m]), o[11])
+                      np.array(o[9:9 + m]), o[11], o[13])
 
     @staticmethod
     def _check_finite(x, f, fd):

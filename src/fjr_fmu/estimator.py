@@ -15,7 +15,8 @@ Two modes, as the paper's two experiments:
 
 - ``transform`` (experiment 1): link and motor positions and velocities and
   the contact force are measured noise-free; q'' and q''' follow from the
-  inverse of T (eq 19) with the controller's model, and f' from the rigid
+  inverse of T (eq 19) with the robot model it is given (the plant's true
+  parameters in experiment 1, notes 5), and f' from the rigid
   wall: in contact n.X''' = 0 fixes f' (see :func:`transform`).
 - ``lqe`` (experiment 2): only q, q' (noisy) and f are measured. A Kalman
   filter on the quadruple-integrator chain q'''' = v (eqs 54-58, with the
@@ -245,5 +246,5 @@ def transform(robot: Robot, wall: Wall, y: Measurement) -> Estimate:
 
 
 def make_estimator(est: Estimation, robot: Robot, wall: Wall, h: float):
-    """The estimator ``est.mode`` names, with the controller's robot model."""
+    """The estimator ``est.mode`` names; the transform reads through ``robot``."""
     return Transform(robot, wall) if est.mode == "transform" else LQE(est, h)

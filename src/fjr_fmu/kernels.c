@@ -365,7 +365,7 @@ static void arm_torque(const robot_t *r, const arm_t *a, double F[3][2], double 
 /* One sample of Controller.update. state = [I_p1, I_p2, I_f, z_p1, z_p2,
  * z_f, have_previous] (the integrals and the last errors, trapezoid rule);
  * x = [q, q', q'', q'''] row-major (4, 2). out = [tau1, tau2, v1, v2, P_d,
- * f_d, S_p1, S_p2, S_f, e_P1, e_P2, e_f, cond(J)]. Returns 0, or with
+ * f_d, S_p1, S_p2, S_f, e_P1, e_P2, e_f, cond(J), P_d']. Returns 0, or with
  * the state untouched: 2 if an input is not finite, 1 (out[12] = cond) if
  * cond(J) > cond_max. */
 int fjr_controller_update(const double *params, double *state, double t, const double *x,
@@ -450,6 +450,7 @@ int fjr_controller_update(const double *params, double *state, double t, const d
     out[9] = z[0][0];
     out[10] = ndir > 1 ? z[0][1] : 0.0;
     out[11] = z_f[0];
+    out[13] = Xd[1][0] * c->tx + Xd[1][1] * c->ty;
     return 0;
 }
 
@@ -585,8 +586,8 @@ static int controller_step(fjr_fast_t *f, double t, const double *in, double *ou
     memcpy(a[CT_X], in, 8 * sizeof(double));
     if (fjr_controller_update(a[CT_PARAMS], a[CT_STATE], t, a[CT_X], in[8], in[9], o))
         return FJR_FAST_DECLINED;
-    double signals[10] = {o[0], o[1], o[2], o[3], o[4], o[5], o[6 + ndir - 1], o[8],
-                          o[9 + ndir - 1], o[11]};
+    double signals[11] = {o[0], o[1], o[2], o[3], o[4], o[5], o[6 + ndir - 1], o[8],
+                          o[9 + ndir - 1], o[11], o[13]};
     memcpy(out, signals, sizeof signals);
     return 0;
 }

@@ -1,18 +1,32 @@
 """The named scenarios: one definition each (reused by the SSP parameter sets).
 
-=====================  ==========================================================
-name                   what it shows
-=====================  ==========================================================
-exp1                   paper's simulation: noise-free, transform estimator,
-                       nominal plant = controller model
-exp1-payload           plant carries the 0.98 kg block, controller nominal
-exp1-payload-nosmc     the same with Kd = 0: what the switching term buys
-exp1-payload-lqe       the same plant, x estimated without the model: the LQE
-                       on the noise-free q, q' (what eq 19's model error costs)
-exp1-mismatch          controller uses the I-DEAS column, plant the sine sweep
-exp2                   the paper's full system: payload, sensor noise, LQE
-free                   no wall: both coordinates position-controlled
-=====================  ==========================================================
+Experiment 1's premise is the full state of the plant as it is (notes 5):
+its transform estimator (eq 19) reads the plant through the plant's true
+parameters, payload included, while the controller keeps its own nominal
+("hat") model, against which its robustness is judged. The ``-nominal``
+scenarios give the transform the controller's model instead: a separate,
+worse case (under the 0.98 kg block it misreads q'' and q''' by about 8 %).
+
+=======================  ==========================================================
+name                     what it shows
+=======================  ==========================================================
+exp1                     paper's simulation: noise-free, transform estimator,
+                         nominal plant = controller model
+exp1-nosmc               exp1 with Kd = 0: what the switching term buys without
+                         any model error
+exp1-payload             plant carries the 0.98 kg block, controller nominal,
+                         transform with the true parameters (true state)
+exp1-payload-nosmc       the same with Kd = 0: what the switching term buys
+exp1-payload-nominal     the same plant, the transform through the controller's
+                         nominal model (what eq 19's model error costs)
+exp1-payload-lqe         the same plant, x estimated without the model: the LQE
+                         on the noise-free q, q'
+exp1-mismatch            controller uses the I-DEAS column, plant the sine sweep,
+                         true state
+exp1-mismatch-nominal    the same, the transform through the I-DEAS column
+exp2                     the paper's full system: payload, sensor noise, LQE
+free                     no wall: both coordinates position-controlled
+=======================  ==========================================================
 """
 
 from __future__ import annotations
@@ -23,10 +37,15 @@ from dataclasses import dataclass, field
 from .parameters import (NOISE_FREE, Estimation, Gains, Integration, Noise,
                          ParameterError, Payload, Robot, Sampling, Setup, Wall)
 
+TRANSFORM_MODELS = ("plant", "controller")
+
 
 @dataclass(frozen=True)
 class Scenario:
-    """Everything one closed-loop run needs."""
+    """Everything one closed-loop run needs. ``transform_model`` names the
+    robot the estimator reads the plant through: ``plant`` (its true
+    parameters, experiment 1's premise) or ``controller`` (the nominal
+    model, the ``-nominal`` scenarios)."""
 
     name: str
     doc: str
@@ -37,9 +56,21 @@ class Scenario:
     estimation: Estimation = Estimation(mode="transform")
     sampling: Sampling = field(default_factory=Sampling)
     integration: Integration = field(default_factory=Integration)
+    transform_model: str = "plant"
+
+    def __post_init__(self) -> None:
+        if self.transform_model not in TRANSFORM_MODELS:
+            raise ParameterError(f"Scenario.transform_model = {self.transform_model!r} is not "
+                                 f"one of {', '.join(TRANSFORM_MODELS)}")
 
     def replace(self, **changes) -> Scenario:
         return dataclasses.replace(self, **changes)
+
+    @property
+    def estimator_robot(self) -> Robot:
+        """The estimator's robot: the plant's own (the arm with its payload,
+        as the plant adds it: :attr:`Setup.plant_robot`) or the controller's."""
+        return self.setup.plant_robot if self.transform_model == "plant" else self.controller_robot
 
     @property
     def steps(self) -> int:
@@ -53,16 +84,25 @@ class Scenario:
 
 _PAYLOAD = Setup(payload=Payload())
 
+_NO_SMC = Gains(Kd_p=0.0, Kd_f=0.0)
+
 SCENARIOS = {s.name: s for s in [
     Scenario("exp1", "noise-free, transform estimator, nominal plant"),
-    Scenario("exp1-payload", "plant with the 0.98 kg block, controller nominal", setup=_PAYLOAD),
+    Scenario("exp1-nosmc", "exp1 without the switching term (Kd = 0)", gains=_NO_SMC),
+    Scenario("exp1-payload", "plant with the 0.98 kg block, controller nominal, true state",
+             setup=_PAYLOAD),
     Scenario("exp1-payload-nosmc", "exp1-payload without the switching term (Kd = 0)",
-             setup=_PAYLOAD, gains=Gains(Kd_p=0.0, Kd_f=0.0)),
+             setup=_PAYLOAD, gains=_NO_SMC),
+    Scenario("exp1-payload-nominal", "exp1-payload with the transform through the "
+             "controller's nominal model", setup=_PAYLOAD, transform_model="controller"),
     Scenario("exp1-payload-lqe", "exp1-payload with the LQE on noise-free q, q' instead of eq 19",
              setup=_PAYLOAD, estimation=Estimation(mode="lqe", q_f1=1e4, q_f2=1e4,
                                                    r_q=1e-6, r_qd=1e-6)),
-    Scenario("exp1-mismatch", "controller I-DEAS parameters, plant sine sweep",
+    Scenario("exp1-mismatch", "controller I-DEAS parameters, plant sine sweep, true state",
              controller_robot=Robot.ideas()),
+    Scenario("exp1-mismatch-nominal", "exp1-mismatch with the transform through the "
+             "controller's I-DEAS model", controller_robot=Robot.ideas(),
+             transform_model="controller"),
     Scenario("exp2", "payload, sensor noise, LQE estimator (the paper's full system)",
              setup=_PAYLOAD, noise=Noise(), estimation=Estimation(mode="lqe")),
     Scenario("free", "no wall: both end-effector coordinates position-controlled",
@@ -85,7 +125,7 @@ def component_groups(sc: Scenario) -> dict[str, dict[str, object]]:
     return {
         "plant": {"robot": s.robot, "payload": s.payload, "wall": s.wall, "task": s.task,
                   "noise": sc.noise, "integration": sc.integration},
-        "estimator": {"estimation": sc.estimation, "robot": sc.controller_robot,
+        "estimator": {"estimation": sc.estimation, "robot": sc.estimator_robot,
                       "wall": s.wall, "sampling": sc.sampling},
         "controller": {"robot": sc.controller_robot, "wall": s.wall, "task": s.task,
                        "gains": sc.gains, "sampling": sc.sampling},
