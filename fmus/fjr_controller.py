@@ -8,7 +8,6 @@ import copy
 
 import numpy as np
 
-from fjr_fmu import native
 from fjr_fmu.closedloop import controller_signals
 from fjr_fmu.controller import Controller
 from fjr_fmu.fmi import Component, Var, flatten, vector
@@ -57,4 +56,4 @@ class FjrController(Component):
 
     def fast_arrays(self):
         # the step Python just took packed the current gains into kernel.params
-        return native.CONTROLLER, self.model.kernel.arrays, 0
+        return "FJR_CONTROLLER", self.model.kernel.arrays

@@ -8,7 +8,6 @@ import copy
 
 import numpy as np
 
-from fjr_fmu import native
 from fjr_fmu.closedloop import estimate_signals
 from fjr_fmu.estimator import LQE, make_estimator
 from fjr_fmu.fmi import Component, Var, flatten, vector
@@ -56,6 +55,5 @@ class FjrEstimator(Component):
     def fast_arrays(self):
         e = self.model
         if isinstance(e, LQE):
-            return native.LQE, {f"{name}.{a}": getattr(kf.ws, a) for name, kf in
-                                (("arm", e.arm), ("force", e.force)) for a in kf.ws.arrays}, 0
-        return native.TRANSFORM, e.kernel.arrays, 0
+            return "FJR_LQE", {"arm": e.arm.ws.arrays, "force": e.force.ws.arrays}
+        return "FJR_TRANSFORM", e.kernel.arrays

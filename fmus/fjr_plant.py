@@ -6,7 +6,6 @@ the contact force and the noisy sensor readings at the end of the step.
 
 import numpy as np
 
-from fjr_fmu import native
 from fjr_fmu.closedloop import plant_signals
 from fjr_fmu.fmi import Component, Var, flatten, vector
 from fjr_fmu.parameters import Integration, Noise, Payload, Robot, Setup, Task, Wall
@@ -61,8 +60,6 @@ class FjrPlant(Component):
 
     def fast_arrays(self):
         plant, draws = self.model["plant"], self.model["sensors"].draws
-        return native.PLANT, {"params": plant.kernel_buffers.params, "Y": self.model["Y"],
-                              "contact": self.model["contact"], "scale": draws.scale,
-                              "rows": draws.rows, "cursor": draws.cursor,
-                              "limits": np.array([plant.integration.omega_max])}, \
-            plant.integration.substeps
+        return "FJR_PLANT", {"params": plant.kernel_buffers.params, "Y": self.model["Y"],
+                             "contact": self.model["contact"], "scale": draws.scale,
+                             "rows": draws.rows, "cursor": draws.cursor}

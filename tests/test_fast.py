@@ -2,14 +2,12 @@
 of inputs and fmi2DoStep from the compiled step, and Python takes every
 step the C declines. It must change nothing but the speed."""
 
-import ctypes
 import sys
 
 import numpy as np
 import pytest
 
 from fmu_host import Instance
-from fjr_fmu import native
 from fjr_fmu.build import source_hash
 from fjr_fmu.sensors import BLOCK
 from systems import cosim
@@ -40,10 +38,6 @@ def python_steps(system, monkeypatch):
 
 def _run(ssp, scenario, stop):
     return cosim(ssp, scenario, tmp=ssp.parent, stop_time=stop)[1]
-
-
-def test_the_mirror_of_fast_h_has_its_layout():
-    assert ctypes.sizeof(native.Fast) == native.kernels().fjr_fast_size()
 
 
 def test_after_the_first_step_the_shim_takes_the_steps(system, python_steps):

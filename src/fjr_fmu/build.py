@@ -41,7 +41,7 @@ class BuildError(RuntimeError):
 def source_hash() -> str:
     """Hash of everything an FMU runs: the package and the slave scripts."""
     digest = hashlib.sha256()
-    for path in sorted(PACKAGE.glob("*.py")) + [KERNELS, native.HEADER, SHIM] + sorted(SLAVES_DIR.glob("*.py")):
+    for path in sorted(PACKAGE.glob("*.py")) + [KERNELS, *native.HEADERS, SHIM] + sorted(SLAVES_DIR.glob("*.py")):
         digest.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
     return digest.hexdigest()[:12]
 

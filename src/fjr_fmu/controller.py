@@ -30,7 +30,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import model, native
+from . import layout, model, native
 from .parameters import Gains, Robot, Setup, Task, Wall
 from .scalar import ArmJets, cond_2x2
 from .trajectory import S9_DERIVATIVES, X_d, f_d
@@ -101,18 +101,17 @@ class Controller:
         self.robot, self.wall, self.task, self.gains, self.h = robot, wall, task, gains, h
         self.dirs = [tuple(map(float, e)) for e in directions(wall).T]
         self.contact = wall.model != "none"
-        self.kernel = native.Buffers(params=self._params(), state=np.zeros(7),
-                                     x=np.zeros((4, 2)), out=np.zeros(14))
+        self.kernel = native.Buffers(params=self._params(),
+                                     state=np.zeros(len(layout.slots("fjr_controller_state_t"))),
+                                     x=np.zeros((4, 2)),
+                                     out=np.zeros(len(layout.slots("fjr_sample_t"))))
         self._packed = gains
 
-    def _params(self) -> list[float]:
-        """ctrl_t of kernels.c."""
-        task, g = self.task, self.gains
+    def _params(self) -> np.ndarray:
+        """fjr_controller_t of kernels.h."""
         s9 = [[0.0] * (10 - len(c)) + c for c in S9_DERIVATIVES[:5]]
-        return (native.robot_params(self.robot) + native.wall_params(self.wall)
-                + self.wall.t.tolist() + [task.y_A, task.y_B, task.T_move, task.f0, task.f_max,
-                                          g.kp, g.kf, g.phi_p, g.phi_f, g.Kd_p, g.Kd_f, self.h,
-                                          COND_MAX] + sum(s9, []))
+        return layout.pack("fjr_controller_t", robot=self.robot, wall=self.wall, task=self.task,
+                           gains=self.gains, sampling={"h": self.h}, cond_max=COND_MAX, s9=s9)
 
     def update(self, t: float, x: np.ndarray, f: float, fd: float) -> Output:
         """Torque from the estimate x = [q, q', q'', q'''] and the force f, f'
@@ -157,12 +156,12 @@ class Controller:
 
     def _integrate(self, z_p, z_f) -> tuple[list[float], float]:
         """I_p, I_f by the trapezoid rule up to this sample (kept in the state)."""
-        s, m = self.kernel.state, len(self.dirs)
-        I_p, I_f = s[:m].tolist(), float(s[2])
-        if s[6]:
-            I_p = [I + 0.5 * self.h * (a + b) for I, a, b in zip(I_p, s[3:3 + m].tolist(), z_p)]
-            I_f = I_f + 0.5 * self.h * (float(s[5]) + z_f)
-        s[:m], s[2], s[3:3 + m], s[5], s[6] = I_p, I_f, z_p, z_f, 1.0
+        s, m = layout.View("fjr_controller_state_t", self.kernel.state), len(self.dirs)
+        I_p, I_f = s.I_p[:m].tolist(), s.I_f
+        if s.started:
+            I_p = [I + 0.5 * self.h * (a + b) for I, a, b in zip(I_p, s.z_p[:m].tolist(), z_p)]
+            I_f = I_f + 0.5 * self.h * (s.z_f + z_f)
+        s.I_p[:m], s.I_f, s.z_p[:m], s.z_f, s.started = I_p, I_f, z_p, z_f, 1.0
         return I_p, I_f
 
     def _update_compiled(self, lib, t, x, f, fd) -> Output:
@@ -175,10 +174,10 @@ class Controller:
                                             b.at["out"])
         if refused:
             self._check_finite(x, f, fd)
-            raise _singular(x, float(b.out[12]))
-        o, m = b.out.tolist(), len(self.dirs)
-        return Output(np.array(o[0:2]), np.array(o[2:4]), o[4], o[5], np.array(o[6:6 + m]), o[8],
-                      np.array(o[9:9 + m]), o[11], o[13])
+            raise _singular(x, layout.View("fjr_sample_t", b.out).cond)
+        o, m = layout.View("fjr_sample_t", b.out), len(self.dirs)
+        return Output(o.tau.copy(), o.v.copy(), o.P_d, o.f_d, o.S_p[:m].copy(), o.S_f,
+                      o.e_P[:m].copy(), o.e_f, o.P_d_dot)
 
     @staticmethod
     def _check_finite(x, f, fd):

@@ -38,7 +38,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import native
+from . import layout, native
 from .parameters import Estimation, Robot, Wall
 from .scalar import ArmJets, solve_D
 from .sensors import Measurement
@@ -198,18 +198,24 @@ class Transform:
 
     def __init__(self, robot: Robot, wall: Wall):
         self.robot, self.wall = robot, wall
-        self.kernel = native.Buffers(params=native.robot_params(robot) + native.wall_params(wall),
-                                     y=np.zeros(9), out=np.zeros(9))
+        self.kernel = native.Buffers(params=layout.pack("fjr_transform_t", robot=robot, wall=wall),
+                                     y=layout.pack("fjr_measurement_t", q=[0, 0], qd=[0, 0],
+                                                   qm=[0, 0], qmd=[0, 0], f=0),
+                                     out=layout.pack("fjr_estimate_t", x=np.zeros(8), fd=0))
 
     def update(self, y: Measurement, v_prev=None) -> Estimate:
         lib = native.kernels()
         if lib is None:
             return transform(self.robot, self.wall, y)
         b = self.kernel
-        b.y[:8] = np.concatenate([y.q, y.qd, y.qm, y.qmd])
-        b.y[8] = y.f
+        for name, at in _MEASUREMENT.items():
+            b.y[at] = getattr(y, name)
         lib.fjr_transform(b.at["params"], b.at["y"], b.at["out"])
-        return Estimate(b.out[:8].reshape(4, 2).copy(), float(y.f), float(b.out[8]))
+        return Estimate(b.out[_X].reshape(4, 2).copy(), float(y.f), float(b.out[_FD][0]))
+
+
+_MEASUREMENT = {name: layout.field("fjr_measurement_t", name) for name in Measurement._fields}
+_X, _FD = layout.field("fjr_estimate_t", "x"), layout.field("fjr_estimate_t", "fd")
 
 
 def transform(robot: Robot, wall: Wall, y: Measurement) -> Estimate:

@@ -1,6 +1,6 @@
 /* What an FMU instance shares between its C shim (shim/fjr_shim.c), its
  * compiled step (kernels.c, fjr_fast_step) and its Python (fmi.Component,
- * which owns every array here and mirrors this struct as native.Fast).
+ * which owns every array here and reads this struct as fjr_fmu.layout does).
  *
  * While `ready` is 1 the shim serves fmi2GetReal, fmi2SetReal of inputs
  * and fmi2DoStep itself, from `reals`, without entering Python. The shim
@@ -13,7 +13,7 @@
 #ifndef FJR_FAST_H
 #define FJR_FAST_H
 
-#define FJR_FAST_ARGS 18
+#define FJR_FAST_MAX 32       /* inputs, outputs: at most this many Reals */
 #define FJR_FAST_DECLINED 1
 
 enum { FJR_PLANT, FJR_LQE, FJR_TRANSFORM, FJR_CONTROLLER };
@@ -25,14 +25,13 @@ struct fjr_fast {
     double *reals;                 /* every Real variable, by value reference */
     const signed char *kind;       /* per reference: 1 Real input, 2 other Real, 0 not Real */
     int (*step)(fjr_fast_t *f, double t, double h);   /* 0: done; else Python's to take */
-    /* what the step needs (set by Python, see native.FAST_ARGS) */
+    /* what the step needs (set by Python, fjr_fmu.native.Layout) */
     int component;                 /* FJR_PLANT ... */
     int n_in, n_out;
-    const int *in_vr, *out_vr;     /* the inputs and outputs, in their declared order */
+    const int *in_vr, *out_vr;     /* the Reals of the component's _in_t and _out_t (kernels.h) */
     double t0, h;                  /* communication points t0 + k h */
     long long k;                   /* steps done */
-    int n_sub;                     /* plant: RK4 sub-steps per step */
-    double *arg[FJR_FAST_ARGS];    /* the component's arrays */
+    void *args;                    /* the component's _args_t (kernels.h) */
 };
 
 #endif

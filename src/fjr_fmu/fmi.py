@@ -39,7 +39,7 @@ from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Integer, Real, String
 
-from . import native
+from . import layout, native
 from .parameters import ParameterError
 
 STATUS = "status"      # local Integer: the fmi2Status of the last call (see shim)
@@ -128,7 +128,7 @@ class Component(Fmi2Slave):
         self._fast_init(kinds + [0])
 
     def _register(self, name, start, causality, variability, doc) -> int:
-        """Register one variable; its kind for the shim (native.Fast.kind)."""
+        """Register one variable; its kind for the shim (fast.h: fjr_fast_t.kind)."""
         kind = String if isinstance(start, str) else Integer if isinstance(start, int) \
             and not isinstance(start, bool) else Real
         self.values.add(name, len(self.vars), float(start) if kind is Real else start, kind is Real)
@@ -287,10 +287,10 @@ class Component(Fmi2Slave):
         self.values[STATUS] = int(Fmi2Status.ok)
         return True
 
-    # --- the shim's fast path (native.Fast, fast.h) -----------------------------
+    # --- the shim's fast path (fast.h, native.FAST_STEPS) -----------------------
 
-    def fast_arrays(self) -> tuple[int, dict[str, np.ndarray], int] | None:
-        """(component, its arrays by native.FAST_ARGS name, RK4 sub-steps)
+    def fast_arrays(self) -> tuple[str, dict] | None:
+        """(fast.h's component constant, the arrays of its _args_t by name)
         for fjr_fast_step, or None: every step then runs in Python."""
         return None
 
@@ -298,14 +298,10 @@ class Component(Fmi2Slave):
                  doc="steps done (shared with the compiled step)")
 
     def _fast_init(self, kinds: list[int]) -> None:
-        self.fast = native.Fast(n_vars=len(kinds))
-        self._fast_keep = {"kind": np.array(kinds, dtype=np.int8),
-                           "in_vr": np.array([self.values.vr[v.name] for v in self.inputs], dtype=np.intc),
-                           "out_vr": np.array([self.values.vr[v.name] for v in self.outputs], dtype=np.intc)}
-        f, keep = self.fast, self._fast_keep
-        f.kind, f.in_vr, f.out_vr = (keep[n].ctypes.data for n in ("kind", "in_vr", "out_vr"))
-        f.n_in, f.n_out = len(self.inputs), len(self.outputs)
-        self._attached = native.attach_shim(self.resources, type(self).__name__, f)
+        self.fast = layout.struct("fjr_fast_t")(n_vars=len(kinds))
+        self._fast_keep = {"kind": np.array(kinds, dtype=np.int8)}
+        self.fast.kind = self._fast_keep["kind"].ctypes.data
+        self._attached = native.attach_shim(self.resources, type(self).__name__, self.fast)
 
     def _arm(self) -> None:
         """After a step Python took: let the shim take the next ones in C,
@@ -314,16 +310,23 @@ class Component(Fmi2Slave):
         plan = self.fast_arrays() if lib is not None else None
         if plan is None:
             return
-        component, arrays, n_sub = plan
-        f = self.fast
-        for slot, name in enumerate(native.FAST_ARGS[component]):
-            a = arrays[name]
-            if a.dtype != np.float64 or not a.flags.c_contiguous:
-                raise ComponentError(f"the compiled step needs {name} as contiguous floats")
-            f.arg[slot] = a.ctypes.data
-        self._fast_keep["arrays"] = arrays, self.values.reals      # alive while the C holds them
+        component, arrays = plan
+        args, inputs, outputs = native.FAST_STEPS[component]
+        f, keep = self.fast, self._fast_keep
+        if keep.get("component") != component:     # the step's variables, by name (kernels.h)
+            for end, struct, declared in (("in", inputs, self.inputs), ("out", outputs, self.outputs)):
+                names = list(layout.slots(struct))
+                if sorted(names) != sorted(v.name for v in declared):
+                    raise ComponentError(f"{struct} of kernels.h does not name this FMU's "
+                                         f"{end}puts: {', '.join(names)}")
+                keep[end] = np.array([self.values.vr[n] for n in names], dtype=np.intc)
+            f.in_vr, f.out_vr = keep["in"].ctypes.data, keep["out"].ctypes.data
+            f.n_in, f.n_out, keep["component"] = len(keep["in"]), len(keep["out"]), component
+        keep["args"] = layout.pointers(args, arrays)
+        keep["arrays"] = arrays, self.values.reals        # alive while the C holds them
+        f.args = ctypes.addressof(keep["args"])
         f.reals = self.values.reals.ctypes.data
-        f.component, f.n_sub, f.t0, f.h = component, n_sub, self.t0, self.h
+        f.component, f.t0, f.h = layout.header().enums[component], self.t0, self.h
         f.step = ctypes.cast(lib.fjr_fast_step, ctypes.c_void_p).value
         f.ready = 1
 
@@ -361,7 +364,7 @@ class Component(Fmi2Slave):
 class Values:
     """The variables' values by name. The Reals live in one float array by
     value reference (``reals``), which the C shim serves while it may
-    (native.Fast); the others (Integers, Strings) in a dict."""
+    (fast.h); the others (Integers, Strings) in a dict."""
 
     def __init__(self, n: int):
         self.reals = np.zeros(n)

@@ -6,7 +6,8 @@
  * and trajectory.py) is the reference: this file spells the same formulas
  * out in the same order of operations, and tests/test_kernels.py holds the
  * two together. No state lives here: every array belongs to the caller.
- * Parameter arrays are laid out as native.py packs them (the structs below).
+ * Every struct they read or write is named in kernels.h and filled by name
+ * by native.Layout.
  *
  * fjr_fast_step is a whole FMU step (fast.h): what the FMU scripts in
  * fmus/ do in Python, made of the kernels above. fjr_format_rows writes
@@ -21,17 +22,9 @@
 #include <string.h>
 
 #include "fast.h"
+#include "kernels.h"
 
-typedef struct {               /* fjr_fmu.parameters.Robot, field order */
-    double l1, l2, d1, d2, d3, bl1, bl2, bm1, bm2, k1, k2, Im1, Im2;
-} robot_t;
-
-typedef struct {
-    robot_t r;
-    double wall;               /* 0 none, 1 rigid, 2 compliant */
-    double x_w, nx, ny, k_w, c_w;
-    double alpha, beta;        /* Baumgarte gains */
-} plant_t;
+typedef fjr_robot_t robot_t;
 
 /* --- small maths ------------------------------------------------------------ */
 
@@ -48,10 +41,10 @@ static double sat(double x) { return x > 1.0 ? 1.0 : (x < -1.0 ? -1.0 : x); }
 
 typedef struct { double Dh1[2], Jn[2], DJn[2], pen, pen_d, pen_dd0; } terms_t;
 
-static void terms(const plant_t *p, const double *Y, terms_t *o)
+static void terms(const fjr_plant_t *p, const double *Y, terms_t *o)
 {
-    const robot_t *r = &p->r;
-    double nx = p->nx, ny = p->ny;
+    const robot_t *r = &p->robot;
+    double nx = p->wall.n[0], ny = p->wall.n[1];
     double q1 = Y[0], q2 = Y[1], qm1 = Y[2], qm2 = Y[3], w1 = Y[4], w2 = Y[5];
     double s1 = sin(q1), c1 = cos(q1), s2 = sin(q2), c2 = cos(q2);
     double s12 = sin(q1 + q2), c12 = cos(q1 + q2);
@@ -63,7 +56,7 @@ static void terms(const plant_t *p, const double *Y, terms_t *o)
     double w12 = w1 + w2;
     o->Jn[0] = J11 * nx + J21 * ny;
     o->Jn[1] = J12 * nx + J22 * ny;
-    o->pen = nx * (r->l1 * c1 + r->l2 * c12) + ny * (r->l1 * s1 + r->l2 * s12) - p->x_w;
+    o->pen = nx * (r->l1 * c1 + r->l2 * c12) + ny * (r->l1 * s1 + r->l2 * s12) - p->wall.x_w;
     o->pen_d = o->Jn[0] * w1 + o->Jn[1] * w2;
     o->pen_dd0 = -(nx * (r->l1 * c1 * w1 * w1 + r->l2 * c12 * w12 * w12)
                    + ny * (r->l1 * s1 * w1 * w1 + r->l2 * s12 * w12 * w12));
@@ -71,21 +64,21 @@ static void terms(const plant_t *p, const double *Y, terms_t *o)
     solve_D(D11, D12, D22, o->Jn[0], o->Jn[1], o->DJn);
 }
 
-static double force(const plant_t *p, const terms_t *t, int contact)
+static double force(const fjr_plant_t *p, const terms_t *t, int contact)
 {
-    if (!contact || p->wall == 0.0) return 0.0;
-    if (p->wall == 2.0) {
-        double f = p->k_w * t->pen + p->c_w * t->pen_d;
+    if (!contact || p->wall.model == FJR_NONE) return 0.0;
+    if (p->wall.model == FJR_COMPLIANT) {
+        double f = p->wall.k_w * t->pen + p->wall.c_w * t->pen_d;
         return f > 0.0 ? f : 0.0;
     }
-    double a = p->alpha, b = p->beta;
+    double a = p->integration.alpha, b = p->integration.beta;
     return ((t->Jn[0] * t->Dh1[0] + t->Jn[1] * t->Dh1[1] + t->pen_dd0 + 2 * a * t->pen_d + b * b * t->pen)
             / (t->Jn[0] * t->DJn[0] + t->Jn[1] * t->DJn[1]));
 }
 
-static void rhs(const plant_t *p, const double *Y, const double *tau, int contact, double *dY)
+static void rhs(const fjr_plant_t *p, const double *Y, const double *tau, int contact, double *dY)
 {
-    const robot_t *r = &p->r;
+    const robot_t *r = &p->robot;
     terms_t t;
     terms(p, Y, &t);
     double f = force(p, &t, contact);
@@ -99,20 +92,19 @@ static void rhs(const plant_t *p, const double *Y, const double *tau, int contac
     dY[7] = (tau[1] - r->bm2 * Y[7] - r->k2 * (Y[3] - Y[1])) / r->Im2;
 }
 
-static double guard(const plant_t *p, const double *Y, int contact)
+static double guard(const fjr_plant_t *p, const double *Y, int contact)
 {
     terms_t t;
-    if (p->wall == 0.0) return -1.0;
+    if (p->wall.model == FJR_NONE) return -1.0;
     terms(p, Y, &t);
-    if (p->wall == 1.0 && contact) return -force(p, &t, 1);
+    if (p->wall.model == FJR_RIGID && contact) return -force(p, &t, 1);
     return contact ? -t.pen : t.pen;
 }
 
 /* Normal force f the end effector exerts on the wall in state Y
  * (Plant.contact_force). */
-double fjr_plant_force(const double *params, const double *Y, int contact)
+double fjr_plant_force(const fjr_plant_t *p, const double *Y, int contact)
 {
-    const plant_t *p = (const plant_t *)params;
     terms_t t;
     terms(p, Y, &t);
     return force(p, &t, contact);
@@ -120,10 +112,9 @@ double fjr_plant_force(const double *params, const double *Y, int contact)
 
 /* One classical RK4 step of length h in a fixed contact mode (plant.rk4);
  * writes the new state to out and returns the guard there (Plant.guard). */
-double fjr_plant_rk4(const double *params, const double *Y, const double *tau, int contact,
+double fjr_plant_rk4(const fjr_plant_t *p, const double *Y, const double *tau, int contact,
                      double h, double *out)
 {
-    const plant_t *p = (const plant_t *)params;
     double k1[8], k2[8], k3[8], k4[8], Yt[8];
     int i;
     rhs(p, Y, tau, contact, k1);
@@ -216,15 +207,6 @@ void fjr_kf_update(int n, int p, int m, const double *A, const double *B, const 
 
 /* --- controller sample (controller.Controller.update, scalar.ArmJets) ------- */
 
-typedef struct {
-    robot_t r;                 /* the controller's ("hat") model */
-    double wall, x_w, nx, ny, tx, ty;
-    double y_A, y_B, T_move, f0, f_max;
-    double kp, kf, phi_p, phi_f, Kd_p, Kd_f;
-    double h, cond_max;
-    double s9[5][10];          /* Horner coefficients of s9 and its first 4 derivatives */
-} ctrl_t;
-
 static double horner(const double *a, double u)
 {
     double v = 0.0;
@@ -234,13 +216,14 @@ static double horner(const double *a, double u)
 }
 
 /* trajectory._move: the jet (order <= 4) of a rest-to-rest move */
-static void move(const ctrl_t *c, double t, double start, double end, int order, double *jet)
+static void move(const fjr_controller_t *c, double t, double start, double end, int order,
+                 double *jet)
 {
-    double u = t / c->T_move;
+    double T = c->task.T_move, u = t / T;
     int k;
     for (k = 0; k <= order; k++) {
         double s = u >= 1.0 ? (k == 0 ? 1.0 : 0.0) : (u > 0.0 ? horner(c->s9[k], u) : 0.0);
-        jet[k] = (end - start) * s / pow(c->T_move, k);
+        jet[k] = (end - start) * s / pow(T, k);
     }
     jet[0] += start;
 }
@@ -362,75 +345,74 @@ static void arm_torque(const robot_t *r, const arm_t *a, double F[3][2], double 
     tau[1] = r->Im2 * (a->q[2][1] + W[2][1] / r->k2) + r->bm2 * (a->q[1][1] + W[1][1] / r->k2) + W[0][1];
 }
 
-/* One sample of Controller.update. state = [I_p1, I_p2, I_f, z_p1, z_p2,
- * z_f, have_previous] (the integrals and the last errors, trapezoid rule);
- * x = [q, q', q'', q'''] row-major (4, 2). out = [tau1, tau2, v1, v2, P_d,
- * f_d, S_p1, S_p2, S_f, e_P1, e_P2, e_f, cond(J), P_d']. Returns 0, or with
- * the state untouched: 2 if an input is not finite, 1 (out[12] = cond) if
- * cond(J) > cond_max. */
-int fjr_controller_update(const double *params, double *state, double t, const double *x,
-                          double f, double fd, double *out)
+/* One sample of Controller.update from x = [q, q', q'', q'''] row-major
+ * (4, 2) and the force f, f'. Returns 0, or with the state untouched: 2 if
+ * an input is not finite, 1 (out->cond set) if cond(J) > cond_max. */
+int fjr_controller_update(const fjr_controller_t *c, fjr_controller_state_t *s, double t,
+                          const double *x, double f, double fd, fjr_sample_t *out)
 {
-    const ctrl_t *c = (const ctrl_t *)params;
-    const robot_t *r = &c->r;
-    int contact = c->wall != 0.0, ndir = contact ? 1 : 2, k, j;
+    const robot_t *r = &c->robot;
+    const fjr_gains_t *g = &c->gains;
+    const fjr_task_t *task = &c->task;
+    const double *n = c->wall.n, *tg = c->wall.t;
+    int contact = c->wall.model != FJR_NONE, ndir = contact ? 1 : 2, k, j;
     double dirs[2][2], Xd[5][2], P[5], fdj[3] = {0.0, 0.0, 0.0}, z[4][2], z_f[2] = {0.0, 0.0};
     double X4[2] = {0.0, 0.0}, S_p[2] = {0.0, 0.0}, F[3][2], J[4], v[2];
-    double kp = c->kp, kf = c->kf, S_f, f2, b1, b2, det;
+    double kp = g->kp, kf = g->kf, h = c->sampling.h, S_f, f2, b1, b2, det;
     arm_t a;
     for (k = 0; k < 8; k++)
         if (!isfinite(x[k])) return 2;
     if (!isfinite(f) || !isfinite(fd)) return 2;
     arm_jets(r, x, &a);
     arm_J(r, &a, 0, J);
-    out[12] = cond_2x2(J);
-    if (out[12] > c->cond_max) return 1;
+    out->cond = cond_2x2(J);
+    if (out->cond > c->cond_max) return 1;
     if (contact) {
-        dirs[0][0] = c->tx;
-        dirs[0][1] = c->ty;
+        dirs[0][0] = tg[0];
+        dirs[0][1] = tg[1];
     } else {
-        dirs[0][0] = c->nx;
-        dirs[0][1] = c->ny;
-        dirs[1][0] = c->tx;
-        dirs[1][1] = c->ty;
+        dirs[0][0] = n[0];
+        dirs[0][1] = n[1];
+        dirs[1][0] = tg[0];
+        dirs[1][1] = tg[1];
     }
-    if (t < c->T_move) move(c, t, c->y_A, c->y_B, 4, P);          /* trajectory.X_d */
-    else move(c, t - c->T_move, c->y_B, c->y_A, 4, P);
+    if (t < task->T_move) move(c, t, task->y_A, task->y_B, 4, P);    /* trajectory.X_d */
+    else move(c, t - task->T_move, task->y_B, task->y_A, 4, P);
     for (k = 0; k < 5; k++) {
-        Xd[k][0] = k == 0 ? c->x_w : 0.0;
+        Xd[k][0] = k == 0 ? c->wall.x_w : 0.0;
         Xd[k][1] = P[k];
     }
     for (k = 0; k < 4; k++)
         for (j = 0; j < ndir; j++)
             z[k][j] = (Xd[k][0] - a.X[k][0]) * dirs[j][0] + (Xd[k][1] - a.X[k][1]) * dirs[j][1];
     if (contact) {
-        move(c, t, c->f0, c->f_max, 2, fdj);
+        move(c, t, task->f0, task->f_max, 2, fdj);
         z_f[0] = fdj[0] - f;
         z_f[1] = fdj[1] - fd;
     }
-    if (state[6] != 0.0) {                                        /* Controller._integrate */
-        for (j = 0; j < ndir; j++) state[j] = state[j] + 0.5 * c->h * (state[3 + j] + z[0][j]);
-        state[2] = state[2] + 0.5 * c->h * (state[5] + z_f[0]);
+    if (s->started != 0.0) {                                      /* Controller._integrate */
+        for (j = 0; j < ndir; j++) s->I_p[j] = s->I_p[j] + 0.5 * h * (s->z_p[j] + z[0][j]);
+        s->I_f = s->I_f + 0.5 * h * (s->z_f + z_f[0]);
     }
-    for (j = 0; j < ndir; j++) state[3 + j] = z[0][j];
-    state[5] = z_f[0];
-    state[6] = 1.0;
+    for (j = 0; j < ndir; j++) s->z_p[j] = z[0][j];
+    s->z_f = z_f[0];
+    s->started = 1.0;
     for (j = 0; j < ndir; j++) {
         double P4;
         S_p[j] = (z[3][j] + 4 * kp * z[2][j] + 6 * pow(kp, 2) * z[1][j] + 4 * pow(kp, 3) * z[0][j]
-                  + pow(kp, 4) * state[j]);
+                  + pow(kp, 4) * s->I_p[j]);
         P4 = (Xd[4][0] * dirs[j][0] + Xd[4][1] * dirs[j][1] + 4 * kp * z[3][j] + 6 * pow(kp, 2) * z[2][j]
-              + 4 * pow(kp, 3) * z[1][j] + pow(kp, 4) * z[0][j] + c->Kd_p * sat(S_p[j] / c->phi_p));
+              + 4 * pow(kp, 3) * z[1][j] + pow(kp, 4) * z[0][j] + g->Kd_p * sat(S_p[j] / g->phi_p));
         X4[0] += dirs[j][0] * P4;
         X4[1] += dirs[j][1] * P4;
     }
-    S_f = z_f[1] + 2 * kf * z_f[0] + pow(kf, 2) * state[2];
-    f2 = fdj[2] + 2 * kf * z_f[1] + pow(kf, 2) * z_f[0] + c->Kd_f * sat(S_f / c->phi_f);
+    S_f = z_f[1] + 2 * kf * z_f[0] + pow(kf, 2) * s->I_f;
+    f2 = fdj[2] + 2 * kf * z_f[1] + pow(kf, 2) * z_f[0] + g->Kd_f * sat(S_f / g->phi_f);
     for (k = 0; k < 3; k++) F[k][0] = F[k][1] = 0.0;
     if (contact) {
-        F[0][0] = c->nx * f;  F[0][1] = c->ny * f;
-        F[1][0] = c->nx * fd; F[1][1] = c->ny * fd;
-        F[2][0] = c->nx * f2; F[2][1] = c->ny * f2;
+        F[0][0] = n[0] * f;  F[0][1] = n[1] * f;
+        F[1][0] = n[0] * fd; F[1][1] = n[1] * fd;
+        F[2][0] = n[0] * f2; F[2][1] = n[1] * f2;
     }
     b1 = X4[0] - a.X[4][0];                                       /* ArmJets.q4, eq 27 */
     b2 = X4[1] - a.X[4][1];
@@ -439,34 +421,30 @@ int fjr_controller_update(const double *params, double *state, double t, const d
     v[1] = (J[0] * b2 - J[2] * b1) / det;
     a.q[4][0] = v[0];
     a.q[4][1] = v[1];
-    arm_torque(r, &a, F, out);                                    /* eq 20 */
-    out[2] = v[0];
-    out[3] = v[1];
-    out[4] = Xd[0][0] * c->tx + Xd[0][1] * c->ty;
-    out[5] = fdj[0];
-    out[6] = S_p[0];
-    out[7] = S_p[1];
-    out[8] = S_f;
-    out[9] = z[0][0];
-    out[10] = ndir > 1 ? z[0][1] : 0.0;
-    out[11] = z_f[0];
-    out[13] = Xd[1][0] * c->tx + Xd[1][1] * c->ty;
+    arm_torque(r, &a, F, out->tau);                               /* eq 20 */
+    out->v[0] = v[0];
+    out->v[1] = v[1];
+    out->P_d = Xd[0][0] * tg[0] + Xd[0][1] * tg[1];
+    out->P_d_dot = Xd[1][0] * tg[0] + Xd[1][1] * tg[1];
+    out->f_d = fdj[0];
+    out->S_p[0] = S_p[0];
+    out->S_p[1] = S_p[1];
+    out->S_f = S_f;
+    out->e_P[0] = z[0][0];
+    out->e_P[1] = ndir > 1 ? z[0][1] : 0.0;
+    out->e_f = z_f[0];
     return 0;
 }
 
 /* --- transform estimator (estimator.transform, the inverse of T, eq 19) ----- */
 
-typedef struct { robot_t r; double wall, x_w, nx, ny; } transform_t;
-
-/* From the measured y = [q, q', qm, qm', f] (9): out = [q, q', q'', q''']
- * row-major (4, 2), then f'. */
-void fjr_transform(const double *params, const double *y, double *out)
+/* From the measured y: out = x = [q, q', q'', q'''] and f'. */
+void fjr_transform(const fjr_transform_t *p, const fjr_measurement_t *y, fjr_estimate_t *out)
 {
-    const transform_t *p = (const transform_t *)params;
-    const robot_t *r = &p->r;
-    double n1 = p->nx, n2 = p->ny, f = y[8];
+    const robot_t *r = &p->robot;
+    double n1 = p->wall.n[0], n2 = p->wall.n[1], f = y->f;
     double F[3][2] = {{n1 * f, n2 * f}, {0.0, 0.0}, {0.0, 0.0}};
-    double x[8] = {y[0], y[1], y[2], y[3], 0.0, 0.0, 0.0, 0.0}, W[3][2], J[4];
+    double x[8] = {y->q[0], y->q[1], y->qd[0], y->qd[1], 0.0, 0.0, 0.0, 0.0}, W[3][2], J[4];
     double e, D11, D12, D22, rr[2], JTn[2], fd = 0.0;
     arm_t a;
     int i;
@@ -476,31 +454,44 @@ void fjr_transform(const double *params, const double *y, double *out)
     D12 = r->d3 + e;
     D22 = r->d3;
     arm_Ws(r, &a, 0, F, W);                                       /* W at q'' = 0 */
-    solve_D(D11, D12, D22, r->k1 * (y[4] - y[0]) - W[0][0], r->k2 * (y[5] - y[1]) - W[0][1], x + 4);
+    solve_D(D11, D12, D22, r->k1 * (y->qm[0] - y->q[0]) - W[0][0],
+            r->k2 * (y->qm[1] - y->q[1]) - W[0][1], x + 4);
     arm_jets(r, x, &a);
     arm_Ws(r, &a, 1, F, W);                                       /* W' at q''' = 0, F' = 0 */
-    rr[0] = r->k1 * (y[6] - y[2]) - W[1][0];
-    rr[1] = r->k2 * (y[7] - y[3]) - W[1][1];
+    rr[0] = r->k1 * (y->qmd[0] - y->qd[0]) - W[1][0];
+    rr[1] = r->k2 * (y->qmd[1] - y->qd[1]) - W[1][1];
     arm_J(r, &a, 0, J);
     JTn[0] = J[0] * n1 + J[2] * n2;
     JTn[1] = J[1] * n1 + J[3] * n2;
-    if (p->wall != 0.0 && f > 0) {
+    if (p->wall.model != FJR_NONE && f > 0) {
         double DJ[2], a3 = a.X[3][0] * n1 + a.X[3][1] * n2;
         solve_D(D11, D12, D22, JTn[0], JTn[1], DJ);
         fd = (DJ[0] * rr[0] + DJ[1] * rr[1] + a3) / (JTn[0] * DJ[0] + JTn[1] * DJ[1]);
     }
     solve_D(D11, D12, D22, rr[0] - JTn[0] * fd, rr[1] - JTn[1] * fd, x + 6);
-    for (i = 0; i < 8; i++) out[i] = x[i];
-    out[8] = fd;
+    for (i = 0; i < 4; i++) {
+        out->x[i][0] = x[2 * i];
+        out->x[i][1] = x[2 * i + 1];
+    }
+    out->fd = fd;
 }
 
 /* --- a whole FMU step: the C shim's fast path (fast.h) ---------------------- */
 
-/* Slots of fjr_fast_t.arg, as native.FAST_ARGS names them. */
-enum { PL_PARAMS, PL_Y, PL_CONTACT, PL_SCALE, PL_ROWS, PL_CURSOR, PL_LIMITS };
-enum { KF_A, KF_B, KF_QD, KF_R, KF_Y, KF_U, KF_X, KF_P, KF_L, KF_SLOTS };
-enum { TR_PARAMS, TR_Y, TR_OUT };
-enum { CT_PARAMS, CT_STATE, CT_X, CT_OUT };
+/* The step's inputs and outputs as the FMU's variables (kernels.h), read
+ * and written through fjr_fast_t.in_vr, out_vr by fjr_fast_step. */
+typedef union {
+    fjr_plant_in_t plant;
+    fjr_estimator_in_t estimator;
+    fjr_controller_in_t controller;
+    double v[FJR_FAST_MAX];
+} fast_in_t;
+typedef union {
+    fjr_plant_out_t plant;
+    fjr_estimator_out_t estimator;
+    fjr_controller_out_t controller;
+    double v[FJR_FAST_MAX];
+} fast_out_t;
 
 static const int AS_MEASURED[8] = {0, 1, 4, 5, 2, 3, 6, 7};   /* sensors._AS_MEASURED */
 
@@ -508,87 +499,137 @@ static const int AS_MEASURED[8] = {0, 1, 4, 5, 2, 3, 6, 7};   /* sensors._AS_MEA
  * then Plant.contact_force, Sensors.measure and scalar.end_effector.
  * Declines an event, a diverged state (Python names it) and an empty
  * noise block (Python draws the next). */
-static int plant_step(fjr_fast_t *f, const double *in, double *out, double h)
+static int plant_step(fjr_fast_t *f, const fjr_plant_in_t *in, fjr_plant_out_t *o, double h)
 {
-    double **a = f->arg, Y[8], Y1[8], m[9], tau[2] = {in[0], in[1]};
-    const robot_t *r = (const robot_t *)a[PL_PARAMS];
-    int contact = a[PL_CONTACT][0] != 0.0, n = f->n_sub, i;
-    long used = (long)a[PL_CURSOR][0];
-    if (used >= (long)a[PL_CURSOR][1]) return FJR_FAST_DECLINED;
-    memcpy(Y, a[PL_Y], sizeof Y);
+    const fjr_plant_args_t *a = f->args;
+    const fjr_plant_t *p = a->params;
+    const robot_t *r = &p->robot;
+    double Y[8], Y1[8], m[9];
+    int contact = a->contact[0] != 0.0, n = (int)p->integration.substeps, i;
+    long used = (long)a->cursor[0];
+    if (used >= (long)a->cursor[1]) return FJR_FAST_DECLINED;
+    memcpy(Y, a->Y, sizeof Y);
     for (i = 0; i < n; i++) {                /* plant.advance and substep, no event */
         double t_i = (double)i * h / (double)n, t_next = (double)(i + 1) * h / (double)n;
         double h_i = t_next - t_i, left = (t_i + h_i) - t_i;
-        if (!(fjr_plant_rk4(a[PL_PARAMS], Y, tau, contact, left, Y1) <= 0.0))
+        if (!(fjr_plant_rk4(p, Y, in->tau, contact, left, Y1) <= 0.0))
             return FJR_FAST_DECLINED;
         memcpy(Y, Y1, sizeof Y);
     }
     for (i = 0; i < 8; i++)                  /* plant._check_diverged */
-        if (!isfinite(Y[i]) || (i >= 4 && fabs(Y[i]) > a[PL_LIMITS][0])) return FJR_FAST_DECLINED;
-    memcpy(a[PL_Y], Y, sizeof Y);
-    double force = fjr_plant_force(a[PL_PARAMS], Y, contact);
-    const double *z = a[PL_ROWS] + 9 * used;
-    for (i = 0; i < 9; i++) m[i] = a[PL_SCALE][i] * z[i];
+        if (!isfinite(Y[i]) || (i >= 4 && fabs(Y[i]) > p->integration.omega_max))
+            return FJR_FAST_DECLINED;
+    memcpy(a->Y, Y, sizeof Y);
+    double force = fjr_plant_force(p, Y, contact);
+    const double *z = a->rows + 9 * used;    /* in sensors.Measurement order */
+    for (i = 0; i < 9; i++) m[i] = a->scale[i] * z[i];
     for (i = 0; i < 8; i++) m[i] += Y[AS_MEASURED[i]];
     m[8] += force;
-    a[PL_CURSOR][0] = (double)(used + 1);
+    a->cursor[0] = (double)(used + 1);
     double q1 = Y[0], q12 = Y[0] + Y[1], w1 = Y[4], w12 = Y[4] + Y[5];
     double s1 = sin(q1), c1 = cos(q1), s12 = sin(q12), c12 = cos(q12), l1 = r->l1, l2 = r->l2;
-    double signals[23] = {Y[0], Y[1], Y[4], Y[5], Y[2], Y[3], Y[6], Y[7],
-                          l1 * c1 + l2 * c12, l1 * s1 + l2 * s12,
-                          -l1 * s1 * w1 - l2 * s12 * w12, l1 * c1 * w1 + l2 * c12 * w12,
-                          force, (double)contact,
-                          m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8]};
-    memcpy(out, signals, sizeof signals);
+    for (i = 0; i < 2; i++) {
+        o->q[i] = Y[i];
+        o->qm[i] = Y[2 + i];
+        o->qd[i] = Y[4 + i];
+        o->qmd[i] = Y[6 + i];
+        o->q_meas[i] = m[i];
+        o->qd_meas[i] = m[2 + i];
+        o->qm_meas[i] = m[4 + i];
+        o->qmd_meas[i] = m[6 + i];
+    }
+    o->x = l1 * c1 + l2 * c12;
+    o->y = l1 * s1 + l2 * s12;
+    o->xd = -l1 * s1 * w1 - l2 * s12 * w12;
+    o->yd = l1 * c1 * w1 + l2 * c12 * w12;
+    o->f = force;
+    o->contact = (double)contact;
+    o->f_meas = m[8];
     return 0;
+}
+
+/* ChainKF.update after the first call, on the arrays of a->. */
+static void kf_update(const fjr_kf_args_t *kf, int n, int p, int m)
+{
+    fjr_kf_update(n, p, m, kf->A, kf->B, kf->Qd, kf->R, kf->y, kf->u, kf->x, kf->P, kf->L);
+}
+
+/* x_hat of the estimate's (4, 2) row-major jet, as the FMU's outputs */
+static void estimate_out(const double *x, double f, double fd, fjr_estimator_out_t *o)
+{
+    int i;
+    for (i = 0; i < 2; i++) {
+        o->q_hat[i] = x[i];
+        o->qd_hat[i] = x[2 + i];
+        o->qdd_hat[i] = x[4 + i];
+        o->qddd_hat[i] = x[6 + i];
+    }
+    o->f_hat = f;
+    o->fd_hat = fd;
 }
 
 /* LQE.update after the first sample: the arm's filter on y = [q, q'],
  * u = v, then the force's on y = f, u = 0. */
-static int lqe_step(fjr_fast_t *f, const double *in, double *out)
+static int lqe_step(fjr_fast_t *f, const fjr_estimator_in_t *in, fjr_estimator_out_t *o)
 {
-    double **arm = f->arg, **frc = f->arg + KF_SLOTS;
+    const fjr_lqe_args_t *a = f->args;
     int i;
     if (f->k == 0) return FJR_FAST_DECLINED;  /* the first sample starts the filters */
-    for (i = 0; i < 4; i++) arm[KF_Y][i] = in[i];
-    arm[KF_U][0] = in[9];
-    arm[KF_U][1] = in[10];
-    fjr_kf_update(4, 2, 2, arm[KF_A], arm[KF_B], arm[KF_QD], arm[KF_R], arm[KF_Y], arm[KF_U],
-                  arm[KF_X], arm[KF_P], arm[KF_L]);
-    frc[KF_Y][0] = in[8];
-    frc[KF_U][0] = 0.0;
-    fjr_kf_update(2, 1, 1, frc[KF_A], frc[KF_B], frc[KF_QD], frc[KF_R], frc[KF_Y], frc[KF_U],
-                  frc[KF_X], frc[KF_P], frc[KF_L]);
-    for (i = 0; i < 8; i++) out[i] = arm[KF_X][i];
-    out[8] = frc[KF_X][0];
-    out[9] = frc[KF_X][1];
+    for (i = 0; i < 2; i++) {                 /* y (2 orders, 2 joints) row-major */
+        a->arm.y[i] = in->q_meas[i];
+        a->arm.y[2 + i] = in->qd_meas[i];
+        a->arm.u[i] = in->v[i];
+    }
+    kf_update(&a->arm, 4, 2, 2);
+    a->force.y[0] = in->f_meas;
+    a->force.u[0] = 0.0;
+    kf_update(&a->force, 2, 1, 1);
+    estimate_out(a->arm.x, a->force.x[0], a->force.x[1], o);
     return 0;
 }
 
-/* Transform.update: y = the nine measured inputs, in their order. */
-static int transform_step(fjr_fast_t *f, const double *in, double *out)
+/* Transform.update on the measured inputs. */
+static int transform_step(fjr_fast_t *f, const fjr_estimator_in_t *in, fjr_estimator_out_t *o)
 {
-    double **a = f->arg;
-    memcpy(a[TR_Y], in, 9 * sizeof(double));
-    fjr_transform(a[TR_PARAMS], a[TR_Y], a[TR_OUT]);
-    memcpy(out, a[TR_OUT], 8 * sizeof(double));
-    out[8] = in[8];
-    out[9] = a[TR_OUT][8];
+    const fjr_transform_args_t *a = f->args;
+    int i;
+    for (i = 0; i < 2; i++) {
+        a->y->q[i] = in->q_meas[i];
+        a->y->qd[i] = in->qd_meas[i];
+        a->y->qm[i] = in->qm_meas[i];
+        a->y->qmd[i] = in->qmd_meas[i];
+    }
+    a->y->f = in->f_meas;
+    fjr_transform(a->params, a->y, a->out);
+    estimate_out(&a->out->x[0][0], in->f_meas, a->out->fd, o);
     return 0;
 }
 
 /* FjrController.advance with unchanged gains (a new gain reaches Python
  * first: the shim forwards setting a parameter). Declines a refusal. */
-static int controller_step(fjr_fast_t *f, double t, const double *in, double *out)
+static int controller_step(fjr_fast_t *f, double t, const fjr_controller_in_t *in,
+                           fjr_controller_out_t *o)
 {
-    double **a = f->arg, *o = a[CT_OUT];
-    int ndir = ((const ctrl_t *)a[CT_PARAMS])->wall != 0.0 ? 1 : 2;
-    memcpy(a[CT_X], in, 8 * sizeof(double));
-    if (fjr_controller_update(a[CT_PARAMS], a[CT_STATE], t, a[CT_X], in[8], in[9], o))
+    const fjr_controller_args_t *a = f->args;
+    const fjr_sample_t *s = a->out;
+    int ndir = a->params->wall.model != FJR_NONE ? 1 : 2, i;
+    for (i = 0; i < 2; i++) {
+        a->x[i] = in->q_hat[i];
+        a->x[2 + i] = in->qd_hat[i];
+        a->x[4 + i] = in->qdd_hat[i];
+        a->x[6 + i] = in->qddd_hat[i];
+    }
+    if (fjr_controller_update(a->params, a->state, t, a->x, in->f_meas, in->fd_hat, a->out))
         return FJR_FAST_DECLINED;
-    double signals[11] = {o[0], o[1], o[2], o[3], o[4], o[5], o[6 + ndir - 1], o[8],
-                          o[9 + ndir - 1], o[11], o[13]};
-    memcpy(out, signals, sizeof signals);
+    memcpy(o->tau, s->tau, sizeof o->tau);
+    memcpy(o->v, s->v, sizeof o->v);
+    o->P_d = s->P_d;
+    o->f_d = s->f_d;
+    o->S_p = s->S_p[ndir - 1];      /* along the path: the last position direction */
+    o->S_f = s->S_f;
+    o->e_P = s->e_P[ndir - 1];
+    o->e_f = s->e_f;
+    o->P_d_dot = s->P_d_dot;
     return 0;
 }
 
@@ -597,30 +638,46 @@ static int controller_step(fjr_fast_t *f, double t, const double *in, double *ou
  * The outputs are written only when the step is taken. */
 int fjr_fast_step(fjr_fast_t *f, double t, double h)
 {
-    double in[16], out[32], expected = f->t0 + (double)f->k * f->h;
+    fast_in_t in;
+    fast_out_t out;
+    double expected = f->t0 + (double)f->k * f->h;
     int i, declined;
-    if (f->n_in > 16 || f->n_out > 32) return FJR_FAST_DECLINED;
+    if (f->n_in > FJR_FAST_MAX || f->n_out > FJR_FAST_MAX) return FJR_FAST_DECLINED;
     if (fabs(h - f->h) > 1e-9 * f->h || fabs(t - expected) > 1e-9 * fmax(1.0, fabs(expected)))
         return FJR_FAST_DECLINED;
     for (i = 0; i < f->n_in; i++) {
-        in[i] = f->reals[f->in_vr[i]];
-        if (!isfinite(in[i])) return FJR_FAST_DECLINED;
+        in.v[i] = f->reals[f->in_vr[i]];
+        if (!isfinite(in.v[i])) return FJR_FAST_DECLINED;
     }
     switch (f->component) {
-    case FJR_PLANT: declined = plant_step(f, in, out, h); break;
-    case FJR_LQE: declined = lqe_step(f, in, out); break;
-    case FJR_TRANSFORM: declined = transform_step(f, in, out); break;
-    case FJR_CONTROLLER: declined = controller_step(f, t, in, out); break;
+    case FJR_PLANT: declined = plant_step(f, &in.plant, &out.plant, h); break;
+    case FJR_LQE: declined = lqe_step(f, &in.estimator, &out.estimator); break;
+    case FJR_TRANSFORM: declined = transform_step(f, &in.estimator, &out.estimator); break;
+    case FJR_CONTROLLER: declined = controller_step(f, t, &in.controller, &out.controller); break;
     default: declined = FJR_FAST_DECLINED;
     }
     if (declined) return declined;
-    for (i = 0; i < f->n_out; i++) f->reals[f->out_vr[i]] = out[i];
+    for (i = 0; i < f->n_out; i++) f->reals[f->out_vr[i]] = out.v[i];
     f->k++;
     return 0;
 }
 
-/* sizeof(fjr_fast_t), for native.Fast to check its mirror against. */
-int fjr_fast_size(void) { return (int)sizeof(fjr_fast_t); }
+/* sizeof each struct of kernels.h and fast.h, for native.Layout to check
+ * its reading of them against; 0 for a name it does not know. */
+size_t fjr_sizeof(const char *name)
+{
+#define SIZE(type) if (!strcmp(name, #type)) return sizeof(type)
+    SIZE(fjr_robot_t); SIZE(fjr_wall_t); SIZE(fjr_task_t); SIZE(fjr_gains_t);
+    SIZE(fjr_sampling_t); SIZE(fjr_integration_t); SIZE(fjr_plant_t); SIZE(fjr_transform_t);
+    SIZE(fjr_measurement_t); SIZE(fjr_estimate_t); SIZE(fjr_controller_t);
+    SIZE(fjr_controller_state_t); SIZE(fjr_sample_t); SIZE(fjr_plant_in_t); SIZE(fjr_plant_out_t);
+    SIZE(fjr_estimator_in_t); SIZE(fjr_estimator_out_t); SIZE(fjr_controller_in_t);
+    SIZE(fjr_controller_out_t); SIZE(fjr_plant_args_t); SIZE(fjr_kf_args_t);
+    SIZE(fjr_lqe_args_t); SIZE(fjr_transform_args_t); SIZE(fjr_controller_args_t);
+    SIZE(fjr_fast_t);
+#undef SIZE
+    return 0;
+}
 
 /* --- results (results.CSVObserver) ------------------------------------------ */
 

@@ -8,7 +8,9 @@ sample) in C; the Python in plant.py, estimator.py and controller.py stays
 the reference, runs wherever the library is missing, and
 tests/test_kernels.py holds the two to rounding. The same library holds
 fjr_fast_step, a whole FMU step that an FMU's shim calls without Python
-(:class:`Fast`, fast.h), and the CSV formatter (:func:`format_rows`).
+(fast.h, :data:`FAST_STEPS`), and the CSV formatter (:func:`format_rows`).
+Every struct they share with the Python is named in kernels.h and filled
+by name (:mod:`fjr_fmu.layout`).
 
 Where the library comes from:
 
@@ -28,7 +30,6 @@ instance's arrays).
 from __future__ import annotations
 
 import ctypes
-import dataclasses
 import hashlib
 import os
 import platform
@@ -40,8 +41,10 @@ from pathlib import Path
 
 import numpy as np
 
+from . import layout
+
 SOURCE = Path(__file__).with_name("kernels.c")
-HEADER = Path(__file__).with_name("fast.h")         # shared with the FMU shim
+HEADERS = layout.HEADERS                            # fast.h is shared with the FMU shim
 SHIPPED = Path(__file__).with_name("fjr_kernels.so")     # where the FMU build puts it
 CFLAGS = ["-shared", "-fPIC", "-O2", "-ffp-contract=off", "-Wall", "-Werror"]
 
@@ -53,7 +56,6 @@ SIGNATURES = {
     "fjr_controller_update": ([_p, _p, _d, _p, _d, _d, _p], _i),
     "fjr_transform": ([_p, _p, _p], None),
     "fjr_fast_step": ([_p, _d, _d], _i),
-    "fjr_fast_size": ([], _i),
 }
 
 _loaded: dict[str, ctypes.PyDLL | None] = {}
@@ -87,6 +89,7 @@ def _load():
     for name, (argtypes, restype) in SIGNATURES.items():
         function = getattr(lib, name)
         function.argtypes, function.restype = argtypes, restype
+    layout.check_sizes(lib)
     return lib
 
 
@@ -105,7 +108,7 @@ def compile_to(out: Path) -> None:
 def _compiled() -> Path | None:
     """The cached library for this kernels.c, compiled if need be; None if
     that fails (the Python reference then runs)."""
-    digest = hashlib.sha256(SOURCE.read_bytes() + HEADER.read_bytes()
+    digest = hashlib.sha256(SOURCE.read_bytes() + b"".join(h.read_bytes() for h in HEADERS)
                             + " ".join(CFLAGS).encode()).hexdigest()[:16]
     cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "fjr-cosim"
     path = cache / f"kernels-{digest}.so"
@@ -167,16 +170,7 @@ class Buffers:
         self.__dict__.update(arrays)
 
 
-class Fast(ctypes.Structure):
-    """fjr_fast_t of fast.h: one FMU instance's state as its C shim and
-    fjr_fast_step see it (the arrays it points to belong to the Python)."""
-
-    _fields_ = [("ready", _i), ("n_vars", _i), ("reals", _p), ("kind", _p), ("step", _p),
-                ("component", _i), ("n_in", _i), ("n_out", _i), ("in_vr", _p), ("out_vr", _p),
-                ("t0", _d), ("h", _d), ("k", ctypes.c_longlong), ("n_sub", _i), ("arg", _p * 18)]
-
-
-def attach_shim(resources: str | None, identifier: str, fast: Fast) -> bool:
+def attach_shim(resources: str | None, identifier: str, fast) -> bool:
     """Hand ``fast`` to the FMU's C shim, which is instantiating us: the
     binary beside ``resources`` (binaries/linux64/<identifier>.so), if the
     host has loaded it. False where there is none (another platform,
@@ -200,28 +194,14 @@ def attach_shim(resources: str | None, identifier: str, fast: Fast) -> bool:
         _ctypes.dlclose(shim._handle)        # the host's own reference keeps it loaded
 
 
-# fast.h's components, and the arrays each one's step reads and writes,
-# in the order of the slots of fjr_fast_t.arg (kernels.c names them too)
-PLANT, LQE, TRANSFORM, CONTROLLER = range(4)
-_KF = ("A", "B", "Qd", "R", "y", "u", "x", "P", "L")
-FAST_ARGS = {
-    PLANT: ("params", "Y", "contact", "scale", "rows", "cursor", "limits"),
-    LQE: tuple(f"arm.{n}" for n in _KF) + tuple(f"force.{n}" for n in _KF),
-    TRANSFORM: ("params", "y", "out"),
-    CONTROLLER: ("params", "state", "x", "out"),
+# fast.h's components: the _args_t of the arrays each one's step works on,
+# and the _in_t, _out_t of its FMU variables (kernels.h)
+FAST_STEPS = {
+    "FJR_PLANT": ("fjr_plant_args_t", "fjr_plant_in_t", "fjr_plant_out_t"),
+    "FJR_LQE": ("fjr_lqe_args_t", "fjr_estimator_in_t", "fjr_estimator_out_t"),
+    "FJR_TRANSFORM": ("fjr_transform_args_t", "fjr_estimator_in_t", "fjr_estimator_out_t"),
+    "FJR_CONTROLLER": ("fjr_controller_args_t", "fjr_controller_in_t", "fjr_controller_out_t"),
 }
-
-
-WALL_MODELS = {"none": 0.0, "rigid": 1.0, "compliant": 2.0}
-
-
-def robot_params(robot) -> list[float]:
-    """robot_t of kernels.c: the Robot fields in their order."""
-    return [float(getattr(robot, f.name)) for f in dataclasses.fields(robot)]
-
-
-def wall_params(wall) -> list[float]:
-    return [WALL_MODELS[wall.model], wall.x_w, *wall.n.tolist()]
 
 
 if SHIPPED.is_file():

@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import model, native
+from . import layout, model, native
 from .parameters import Integration, Robot, Setup, Wall
 from .scalar import solve_D
 
@@ -70,10 +70,9 @@ class Plant:
 
     @cached_property
     def kernel_buffers(self) -> native.Buffers:
-        """plant_t of kernels.c, and the arrays of its RK4 step."""
-        w, i = self.wall, self.integration
-        params = (native.robot_params(self.robot) + native.wall_params(w)
-                  + [w.k_w, w.c_w, i.alpha, i.beta])
+        """fjr_plant_t of kernels.h, and the arrays of its RK4 step."""
+        params = layout.pack("fjr_plant_t", robot=self.robot, wall=self.wall,
+                             integration=self.integration)
         return native.Buffers(params=params, Y=np.zeros(8), tau=np.zeros(2), out=np.zeros(8))
 
     # --- the right-hand side, written out for 2x2 speed ----------------------

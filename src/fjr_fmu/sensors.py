@@ -5,7 +5,7 @@ seeded stream, scaled by the standard deviations of
 :class:`~fjr_fmu.parameters.Noise`, so the sequence depends on the seed
 only, not on which sigmas are zero. They are drawn ``BLOCK`` samples at a
 time (the same numbers as one sample at a time), so that the plant FMU's
-compiled step can take them too (native.Fast).
+compiled step can take them too (kernels.h: fjr_plant_args_t).
 """
 
 from __future__ import annotations
