@@ -13,8 +13,8 @@ import sys
 # Signals of the robot system recorded by default when present (plots, summary).
 ROBOT_SIGNALS = ([f"plant.{s}[{i}]" for s in ("q", "qd", "qm", "qmd") for i in (1, 2)]
                  + ["plant.x", "plant.y", "plant.xd", "plant.yd", "plant.f", "plant.contact"]
-                 + ["controller.P_d", "controller.P_d_dot", "controller.f_d", "controller.S_p", "controller.S_f",
-                    "controller.e_P", "controller.e_f", "estimator.f_hat"])
+                 + ["controller.P_d", "controller.f_d", "controller.S_p", "controller.S_f",
+                    "controller.e_P", "controller.e_f", "controller.P_d_dot", "estimator.f_hat"])
 
 
 class _Parser(argparse.ArgumentParser):
