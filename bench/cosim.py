@@ -21,7 +21,7 @@ from pathlib import Path
 
 from fjr_fmu import native
 from fjr_fmu.build import build_system
-from fjr_fmu.cli import ROBOT_SIGNALS
+from fjr_fmu.components import DIAGNOSTICS
 from fjr_fmu.closedloop import Loop, record
 from fjr_fmu.master import Execution
 from fjr_fmu.results import CSVObserver, Fanout
@@ -92,7 +92,7 @@ def python_in_process() -> float:
         native.PYTHON_ONLY = False
 
 
-def fjr_cosim(ssp: Path, out: Path, cls=Execution, record=tuple(ROBOT_SIGNALS)):
+def fjr_cosim(ssp: Path, out: Path, cls=Execution, record=tuple(DIAGNOSTICS)):
     """(set-up s, run s, recording s, execution, columns) of one fjr-cosim
     run, recorded as ``fjr-cosim run`` does: the CSV and the summary."""
     t0 = time.perf_counter()
@@ -231,7 +231,7 @@ def main():
         print("recorded variables (3 s): columns, run s")
         everything = [f"{c}.{v}" for c, comp in load(ssp).components.items()
                       for v in comp.connectors]
-        for names in ((), tuple(ROBOT_SIGNALS), tuple(dict.fromkeys(ROBOT_SIGNALS + everything))):
+        for names in ((), tuple(DIAGNOSTICS), tuple(dict.fromkeys(DIAGNOSTICS + everything))):
             _, run, _, _, columns = fjr_cosim(ssp, work / "c.csv", record=names)
             print(f"  {len(columns) - 1:4d}  {run:.3f}")
 

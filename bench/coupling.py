@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from fjr_fmu.build import build_system
-from fjr_fmu.cli import ROBOT_SIGNALS
+from fjr_fmu.components import DIAGNOSTICS
 from fjr_fmu.master import Execution
 from fjr_fmu.results import CSVObserver
 from fjr_fmu.scenarios import SCENARIOS
@@ -23,7 +23,7 @@ from fjr_fmu.summary import robot_summary
 
 def run(ssp: Path, scenario: str, algorithm: str, out: Path) -> tuple[list[str], np.ndarray]:
     config = load(ssp)
-    execution = Execution(config, scenario, algorithm=algorithm, record=tuple(ROBOT_SIGNALS))
+    execution = Execution(config, scenario, algorithm=algorithm, record=tuple(DIAGNOSTICS))
     observer = CSVObserver(out, execution.columns())
     try:
         execution.run(observer)

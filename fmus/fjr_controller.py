@@ -9,34 +9,12 @@ import copy
 import numpy as np
 
 from fjr_fmu.closedloop import controller_signals
+from fjr_fmu.components import CONTROLLER
 from fjr_fmu.controller import Controller
-from fjr_fmu.fmi import Component, Var, flatten, vector
-from fjr_fmu.parameters import Gains, Robot, Sampling, Setup, Task, Wall
-from fjr_fmu.plant import initial_state
-
-_AT_A = initial_state(Setup())
+from fjr_fmu.fmi import Component, flatten
 
 
-class FjrController(Component):
-    description = "Robust sliding-mode hybrid position/force controller with exact feedback linearisation (sections 3-5)"
-    groups = (("robot", Robot), ("wall", Wall), ("task", Task), ("gains", Gains), ("sampling", Sampling))
-    tunable = ("gains",)
-    step_size_group = "sampling"
-    inputs = (vector("q_hat", "rad", "estimated link angle", _AT_A.q)
-              + vector("qd_hat", "rad/s", "estimated link velocity", np.zeros(2))
-              + vector("qdd_hat", "rad/s2", "estimated link acceleration", np.zeros(2))
-              + vector("qddd_hat", "rad/s3", "estimated link jerk", np.zeros(2))
-              + [Var("f_meas", "N", "measured normal force", Setup().task.f0),
-                 Var("fd_hat", "N/s", "estimated rate of the normal force", 0.0)])
-    outputs = (vector("tau", "N m", "motor torque") + vector("v", "rad/s4", "commanded q''''")
-               + [Var("P_d", "m", "desired position along the wall"),
-                  Var("f_d", "N", "desired normal force"),
-                  Var("S_p", "m/s3", "position sliding surface"),
-                  Var("S_f", "N/s", "force sliding surface"),
-                  Var("e_P", "m", "position error (desired - estimated) along the wall"),
-                  Var("e_f", "N", "force error (desired - measured)"),
-                  Var("P_d_dot", "m/s", "desired velocity along the wall")])
-
+class FjrController(Component, declaration=CONTROLLER):
     def build(self, p):
         return Controller(p["robot"], p["wall"], p["task"], p["gains"], p["sampling"].h)
 

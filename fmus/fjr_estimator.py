@@ -9,32 +9,13 @@ import copy
 import numpy as np
 
 from fjr_fmu.closedloop import estimate_signals
+from fjr_fmu.components import ESTIMATOR
 from fjr_fmu.estimator import LQE, make_estimator
-from fjr_fmu.fmi import Component, Var, flatten, vector
-from fjr_fmu.parameters import Estimation, Robot, Sampling, Setup, Wall
-from fjr_fmu.plant import initial_state
+from fjr_fmu.fmi import Component, flatten
 from fjr_fmu.sensors import Measurement
 
-_AT_A = initial_state(Setup())
 
-
-class FjrEstimator(Component):
-    description = "Estimator of the linearised state: inverse of T (transform) or Kalman filter (lqe), section 5.3"
-    groups = (("estimation", Estimation), ("robot", Robot), ("wall", Wall), ("sampling", Sampling))
-    step_size_group = "sampling"
-    inputs = (vector("q_meas", "rad", "measured link angle", _AT_A.q)
-              + vector("qd_meas", "rad/s", "measured link velocity", _AT_A.qd)
-              + vector("qm_meas", "rad", "measured motor angle", _AT_A.qm)
-              + vector("qmd_meas", "rad/s", "measured motor velocity", _AT_A.qmd)
-              + [Var("f_meas", "N", "measured normal force", Setup().task.f0)]
-              + vector("v", "rad/s4", "commanded q'''' of the last sample", np.zeros(2)))
-    outputs = (vector("q_hat", "rad", "estimated link angle")
-               + vector("qd_hat", "rad/s", "estimated link velocity")
-               + vector("qdd_hat", "rad/s2", "estimated link acceleration")
-               + vector("qddd_hat", "rad/s3", "estimated link jerk")
-               + [Var("f_hat", "N", "estimated normal force"),
-                  Var("fd_hat", "N/s", "estimated rate of the normal force")])
-
+class FjrEstimator(Component, declaration=ESTIMATOR):
     def build(self, p):
         return make_estimator(p["estimation"], p["robot"], p["wall"], p["sampling"].h)
 

@@ -4,7 +4,7 @@ and a co-simulation run of a system as the tests make it."""
 import shutil
 from pathlib import Path
 
-from fjr_fmu.cli import ROBOT_SIGNALS
+from fjr_fmu.components import DIAGNOSTICS
 from fjr_fmu.master import Execution
 from fjr_fmu.results import CSVObserver
 from fjr_fmu.ssp_read import NS, load
@@ -59,7 +59,7 @@ def trivial_ssd(folder: Path, fmus, connections, bindings="", experiment=True, t
 def cosim(ssp, scenario=None, tmp=None, **kw):
     """(columns, rows) of a run of ``ssp`` recording the robot's signals."""
     config = load(ssp)
-    execution = Execution(config, scenario, record=tuple(ROBOT_SIGNALS), **kw)
+    execution = Execution(config, scenario, record=tuple(DIAGNOSTICS), **kw)
     observer = CSVObserver(Path(tmp or ssp.parent) / f"{scenario}-{kw.get('algorithm', 'gs')}.csv",
                            execution.columns())
     try:

@@ -19,12 +19,15 @@ from fjr_fmu.build import build_all, source_hash
 from fjr_fmu.closedloop import simulate
 from fjr_fmu.controller import Controller
 from fjr_fmu.estimator import make_estimator
+from fjr_fmu.components import BY_NAME, LOOP
 from fjr_fmu.fmi import ComponentError, check_own_code
-from fjr_fmu.scenarios import SCENARIOS, component_groups, parameter_values
+from fjr_fmu.scenarios import SCENARIOS
+from fjr_fmu.ssp_write import parameter_values
 from fjr_fmu.sensors import Measurement
+from fjr_fmu.ssp_read import load
 
 NAMES = ["FjrPlant", "FjrEstimator", "FjrController"]
-COMPONENT = {"FjrPlant": "plant", "FjrEstimator": "estimator", "FjrController": "controller"}
+COMPONENT = {d.identifier: d.name for d in LOOP}
 H = 1e-3
 
 
@@ -78,7 +81,8 @@ def test_every_parameter_starts_at_the_parameter_module_default(fmus, name):
     md = read_model_description(str(fmus[name]))
     starts = {v.name: v.start for v in md.modelVariables if v.causality == "parameter"}
     # each group's dataclass defaults (not a scenario's values)
-    groups = component_groups(SCENARIOS["exp1"])[COMPONENT[name]]
+    component = COMPONENT[name]
+    groups = {g: SCENARIOS["exp1"].group(g, component) for g, _ in BY_NAME[component].groups}
     expected = {f"{g}.{f.name}": f.default for g, obj in groups.items()
                 for f in dataclasses.fields(obj)}
     assert set(starts) == set(expected)
@@ -366,3 +370,37 @@ def test_readme_interface_table_is_generated_from_the_slaves():
     from fjr_fmu.build import interface_table
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     assert interface_table() in readme, "README FMU table is stale: paste fjr_fmu.build.interface_table()"
+
+
+# --- each component declared once (fjr_fmu.components) -------------------------------
+
+@pytest.mark.parametrize("name", NAMES)
+def test_each_fmu_carries_exactly_its_declaration(fmus, name):
+    md = read_model_description(str(fmus[name]))
+    d = BY_NAME[COMPONENT[name]]
+    for causality, declared in (("input", d.inputs), ("output", d.outputs)):
+        got = [(v.name, v.unit or "-", v.description) for v in md.modelVariables
+               if v.causality == causality]
+        assert got == [(v.name, v.unit, f"{v.doc} [{v.unit}]") for v in declared], causality
+    starts = {v.name: float(v.start) for v in md.modelVariables if v.causality == "input"}
+    assert starts == {v.name: pytest.approx(v.start, rel=1e-15) for v in d.inputs}
+    assert md.description == d.description
+
+
+def test_the_declarations_make_the_documented_closed_loop(system):
+    # ssp/README.md's table of the loop, written out by hand
+    meas = [f"{s}[{i}]" for s in ("q_meas", "qd_meas", "qm_meas", "qmd_meas") for i in (1, 2)]
+    hats = [f"{s}[{i}]" for s in ("q_hat", "qd_hat", "qdd_hat", "qddd_hat") for i in (1, 2)]
+    loop = ({("plant", m, "estimator", m) for m in meas + ["f_meas"]}
+            | {("plant", "f_meas", "controller", "f_meas")}
+            | {("estimator", h, "controller", h) for h in hats + ["fd_hat"]}
+            | {("controller", f"v[{i}]", "estimator", f"v[{i}]") for i in (1, 2)}
+            | {("controller", f"tau[{i}]", "plant", f"tau[{i}]") for i in (1, 2)})
+    config = load(system)
+    try:
+        got = {(c.start_element, c.start_connector, c.end_element, c.end_connector)
+               for c in config.connections}
+        assert got == loop
+        assert list(config.components) == ["estimator", "controller", "plant"]
+    finally:
+        config.close()

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from fjr_fmu import layout, native
+from fjr_fmu.components import BY_NAME
 from fjr_fmu.parameters import Integration, Payload, Robot, Setup, Wall
 from fjr_fmu.plant import Plant, initial_state, rk4_guard
 
@@ -106,12 +107,8 @@ def test_pointers_check_what_they_point_at():
         layout.pointers("fjr_transform_args_t", {"params": params, "y": np.zeros(9)})
 
 
-@pytest.mark.parametrize("slave, inputs, outputs", [
-    ("FjrPlant", "fjr_plant_in_t", "fjr_plant_out_t"),
-    ("FjrEstimator", "fjr_estimator_in_t", "fjr_estimator_out_t"),
-    ("FjrController", "fjr_controller_in_t", "fjr_controller_out_t")])
-def test_the_compiled_steps_name_exactly_the_fmu_variables(slave, inputs, outputs):
-    from fjr_fmu.build import slave_classes
-    cls = slave_classes()[slave]
-    assert sorted(layout.slots(inputs)) == sorted(v.name for v in cls.inputs)
-    assert sorted(layout.slots(outputs)) == sorted(v.name for v in cls.outputs)
+@pytest.mark.parametrize("component", ["plant", "estimator", "controller"])
+def test_the_compiled_steps_name_exactly_the_declared_variables(component):
+    d = BY_NAME[component]
+    assert sorted(layout.slots(f"fjr_{component}_in_t")) == sorted(v.name for v in d.inputs)
+    assert sorted(layout.slots(f"fjr_{component}_out_t")) == sorted(v.name for v in d.outputs)

@@ -25,10 +25,12 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 from . import native
+from .components import LOOP
+from .declaration import interface_table as _interface_table
 
 PACKAGE = Path(__file__).resolve().parent
 SLAVES_DIR = PACKAGE.parents[1] / "fmus"
-SLAVES = {"FjrPlant": "fjr_plant", "FjrEstimator": "fjr_estimator", "FjrController": "fjr_controller"}
+SLAVES = {d.identifier: d.script for d in LOOP}         # FMU -> its script in fmus/
 ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 SHIM = PACKAGE / "shim" / "fjr_shim.c"
 KERNELS = PACKAGE / "kernels.c"
@@ -60,7 +62,7 @@ def build_system(dest: str | Path = "build") -> Path:
     """The three FMUs and system.ssp (with every scenario) into ``dest``."""
     from .ssp_write import write_ssp
     fmus = {p.stem: p for p in build_all(dest)}
-    return write_ssp(fmus, Path(dest) / "system.ssp", slave_classes())
+    return write_ssp(fmus, Path(dest) / "system.ssp")
 
 
 def build_one(identifier: str, dest: Path) -> Path:
@@ -222,13 +224,5 @@ def slave_classes() -> dict[str, type]:
 
 
 def interface_table() -> str:
-    """The README's table of FMU inputs and outputs, from the slaves."""
-    rows = ["| FMU | variable | causality | unit | meaning |", "|---|---|---|---|---|"]
-    for identifier, cls in slave_classes().items():
-        for causality, variables in (("input", cls.inputs), ("output", cls.outputs)):
-            for v in variables:
-                rows.append(f"| {identifier} | `{v.name}` | {causality} | {v.unit} | {v.doc} |")
-        groups = ", ".join(f"`{g}.*`" for g, _ in cls.groups)
-        rows.append(f"| {identifier} | {groups} | parameter | see Parameters | one per field of "
-                    f"the parameter groups |")
-    return "\n".join(rows)
+    """The README's table of FMU inputs and outputs, from the declarations."""
+    return _interface_table(LOOP)

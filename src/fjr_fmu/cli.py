@@ -10,12 +10,6 @@ from __future__ import annotations
 import argparse
 import sys
 
-# Signals of the robot system recorded by default when present (plots, summary).
-ROBOT_SIGNALS = ([f"plant.{s}[{i}]" for s in ("q", "qd", "qm", "qmd") for i in (1, 2)]
-                 + ["plant.x", "plant.y", "plant.xd", "plant.yd", "plant.f", "plant.contact"]
-                 + ["controller.P_d", "controller.f_d", "controller.S_p", "controller.S_f",
-                    "controller.e_P", "controller.e_f", "controller.P_d_dot", "estimator.f_hat"])
-
 
 class _Parser(argparse.ArgumentParser):
     """argparse that reports a usage mistake in one line (exit code 2)."""
@@ -117,6 +111,7 @@ class _StopRequests:
 
 
 def _run(args) -> int:
+    from .components import DIAGNOSTICS
     from .master import Execution
     from .results import Fanout, observer_for
     from .ssp_read import load
@@ -128,7 +123,7 @@ def _run(args) -> int:
     try:
         config = load(args.ssp)
         known = {f"{c}.{v}" for c, comp in config.components.items() for v in comp.connectors}
-        wanted = [s for s in ROBOT_SIGNALS if s in known or _in_fmu(config, s)] + args.record
+        wanted = [s for s in DIAGNOSTICS if s in known or _in_fmu(config, s)] + args.record
         execution = Execution(config, args.parameter_set, args.step_size, args.stop_time,
                               args.algorithm, tuple(dict.fromkeys(wanted)),
                               warn=lambda m: print(f"fjr-cosim run: warning: {m}", file=sys.stderr),

@@ -1,9 +1,10 @@
 """The generic FMI 2.0 co-simulation layer shared by the three slaves.
 
-It knows nothing of the robot: a component declares its parameter groups
-(dataclasses of :mod:`fjr_fmu.parameters`, each field becoming the FMU
-parameter ``group.field`` with the field's default as start value), its
-inputs and outputs, and three hooks (``build``, ``outputs_at_start``,
+It knows nothing of the robot: a slave names its component's declaration
+(:class:`fjr_fmu.declaration.Declaration`: parameter groups, dataclasses
+of :mod:`fjr_fmu.parameters` whose fields become the FMU parameters
+``group.field`` with the field's default as start value, inputs, outputs,
+sampling role) and implements three hooks (``build``, ``outputs_at_start``,
 ``advance``). This layer registers the variables, checks the communication
 points (t = t0 + k h from an integer counter) and the inputs, turns every
 failure into a logged error and ``status = 3`` (fmi2Error) instead of an
@@ -32,7 +33,7 @@ import dataclasses
 import math
 import pickle
 from pathlib import Path
-from typing import Any, ClassVar, NamedTuple
+from typing import Any, ClassVar
 
 import numpy as np
 from pythonfmu import Fmi2Slave
@@ -40,22 +41,10 @@ from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Integer, Real, String
 
 from . import layout, native
+from .declaration import Declaration, Var
 from .parameters import ParameterError
 
 STATUS = "status"      # local Integer: the fmi2Status of the last call (see shim)
-
-
-class Var(NamedTuple):
-    name: str
-    unit: str
-    doc: str
-    start: float | None = None
-
-
-def vector(name: str, unit: str, doc: str, start=None) -> list[Var]:
-    """``name[1]``, ``name[2]``: the structured, 1-based names of a 2-vector."""
-    return [Var(f"{name}[{i + 1}]", unit, f"{doc} {i + 1}",
-                None if start is None else float(start[i])) for i in range(2)]
 
 
 class ComponentError(RuntimeError):
@@ -77,16 +66,26 @@ def check_own_code(package: str, resources: str | None) -> None:
 
 
 class Component(Fmi2Slave):
-    """Base of the three slaves. Subclasses set the class attributes and
-    implement the hooks."""
+    """Base of the slaves: ``class FjrPlant(Component, declaration=PLANT)``
+    takes its variables and roles from the declaration; the subclass
+    implements the hooks."""
 
+    declaration: ClassVar[Declaration]
     description: ClassVar[str] = ""
     groups: ClassVar[tuple[tuple[str, type], ...]] = ()
-    inputs: ClassVar[list[Var]] = []
-    outputs: ClassVar[list[Var]] = []
+    inputs: ClassVar[tuple[Var, ...]] = ()
+    outputs: ClassVar[tuple[Var, ...]] = ()
     tunable: ClassVar[tuple[str, ...]] = ()          # groups that may change while running
     step_size_group: ClassVar[str | None] = None     # group.h that fixes the step size
     start_outputs_use_inputs: ClassVar[bool] = True  # outputs_at_start reads the inputs
+
+    def __init_subclass__(cls, declaration: Declaration | None = None, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if declaration is not None:
+            cls.declaration = declaration
+            for name in ("description", "groups", "inputs", "outputs", "tunable",
+                         "step_size_group", "start_outputs_use_inputs"):
+                setattr(cls, name, getattr(declaration, name))
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .components import SAMPLERS
 from .results import Aligned, load_csv
 
 def plot_results(csv: str | Path, outdir: str | Path) -> list[Path]:
@@ -36,7 +37,7 @@ def plot_results(csv: str | Path, outdir: str | Path) -> list[Path]:
     columns, data = load_csv(csv)
     if len(data) < 3:
         raise ValueError(f"{csv}: too few rows to plot ({len(data)})")
-    s = Aligned(columns, data)
+    s = Aligned(columns, data, SAMPLERS)
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     written = []
@@ -63,16 +64,19 @@ def plot_results(csv: str | Path, outdir: str | Path) -> list[Path]:
 
     h = s.t[1] - s.t[0]
     P_d = s["controller.P_d"] if s.has("controller.P_d") else None
+    # the trajectory's own P_d' where recorded (a difference quotient of P_d else)
+    V_d = s["controller.P_d_dot"] if s.has("controller.P_d_dot") else \
+        np.gradient(P_d, h) if P_d is not None else None
     figure("trajectories", [
         ("P (m)", [("desired", P_d, "--"), ("actual", s["plant.y"], "-")] if s.has("controller.P_d", "plant.y") else []),
-        ("P' (m/s)", [("desired", np.gradient(P_d, h), "--"), ("actual", s["plant.yd"], "-")]
+        ("P' (m/s)", [("desired", V_d, "--"), ("actual", s["plant.yd"], "-")]
          if s.has("controller.P_d", "plant.yd") else []),
         ("f (N)", [("desired", s["controller.f_d"], "--"), ("actual", s["plant.f"], "-")]
          if s.has("controller.f_d", "plant.f") else []),
     ], "Desired and actual trajectories")
     figure("errors", [
         ("P_d - P (mm)", [("position", 1e3 * (P_d - s["plant.y"]), "-")] if s.has("controller.P_d", "plant.y") else []),
-        ("P_d' - P' (mm/s)", [("velocity", 1e3 * (np.gradient(P_d, h) - s["plant.yd"]), "-")]
+        ("P_d' - P' (mm/s)", [("velocity", 1e3 * (V_d - s["plant.yd"]), "-")]
          if s.has("controller.P_d", "plant.yd") else []),
         ("f_d - f (N)", [("force", s["controller.f_d"] - s["plant.f"], "-")] if s.has("controller.f_d", "plant.f") else []),
     ], "Tracking errors")

@@ -165,21 +165,20 @@ def load_csv(path: str | Path) -> tuple[list[str], np.ndarray]:
 class Aligned:
     """A results table with every signal on the time it was computed at.
 
-    A sampler (estimator, controller) holds over the step from t_k what it
-    computed at t_k, so its value recorded at t_k+1 belongs to t_k; the
-    plant's values belong to the time they are recorded at. ``a[name]`` is
-    the column on t_0 .. t_N-1, ``a.t`` those times."""
+    A sampler (a component in ``samplers``) holds over the step from t_k
+    what it computed at t_k, so its value recorded at t_k+1 belongs to t_k;
+    the other components' values belong to the time they are recorded at.
+    ``a[name]`` is the column on t_0 .. t_N-1, ``a.t`` those times."""
 
-    SAMPLERS = ("estimator.", "controller.")
-
-    def __init__(self, columns: list[str], data: np.ndarray):
+    def __init__(self, columns: list[str], data: np.ndarray, samplers: tuple[str, ...]):
         self.col = {c: i for i, c in enumerate(columns)}
         self.data = data
         self.t = data[:-1, 0]
+        self.samplers = tuple(f"{s}." for s in samplers)
 
     def has(self, *names: str) -> bool:
         return all(n in self.col for n in names)
 
     def __getitem__(self, name: str) -> np.ndarray:
         values = self.data[:, self.col[name]]
-        return values[1:] if name.startswith(self.SAMPLERS) else values[:-1]
+        return values[1:] if name.startswith(self.samplers) else values[:-1]

@@ -66,6 +66,18 @@ class Scenario:
     def replace(self, **changes) -> Scenario:
         return dataclasses.replace(self, **changes)
 
+    def group(self, name: str, component: str):
+        """Parameter group ``name`` as ``component`` (plant, estimator,
+        controller) sees it: the robot is each one's own, every other group
+        is the scenario's one."""
+        if name == "robot":
+            return {"plant": self.setup.robot, "estimator": self.estimator_robot,
+                    "controller": self.controller_robot}[component]
+        s = self.setup
+        return {"payload": s.payload, "wall": s.wall, "task": s.task, "noise": self.noise,
+                "estimation": self.estimation, "gains": self.gains, "sampling": self.sampling,
+                "integration": self.integration}[name]
+
     @property
     def estimator_robot(self) -> Robot:
         """The estimator's robot: the plant's own (the arm with its payload,
@@ -116,24 +128,3 @@ def scenario(name: str) -> Scenario:
     if name not in SCENARIOS:
         raise ParameterError(f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)}")
     return SCENARIOS[name]
-
-
-def component_groups(sc: Scenario) -> dict[str, dict[str, object]]:
-    """Each FMU's parameter groups for this scenario (the same dataclasses the
-    in-process loop uses): plant, estimator, controller."""
-    s = sc.setup
-    return {
-        "plant": {"robot": s.robot, "payload": s.payload, "wall": s.wall, "task": s.task,
-                  "noise": sc.noise, "integration": sc.integration},
-        "estimator": {"estimation": sc.estimation, "robot": sc.estimator_robot,
-                      "wall": s.wall, "sampling": sc.sampling},
-        "controller": {"robot": sc.controller_robot, "wall": s.wall, "task": s.task,
-                       "gains": sc.gains, "sampling": sc.sampling},
-    }
-
-
-def parameter_values(sc: Scenario) -> dict[str, dict[str, object]]:
-    """FMU parameter name -> value for each component (``group.field``)."""
-    return {component: {f"{g}.{f.name}": getattr(obj, f.name)
-                        for g, obj in groups.items() for f in dataclasses.fields(obj)}
-            for component, groups in component_groups(sc).items()}

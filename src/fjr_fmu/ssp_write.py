@@ -5,34 +5,35 @@ one parameter set per scenario and component under
 ``resources/<scenario>/<component>.ssv``. Every component binds every
 scenario's set (a named ``ssv:ParameterSet``); the default scenario is
 listed first, because libcosim applies each component's first binding.
-The components are listed in the Gauss-Seidel order of the notes
-(estimator, controller, plant). The step size stands both in our own
-reading of ``DefaultExperiment`` and in the OSP annotation libcosim reads.
+The components, their connectors and connections come from their
+declarations (:mod:`fjr_fmu.components`), listed in the Gauss-Seidel order
+of the notes (estimator, controller, plant). The step size stands both in
+our own reading of ``DefaultExperiment`` and in the OSP annotation libcosim
+reads.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from .scenarios import DEFAULT, SCENARIOS, parameter_values
+from .components import LOOP
+from .declaration import connections
+from .scenarios import DEFAULT, SCENARIOS, Scenario
 from .ssp_read import NS
 
 for _prefix, _uri in NS.items():
     ET.register_namespace(_prefix, _uri)
 
-COMPONENTS = {"estimator": "FjrEstimator", "controller": "FjrController", "plant": "FjrPlant"}
 
-# (from component, output, to component, input) of the closed loop
-LOOP = ([("plant", f"{s}[{i}]", "estimator", f"{s}[{i}]")
-         for s in ("q_meas", "qd_meas", "qm_meas", "qmd_meas") for i in (1, 2)]
-        + [("plant", "f_meas", "estimator", "f_meas"), ("plant", "f_meas", "controller", "f_meas")]
-        + [("estimator", f"{s}[{i}]", "controller", f"{s}[{i}]")
-           for s in ("q_hat", "qd_hat", "qdd_hat", "qddd_hat") for i in (1, 2)]
-        + [("estimator", "fd_hat", "controller", "fd_hat")]
-        + [("controller", f"v[{i}]", "estimator", f"v[{i}]") for i in (1, 2)]
-        + [("controller", f"tau[{i}]", "plant", f"tau[{i}]") for i in (1, 2)])
+def parameter_values(sc: Scenario) -> dict[str, dict[str, object]]:
+    """Each component's FMU parameters (``group.field``) in scenario ``sc``."""
+    return {d.name: {f"{g}.{f.name}": getattr(group, f.name)
+                     for g, _ in d.groups for group in [sc.group(g, d.name)]
+                     for f in dataclasses.fields(group)}
+            for d in LOOP}
 
 
 def _q(prefix: str, tag: str) -> str:
@@ -51,29 +52,28 @@ def ssv(name: str, values: dict[str, object]) -> bytes:
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
 
-def ssd(slaves: dict[str, type], stop_time: float, step_size: float) -> bytes:
+def ssd(stop_time: float, step_size: float) -> bytes:
     """SystemStructure.ssd of the closed loop."""
     root = ET.Element(_q("ssd", "SystemStructureDescription"), version="1.0", name="fjr-cosim")
     system = ET.SubElement(root, _q("ssd", "System"), name="robot")
     elements = ET.SubElement(system, _q("ssd", "Elements"))
     order = [DEFAULT] + [s for s in SCENARIOS if s != DEFAULT]
-    for component, identifier in COMPONENTS.items():
-        el = ET.SubElement(elements, _q("ssd", "Component"), name=component,
+    for d in LOOP:
+        el = ET.SubElement(elements, _q("ssd", "Component"), name=d.name,
                            type="application/x-fmu-sharedlibrary",
-                           source=f"resources/{identifier}.fmu")
+                           source=f"resources/{d.identifier}.fmu")
         connectors = ET.SubElement(el, _q("ssd", "Connectors"))
-        cls = slaves[identifier]
-        for kind, variables in (("input", cls.inputs), ("output", cls.outputs)):
+        for kind, variables in (("input", d.inputs), ("output", d.outputs)):
             for v in variables:
                 c = ET.SubElement(connectors, _q("ssd", "Connector"), name=v.name, kind=kind)
                 ET.SubElement(c, _q("ssc", "Real"))
         bindings = ET.SubElement(el, _q("ssd", "ParameterBindings"))
         for scenario in order:
             ET.SubElement(bindings, _q("ssd", "ParameterBinding"),
-                          source=f"resources/{scenario}/{component}.ssv")
-    connections = ET.SubElement(system, _q("ssd", "Connections"))
-    for a, out, b, inp in LOOP:
-        ET.SubElement(connections, _q("ssd", "Connection"), startElement=a, startConnector=out,
+                          source=f"resources/{scenario}/{d.name}.ssv")
+    links = ET.SubElement(system, _q("ssd", "Connections"))
+    for a, out, b, inp in connections(LOOP):
+        ET.SubElement(links, _q("ssd", "Connection"), startElement=a, startConnector=out,
                       endElement=b, endConnector=inp)
     experiment = ET.SubElement(root, _q("ssd", "DefaultExperiment"), startTime="0",
                                stopTime=repr(stop_time))
@@ -85,14 +85,14 @@ def ssd(slaves: dict[str, type], stop_time: float, step_size: float) -> bytes:
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
 
-def write_ssp(fmus: dict[str, Path], target: Path, slaves: dict[str, type]) -> Path:
+def write_ssp(fmus: dict[str, Path], target: Path) -> Path:
     """system.ssp from the built FMUs; parameter values from the scenarios."""
     default = SCENARIOS[DEFAULT]
     target = Path(target)
     part = target.with_suffix(".ssp.part")
     with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr(zipfile.ZipInfo("SystemStructure.ssd", (1980, 1, 1, 0, 0, 0)),
-                   ssd(slaves, default.setup.task.duration, default.sampling.h))
+                   ssd(default.setup.task.duration, default.sampling.h))
         for identifier, path in sorted(fmus.items()):
             z.writestr(zipfile.ZipInfo(f"resources/{identifier}.fmu", (1980, 1, 1, 0, 0, 0)),
                        Path(path).read_bytes())
