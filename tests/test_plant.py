@@ -312,3 +312,19 @@ def test_a_diverging_state_is_an_error_not_a_nan_state():
     plant, state = Plant(wall=Wall(model="none")), initial_state(Setup(wall=Wall(model="none")))
     with pytest.raises(PlantError, match="no longer finite"):
         advance(plant, state, [1e200, 0.0], H)
+
+
+@pytest.mark.parametrize("f, a, b", [
+    (lambda x: x ** 3 - 2 * x - 5, 2.0, 3.0),
+    (lambda x: np.cos(x) - x, 0.0, 1.0),
+    (lambda x: np.exp(x) - 10.0, 0.0, 5.0),
+    (lambda x: np.tanh(50 * (x - 0.3)) + 1e-3, 0.0, 1.0),
+    (lambda x: (x - 1e-3) * (1 + x ** 2), 0.0, 1e-3 * 1.7),
+])
+def test_event_root_finder_equals_scipys_brentq_bit_for_bit(f, a, b):
+    # The FMUs' run time has no scipy: plant.brentq is its algorithm in
+    # Python; the same iterates give the same root, not just a close one.
+    from scipy.optimize import brentq as scipy_brentq
+    from fjr_fmu.plant import brentq
+    for xtol, rtol in ((1e-14, 4 * np.finfo(float).eps), (1e-6, 1e-10)):
+        assert brentq(f, a, b, xtol, rtol) == scipy_brentq(f, a, b, xtol=xtol, rtol=rtol)

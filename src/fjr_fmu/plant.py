@@ -232,8 +232,51 @@ def _event_time(plant, Y, tau, contact, left) -> float:
         return rk4_guard(plant, Y, tau, contact, s)[1]
     if plant.guard(Y, contact) >= 0.0:
         return 0.0
-    from scipy.optimize import brentq    # here, at the first event: 0.35 s of start-up otherwise
     return brentq(g, 0.0, left, xtol=1e-14, rtol=4 * np.finfo(float).eps)
+
+
+def brentq(f, a: float, b: float, xtol: float, rtol: float, maxiter: int = 100) -> float:
+    """A root of f in [a, b] (f(a), f(b) of opposite signs): Brent's method
+    step for step as scipy.optimize.brentq (its brentq.c), so the events
+    land where they did when the FMUs used scipy; an FMU's run time needs
+    numpy only (tests hold the two equal)."""
+    xpre, xcur = float(a), float(b)
+    fpre, fcur = f(xpre), f(xcur)
+    if fpre == 0.0:
+        return xpre
+    if fcur == 0.0:
+        return xcur
+    if (fpre < 0.0) == (fcur < 0.0):
+        raise PlantError("event location: the guard has the same sign at both ends of the step")
+    xblk = fblk = spre = scur = 0.0
+    for _ in range(maxiter):
+        if fpre != 0.0 and fcur != 0.0 and (fpre < 0.0) != (fcur < 0.0):
+            xblk, fblk = xpre, fpre
+            spre = scur = xcur - xpre
+        if abs(fblk) < abs(fcur):
+            xpre, xcur, xblk = xcur, xblk, xcur
+            fpre, fcur, fblk = fcur, fblk, fcur
+        delta = (xtol + rtol * abs(xcur)) / 2
+        sbis = (xblk - xcur) / 2
+        if fcur == 0.0 or abs(sbis) < delta:
+            return xcur
+        if abs(spre) > delta and abs(fcur) < abs(fpre):
+            if xpre == xblk:                                     # interpolate
+                stry = -fcur * (xcur - xpre) / (fcur - fpre)
+            else:                                                # extrapolate
+                dpre = (fpre - fcur) / (xpre - xcur)
+                dblk = (fblk - fcur) / (xblk - xcur)
+                stry = -fcur * (fblk * dblk - fpre * dpre) / (dblk * dpre * (fblk - fpre))
+            if 2 * abs(stry) < min(abs(spre), 3 * abs(sbis) - delta):
+                spre, scur = scur, stry                          # good short step
+            else:
+                spre = scur = sbis                               # bisect
+        else:
+            spre = scur = sbis                                   # bisect
+        xpre, fpre = xcur, fcur
+        xcur += scur if abs(scur) > delta else (delta if sbis > 0 else -delta)
+        fcur = f(xcur)
+    raise PlantError(f"event location did not converge in {maxiter} iterations")
 
 
 def advance(plant: Plant, state: PlantState, tau, h: float) -> tuple[PlantState, list[Event]]:
