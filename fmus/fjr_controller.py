@@ -11,9 +11,10 @@ import numpy as np
 from fjr_fmu import native
 from fjr_fmu.closedloop import controller_signals
 from fjr_fmu.controller import Controller
-from fjr_fmu.fmi import Component, Var, flatten, vector
+from fjr_fmu.fmi import Component, Var, flatten, stretched, vector
 from fjr_fmu.parameters import Gains, Robot, Sampling, Setup, Task, Wall
 from fjr_fmu.plant import initial_state
+from fjr_fmu.trajectory import X_d, f_d
 
 _AT_A = initial_state(Setup())
 
@@ -47,6 +48,18 @@ class FjrController(Component):
 
     def outputs_at_start(self):
         return self._update(copy.deepcopy(self.model), self.t0)
+
+    def outputs_held(self):
+        # before the first sample: the static preload torque at A of its own model, v = 0
+        c = self.model
+        rest = initial_state(Setup(robot=c.robot, wall=c.wall, task=c.task))
+        return flatten({"tau": c.robot.K @ (rest.qm - rest.q), "v": np.zeros(2),
+                        "P_d": X_d(c.task, c.wall.x_w, self.t0)[0] @ c.wall.t,
+                        "f_d": f_d(c.task, self.t0)[0] if c.contact else 0.0,
+                        "S_p": 0.0, "S_f": 0.0, "e_P": 0.0, "e_f": 0.0})
+
+    def impossible_inputs(self):
+        return stretched("q_hat", self.vec("q_hat"))
 
     def advance(self, t, h):
         gains = self.group("gains")                     # tunable between steps

@@ -11,8 +11,8 @@ import numpy as np
 from fjr_fmu import native
 from fjr_fmu.closedloop import estimate_signals
 from fjr_fmu.estimator import LQE, make_estimator
-from fjr_fmu.fmi import Component, Var, flatten, vector
-from fjr_fmu.parameters import Estimation, Robot, Sampling, Setup, Wall
+from fjr_fmu.fmi import Component, Var, flatten, stretched, vector
+from fjr_fmu.parameters import Estimation, Robot, Sampling, Setup, Task, Wall
 from fjr_fmu.plant import initial_state
 from fjr_fmu.sensors import Measurement
 
@@ -21,7 +21,8 @@ _AT_A = initial_state(Setup())
 
 class FjrEstimator(Component):
     description = "Estimator of the linearised state: inverse of T (transform) or Kalman filter (lqe), section 5.3"
-    groups = (("estimation", Estimation), ("robot", Robot), ("wall", Wall), ("sampling", Sampling))
+    groups = (("estimation", Estimation), ("robot", Robot), ("wall", Wall), ("task", Task),
+              ("sampling", Sampling))
     step_size_group = "sampling"
     inputs = (vector("q_meas", "rad", "measured link angle", _AT_A.q)
               + vector("qd_meas", "rad/s", "measured link velocity", _AT_A.qd)
@@ -49,8 +50,20 @@ class FjrEstimator(Component):
         # What the first sample will show, without spending it.
         return flatten(estimate_signals(copy.deepcopy(self.model).update(self._reading(), None)))
 
+    def outputs_held(self):
+        # the rest state at A its parameters imply
+        rest = initial_state(Setup(robot=self.group("robot"), wall=self.group("wall"),
+                                   task=self.group("task")))
+        f0 = self.group("task").f0 if self.group("wall").model != "none" else 0.0
+        zero = np.zeros(2)
+        return flatten({"q_hat": rest.q, "qd_hat": zero, "qdd_hat": zero, "qddd_hat": zero,
+                        "f_hat": f0, "fd_hat": 0.0})
+
+    def impossible_inputs(self):
+        return stretched("q_meas", self.vec("q_meas"))
+
     def advance(self, t, h):
-        v_prev = None if self.k == 0 else np.array(self.vec("v"))
+        v_prev = None if self.first_sample else np.array(self.vec("v"))
         return flatten(estimate_signals(self.model.update(self._reading(), v_prev)))
 
     def fast_arrays(self):

@@ -19,7 +19,6 @@ import hashlib
 import re
 import shutil
 import tempfile
-import uuid
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -126,12 +125,14 @@ def _repack(raw: Path, target: Path, component, digest: str) -> None:
 
 def model_description(xml: bytes, component, digest: str) -> bytes:
     """pythonfmu's modelDescription.xml, completed (see module doc)."""
+    from .fmi import guid
     root = ET.fromstring(xml)
     identifier = root.get("modelName")
-    root.set("guid", "{%s}" % uuid.uuid5(uuid.NAMESPACE_URL, f"fjr-cosim/{identifier}/{digest}"))
+    root.set("guid", guid(identifier, digest))
     root.attrib.pop("generationDateAndTime", None)
     root.set("description", component.description)
     _add_units(root, component.units())
+    _add_default_experiment(root)
     _write_structure(root, component.start_outputs_use_inputs)
     ET.indent(root)
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
@@ -148,6 +149,25 @@ def _add_units(root, units: dict[str, str]) -> None:
     children = list(root)
     position = next(i for i, c in enumerate(children) if c.tag == "CoSimulation") + 1
     root.insert(position, definitions)
+
+
+def _number(x: float) -> str:
+    text = repr(float(x))
+    return text[:-2] if text.endswith(".0") else text
+
+
+def _add_default_experiment(root) -> None:
+    """The default scenario's task length and sample time (as in
+    system.ssp), so a host that honours DefaultExperiment runs the task
+    at the step the samplers accept."""
+    from .scenarios import DEFAULT, SCENARIOS
+    default = SCENARIOS[DEFAULT]
+    experiment = ET.Element("DefaultExperiment", startTime="0",
+                            stopTime=_number(default.setup.task.duration),
+                            stepSize=_number(default.sampling.h))
+    children = [c.tag for c in root]
+    later = [i for i, tag in enumerate(children) if tag in ("VendorAnnotations", "ModelVariables")]
+    root.insert(later[0], experiment)
 
 
 def _write_structure(root, start_uses_inputs: bool) -> None:

@@ -29,8 +29,10 @@ from __future__ import annotations
 import copy
 import ctypes
 import dataclasses
+import functools
 import math
-import pickle
+import re
+import uuid
 from pathlib import Path
 from typing import Any, ClassVar, NamedTuple
 
@@ -39,7 +41,7 @@ from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Integer, Real, String
 
-from . import native
+from . import native, state
 from .parameters import ParameterError
 
 STATUS = "status"      # local Integer: the fmi2Status of the last call (see shim)
@@ -60,6 +62,43 @@ def vector(name: str, unit: str, doc: str, start=None) -> list[Var]:
 
 class ComponentError(RuntimeError):
     """A failed FMI call; the message is what the logger shows."""
+
+
+def stretched(name: str, q) -> str | None:
+    """Why link angles ``name`` cannot be sampled: sin q2 = 0 is a stretched
+    (or folded) arm, J(q) singular; q = 0 is what an unconnected input
+    holds. None if they can."""
+    if math.sin(q[1]) != 0.0:
+        return None
+    return (f"input {name}[1], {name}[2] = {q[0]!r}, {q[1]!r} rad is a stretched arm "
+            f"(J(q) singular): is {name} unconnected, or wrong?")
+
+
+def guid(identifier: str, digest: str) -> str:
+    """The modelDescription GUID of FMU ``identifier`` built from sources
+    with hash ``digest`` (build.source_hash)."""
+    return "{%s}" % uuid.uuid5(uuid.NAMESPACE_URL, f"fjr-cosim/{identifier}/{digest}")
+
+
+@functools.lru_cache(maxsize=None)
+def own_guid(identifier: str) -> str:
+    """The GUID of the FMU this code runs in: its package copy is named
+    fjr_fmu_<source hash>; from a source checkout, the hash of the sources."""
+    digest = __package__.rpartition("_")[2] if __package__ != "fjr_fmu" else None
+    if digest is None:
+        from .build import source_hash
+        digest = source_hash()
+    return guid(identifier, digest)
+
+
+class Serialized:
+    """What fmi2DeSerializeFMUstate gives the host: the bytes, checked by
+    the instance (``snapshot`` then holds the state) before the shim hands
+    the handle out. pythonfmu calls the class, not the instance, to make
+    it, so making it cannot fail."""
+
+    def __init__(self, data: bytes):
+        self.data, self.snapshot = bytes(data), None
 
 
 def check_own_code(package: str, resources: str | None) -> None:
@@ -125,6 +164,7 @@ class Component(Fmi2Slave):
         self._fixed_vrs = frozenset(vr for vr, v in self.vars.items()
                                     if v.variability == Fmi2Variability.fixed)
         self.initialising, self._start_key = False, None
+        self.held = 0                                # first steps held: inputs still all 0.0
         self._fast_init(kinds + [0])
 
     def _register(self, name, start, causality, variability, doc) -> int:
@@ -154,6 +194,15 @@ class Component(Fmi2Slave):
     def advance(self, t: float, h: float) -> dict[str, float]:
         """One communication step from t; the outputs it leaves."""
         raise NotImplementedError
+
+    def outputs_held(self) -> dict[str, float]:
+        """Output values before the first sample, from the parameters alone
+        (a sampler's hold values; by default those of outputs_at_start)."""
+        return self.outputs_at_start()
+
+    def impossible_inputs(self) -> str | None:
+        """Why the inputs cannot be sampled (an unconnected input), or None."""
+        return None
 
     # --- helpers for the hooks ----------------------------------------------
 
@@ -225,7 +274,7 @@ class Component(Fmi2Slave):
     def _initialise(self):
         check_own_code(__package__, self.resources)
         self.model = self.build({g: self.group(g) for g, _ in self.groups})
-        self.values.update(self.outputs_at_start())
+        self.values.update(self.outputs_held() if self.impossible_inputs() else self.outputs_at_start())
 
     def _output_getter(self, name):
         """In initialisation mode an output is computed from the current
@@ -263,9 +312,26 @@ class Component(Fmi2Slave):
             bad = [n for n in self._input_names if not math.isfinite(values[n])]
             raise ComponentError(f"input {', '.join(bad)} is not finite "
                                  f"({', '.join(repr(self.values[b]) for b in bad)})")
+        why = self.impossible_inputs()
+        if why and self._still_unset():
+            self.held += 1            # the host passes values only after this step: hold
+            self.k += 1
+            return
+        if why:
+            raise ComponentError(why)
         self.values.update(self.advance(t, h))
         self.k += 1
         self._arm()
+
+    def _still_unset(self) -> bool:
+        """At the first doStep every input still 0.0: a host that passes
+        values only after the first step (fmpy's simulate_ssp)."""
+        return self.k == 0 and not any(self.values[n] for n in self._input_names)
+
+    @property
+    def first_sample(self) -> bool:
+        """Whether the step being taken is the first that samples."""
+        return self.k == self.held
 
     def _check_step_size(self, h):
         if self.step_size_group:
@@ -281,11 +347,20 @@ class Component(Fmi2Slave):
             fn(*args)
         except Exception as e:      # a bug too: fmi2Error with its message, not fmi2Fatal
             self.values[STATUS] = int(Fmi2Status.error)
-            kind = "" if isinstance(e, (ParameterError, ComponentError)) else f"{type(e).__name__}: "
-            self.log(f"{self.instance_name}: {what} failed: {kind}{e}", Fmi2Status.error)
+            known = (ParameterError, ComponentError, state.StateError)
+            kind = "" if isinstance(e, known) else f"{type(e).__name__}: "
+            message = self._fmu_names(f"{self.instance_name}: {what} failed: {kind}{e}")
+            self.log(message, Fmi2Status.error)
             return False
         self.values[STATUS] = int(Fmi2Status.ok)
         return True
+
+    def _fmu_names(self, message: str) -> str:
+        """A parameter error names the dataclass field (Robot.l1); the host
+        knows the FMU variable (robot.l1)."""
+        for group, cls in self.groups:
+            message = re.sub(rf"\b{cls.__name__}\.(?=\w)", f"{group}.", message)
+        return message
 
     # --- the shim's fast path (native.Fast, fast.h) -----------------------------
 
@@ -330,22 +405,79 @@ class Component(Fmi2Slave):
     # --- state ------------------------------------------------------------------
 
     def _get_fmu_state(self):
-        return copy.deepcopy({"values": self.values, "t0": self.t0, "k": self.k,
-                              "h": self.h, "model": self.model})
+        return copy.deepcopy({"fmu": type(self).__name__, "guid": own_guid(type(self).__name__),
+                              "values": self.values, "t0": self.t0, "k": self.k, "h": self.h,
+                              "held": self.held, "model": self.model})
 
-    def _set_fmu_state(self, state):
+    def _set_fmu_state(self, snapshot):
+        """Restore a state; a Serialized one not yet checked is only checked
+        (the shim asks right after fmi2DeSerializeFMUstate)."""
+        if isinstance(snapshot, Serialized) and snapshot.snapshot is None:
+            self._guard("reading a serialised FMU state", self._check_serialized, snapshot)
+        else:
+            self._guard("restoring an FMU state", self._restore, snapshot)
+
+    def _restore(self, snapshot):
+        if isinstance(snapshot, Serialized):
+            snapshot = snapshot.snapshot
+        if not isinstance(snapshot, dict) or snapshot.get("fmu") != type(self).__name__:
+            raise ComponentError("not a state of this FMU")
         self.fast.ready = 0
-        state = copy.deepcopy(state)
-        self.values, self.t0, self.k = state["values"], state["t0"], state["k"]
-        self.h, self.model = state["h"], state["model"]
+        snapshot = copy.deepcopy(snapshot)
+        self.values, self.t0, self.k = snapshot["values"], snapshot["t0"], snapshot["k"]
+        self.h, self.held, self.model = snapshot["h"], snapshot["held"], snapshot["model"]
 
     @staticmethod
-    def _fmu_state_to_bytes(state) -> bytes:
-        return pickle.dumps(state)
+    def _fmu_state_to_bytes(snapshot) -> bytes:
+        if isinstance(snapshot, Serialized):
+            return snapshot.data
+        values = snapshot["values"]
+        items = {"t0": snapshot["t0"], "k": snapshot["k"], "h": snapshot["h"],
+                 "held": snapshot["held"], "values.reals": values.reals}
+        items.update({f"values.{name}": v for name, v in values.other.items()})
+        items["initialised"] = snapshot["model"] is not None
+        if snapshot["model"] is not None:
+            items.update({name: leaf[0] for name, leaf in
+                          state.leaves(snapshot["model"], "model", {}).items()})
+        return state.encode(snapshot["fmu"], snapshot["guid"], items)
 
     @staticmethod
     def _fmu_state_from_bytes(data: bytes):
-        return pickle.loads(data)
+        return Serialized(data)
+
+    def _check_serialized(self, serialized: Serialized) -> None:
+        """Decode and check every field against this instance; the state
+        it describes goes into ``serialized.snapshot``."""
+        identifier = type(self).__name__
+        fields = state.decode(serialized.data, identifier, own_guid(identifier))
+        values = copy.deepcopy(self.values)
+        expect = {"t0": (float,), "k": (int,), "h": (float, type(None)), "held": (int,),
+                  "initialised": (bool,), "values.reals": (np.ndarray,)}
+        expect.update({f"values.{n}": (type(v),) for n, v in values.other.items()})
+        for name, types in expect.items():
+            if name not in fields:
+                raise state.StateError(f"field {name} is missing")
+            value = fields[name][1]
+            if type(value) not in types:
+                raise state.StateError(f"field {name} is a {type(value).__name__}, "
+                                       f"expected {' or '.join(t.__name__ for t in types)}")
+        reals = fields["values.reals"][1]
+        if reals.shape != values.reals.shape:
+            raise state.StateError(f"field values.reals has shape {reals.shape}, "
+                                   f"expected {values.reals.shape}")
+        values.reals[:] = reals
+        values.other.update({n: fields[f"values.{n}"][1] for n in values.other})
+        unknown = [n for n in fields if n not in expect and not n.startswith("model.")]
+        if unknown:
+            raise state.StateError(f"unexpected fields {unknown[:3]}")
+        model = None
+        if fields["initialised"][1]:
+            model = self.build({g: cls(**{n: values[q] for n, q in zip(names, qualified)})
+                                for g, (cls, names, qualified) in self._fields.items()})
+        state.apply(model, fields)
+        serialized.snapshot = {"fmu": identifier, "guid": own_guid(identifier), "values": values,
+                               "t0": fields["t0"][1], "k": fields["k"][1], "h": fields["h"][1],
+                               "held": fields["held"][1], "model": model}
 
     # --- what the build needs -----------------------------------------------
 

@@ -605,6 +605,9 @@ int fjr_fast_step(fjr_fast_t *f, double t, double h)
         in[i] = f->reals[f->in_vr[i]];
         if (!isfinite(in[i])) return FJR_FAST_DECLINED;
     }
+    /* the samplers' first inputs are link angles: a stretched arm (an
+       unconnected q = 0) is Python's to refuse (fmi.stretched) */
+    if (f->component != FJR_PLANT && f->n_in >= 2 && sin(in[1]) == 0.0) return FJR_FAST_DECLINED;
     switch (f->component) {
     case FJR_PLANT: declined = plant_step(f, in, out, h); break;
     case FJR_LQE: declined = lqe_step(f, in, out); break;

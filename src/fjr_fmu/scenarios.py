@@ -86,7 +86,7 @@ def component_groups(sc: Scenario) -> dict[str, dict[str, object]]:
         "plant": {"robot": s.robot, "payload": s.payload, "wall": s.wall, "task": s.task,
                   "noise": sc.noise, "integration": sc.integration},
         "estimator": {"estimation": sc.estimation, "robot": sc.controller_robot,
-                      "wall": s.wall, "sampling": sc.sampling},
+                      "wall": s.wall, "task": s.task, "sampling": sc.sampling},
         "controller": {"robot": sc.controller_robot, "wall": s.wall, "task": s.task,
                        "gains": sc.gains, "sampling": sc.sampling},
     }
