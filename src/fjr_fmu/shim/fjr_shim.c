@@ -24,6 +24,15 @@
  *    and fmi2DoStep in C; a Python call per variable and step costs more
  *    than the step's maths. Everything else, and every step the C
  *    declines, goes to Python, which stays the authority.
+ * 5. What a host from elsewhere needs (README "FMUs in other tools"):
+ *    fmi2Error and fmi2Fatal messages reach the host's logger whether or
+ *    not logging is on (pythonfmu gets logging on; the shim filters the
+ *    rest); the resource URI is decoded here (pythonfmu strips only
+ *    "file://" and decodes only %20); a python3 without numpy is one
+ *    logged line and NULL from fmi2Instantiate; FMU states are handles
+ *    the shim keeps per instance, so a freed state or another FMU's is
+ *    refused without being touched, and a deserialised state is checked
+ *    by the instance before its handle is handed out.
  *
  * Compiled by fjr_fmu.build with -DLIBPYTHON="..." -DREAL_LIB="..."
  * -DSTATUS_VR=n, fast.h and the FMI 2.0 headers that fmpy ships.
@@ -31,6 +40,7 @@
 #define _GNU_SOURCE
 #include <dlfcn.h>
 #include <limits.h>
+#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -41,9 +51,22 @@
 #include "fmi2Functions.h"
 
 static void *real = NULL;
+static char python_exe[PATH_MAX + 16];       /* the python3 found on PATH, or "" */
+static char load_error[PATH_MAX + 512];      /* why libpython or the library did not load */
 
-/* What the host holds: pythonfmu's instance and its fast path (or NULL). */
-typedef struct { fmi2Component py; fjr_fast_t *fast; } instance_t;
+/* An FMU state the host holds: pythonfmu's state, in this instance's list. */
+typedef struct state_s { struct state_s *next; fmi2FMUstate py; } state_t;
+
+/* What the host holds: pythonfmu's instance and its fast path (or NULL),
+   the host's callbacks and those pythonfmu gets, the live states. */
+typedef struct {
+    fmi2Component py;
+    fjr_fast_t *fast;
+    fmi2CallbackFunctions host, wrapped;
+    int logging;
+    char name[256];
+    state_t *states;
+} instance_t;
 
 /* The instance's Python hands its fjr_fast_t over while fmi2Instantiate
  * runs it, on the instantiating thread (native.attach_shim). */
@@ -70,6 +93,8 @@ static void start_python(const char *exe)
     decode_t decode = (decode_t)dlsym(RTLD_DEFAULT, "Py_DecodeLocale");
     if (!is_init || !init || !save || is_init()) return;
     if (exe && set_name && decode) set_name(decode(exe, NULL));   /* kept for ever */
+    int *utf8_mode = (int *)dlsym(RTLD_DEFAULT, "Py_UTF8Mode");
+    if (utf8_mode) *utf8_mode = 1;       /* paths are UTF-8 text, whatever the host's locale */
     init(0);
     save();
 }
@@ -79,14 +104,15 @@ static void load_libpython(void)
     if (dlsym(RTLD_DEFAULT, "Py_IsInitialized")) return;   /* a Python host */
     const char *path = getenv("PATH");
     char dir[PATH_MAX], resolved[PATH_MAX], lib[PATH_MAX + 256];
-    static char exe[PATH_MAX + 16];
+    char *exe = python_exe;
+    const size_t exe_size = sizeof python_exe;
     const char *found = NULL;
     while (path && *path && !found) {
         size_t n = strcspn(path, ":");
         if (n > 0 && n < sizeof dir) {
             memcpy(dir, path, n);
             dir[n] = '\0';
-            snprintf(exe, sizeof exe, "%s/python3", dir);
+            snprintf(exe, exe_size, "%s/python3", dir);
             if (access(exe, X_OK) == 0 && realpath(exe, resolved)) {
                 found = exe;
                 char *slash = strrchr(resolved, '/');
@@ -100,8 +126,10 @@ static void load_libpython(void)
         }
         path += n + (path[n] == ':');
     }
+    if (!found) python_exe[0] = '\0';
     if (!dlopen(LIBPYTHON, RTLD_NOW | RTLD_GLOBAL)) {
-        fprintf(stderr, "fjr-cosim FMU: cannot load %s: %s\n", LIBPYTHON, dlerror());
+        snprintf(load_error, sizeof load_error, "cannot load %s (%s): the FMU needs a python3 "
+                 "of that version with numpy on PATH", LIBPYTHON, dlerror());
         return;
     }
     start_python(found);
@@ -125,7 +153,8 @@ static int load(void)
     snprintf(lib, sizeof lib, "%.*s%s", dir_len, self.dli_fname, REAL_LIB);
     real = dlopen(lib, RTLD_NOW | RTLD_LOCAL);
     if (!real) {
-        fprintf(stderr, "fjr-cosim FMU: cannot load %s: %s\n", lib, dlerror());
+        if (!load_error[0])
+            snprintf(load_error, sizeof load_error, "cannot load %s: %s", lib, dlerror());
         return 0;
     }
     atexit(release_pystate);
@@ -200,15 +229,177 @@ FMI2_Export const char *fmi2GetVersion(void)
     return fn();
 }
 
+/* --- what a host from elsewhere needs ---------------------------------------- */
+
+/* A message for the host: errors always, the rest when logging is on;
+   handed on whole, a % written %% (FMI 2.0: the message is a format
+   string; hosts that read it as text, fmpy's ctypes callbacks, cannot
+   expand arguments anyway). */
+static void log_text(instance_t *c, fmi2Status status, const char *category, const char *text)
+{
+    if (!c->host.logger || (status < fmi2Error && !c->logging)) return;
+    char out[16384];
+    size_t k = 0;
+    for (const char *p = text; *p && k + 2 < sizeof out; p++) {
+        if (*p == '%') out[k++] = '%';
+        out[k++] = *p;
+    }
+    out[k] = '\0';
+    c->host.logger(c->host.componentEnvironment, c->name, status, category ? category : "", out);
+}
+
+static void shim_log(instance_t *c, fmi2Status status, const char *fmt, ...)
+{
+    char text[8192];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(text, sizeof text, fmt, ap);
+    va_end(ap);
+    log_text(c, status, status >= fmi2Error ? "logStatusError" : "logAll", text);
+}
+
+/* The logger pythonfmu gets. Its messages (the slaves' text, its own
+   exceptions) come with no arguments: plain text, whatever % they hold. */
+static void filtered_logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
+                            fmi2String category, fmi2String message, ...)
+{
+    log_text((instance_t *)env, status, category, message ? message : "");
+    (void)name;
+}
+
+static int hex_digit(char ch)
+{
+    if (ch >= '0' && ch <= '9') return ch - '0';
+    if (ch >= 'a' && ch <= 'f') return ch - 'a' + 10;
+    if (ch >= 'A' && ch <= 'F') return ch - 'A' + 10;
+    return -1;
+}
+
+/* Whether s is UTF-8 (Python takes the path as UTF-8 text). */
+static int utf8(const unsigned char *s)
+{
+    while (*s) {
+        int more = *s < 0x80 ? 0 : (*s & 0xE0) == 0xC0 ? 1 : (*s & 0xF0) == 0xE0 ? 2
+                 : (*s & 0xF8) == 0xF0 ? 3 : -1;
+        if (more < 0) return 0;
+        for (s++; more > 0; more--, s++)
+            if ((*s & 0xC0) != 0x80) return 0;
+    }
+    return 1;
+}
+
+/* The folder of a file URI (file:///p, file:/p, file://localhost/p), its
+   percent-escapes decoded; NULL (and why) for anything else. */
+static const char *resource_path(const char *uri, char *out, size_t n, const char **why)
+{
+    const char *p;
+    if (!strncmp(uri, "file://localhost/", 17)) p = uri + 16;
+    else if (!strncmp(uri, "file:///", 8)) p = uri + 7;
+    else if (!strncmp(uri, "file:/", 6) && uri[6] != '/') p = uri + 5;
+    else { *why = "is not a local file URI (file:///, file:/ or file://localhost/)"; return NULL; }
+    size_t k = 0;
+    for (; *p; p++) {
+        int ch = (unsigned char)*p;
+        if (ch == '%') {
+            int hi = hex_digit(p[1]), lo = hi < 0 ? -1 : hex_digit(p[2]);
+            if (lo < 0) { *why = "has a % not followed by two hex digits"; return NULL; }
+            ch = hi * 16 + lo;
+            p += 2;
+            if (ch == 0) { *why = "holds %00"; return NULL; }
+        }
+        if (k + 1 >= n) { *why = "is too long"; return NULL; }
+        out[k++] = (char)ch;
+    }
+    out[k] = '\0';
+    if (!utf8((const unsigned char *)out)) { *why = "is not UTF-8 once decoded"; return NULL; }
+    if (strstr(out, "%20")) { *why = "holds %20 once decoded, which pythonfmu would turn into a space"; return NULL; }
+    return out;
+}
+
+/* Whether the interpreter can import numpy; if not, one line saying which
+   python3, its version, what is missing and what to install. */
+static int python_has_numpy(instance_t *c)
+{
+    typedef int (*ensure_t)(void);
+    typedef void (*release_t)(int);
+    typedef void *(*import_t)(const char *);
+    typedef void (*decref_t)(void *);
+    typedef void (*fetch_t)(void **, void **, void **);
+    typedef void *(*str_t)(void *);
+    typedef const char *(*utf8_t)(void *);
+    typedef void *(*sys_t)(const char *);
+    typedef const char *(*version_t)(void);
+    ensure_t ensure = (ensure_t)dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
+    release_t release = (release_t)dlsym(RTLD_DEFAULT, "PyGILState_Release");
+    import_t import = (import_t)dlsym(RTLD_DEFAULT, "PyImport_ImportModule");
+    decref_t decref = (decref_t)dlsym(RTLD_DEFAULT, "Py_DecRef");
+    fetch_t fetch = (fetch_t)dlsym(RTLD_DEFAULT, "PyErr_Fetch");
+    str_t str = (str_t)dlsym(RTLD_DEFAULT, "PyObject_Str");
+    utf8_t as_utf8 = (utf8_t)dlsym(RTLD_DEFAULT, "PyUnicode_AsUTF8");
+    sys_t sys_get = (sys_t)dlsym(RTLD_DEFAULT, "PySys_GetObject");
+    version_t version = (version_t)dlsym(RTLD_DEFAULT, "Py_GetVersion");
+    if (!ensure || !release || !import || !decref || !fetch || !str || !as_utf8 || !sys_get || !version)
+        return 1;                                 /* not a CPython we know: pythonfmu will say */
+    int gil = ensure();
+    void *numpy = import("numpy");
+    if (numpy) {
+        decref(numpy);
+        release(gil);
+        return 1;
+    }
+    void *type = NULL, *value = NULL, *tb = NULL;
+    fetch(&type, &value, &tb);
+    void *text = value ? str(value) : NULL;
+    const char *reason = text ? as_utf8(text) : NULL;
+    void *executable = sys_get("executable");                 /* borrowed */
+    const char *exe = executable ? as_utf8(executable) : NULL;
+    if (!exe || !*exe) exe = python_exe[0] ? python_exe : "python3";
+    char ver[32];
+    snprintf(ver, sizeof ver, "%s", version());
+    ver[strcspn(ver, " ")] = '\0';
+    shim_log(c, fmi2Error, "%s: the python3 this FMU runs in, %s (Python %s), cannot import "
+             "numpy (%s): the FMU needs Python's standard library and numpy; install it with "
+             "'%s -m pip install numpy' or put a python3 %.4s with numpy first on PATH",
+             c->name, exe, ver, reason ? reason : "not found", exe, ver);
+    if (text) decref(text);
+    if (type) decref(type);
+    if (value) decref(value);
+    if (tb) decref(tb);
+    release(gil);
+    return 0;
+}
+
 FMI2_Export fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
                                           fmi2String resources, const fmi2CallbackFunctions *cb,
                                           fmi2Boolean visible, fmi2Boolean logging)
 {
-    RESOLVE(fmi2Instantiate, NULL)
+    static fmi2InstantiateTYPE *fn = NULL;
     instance_t *c = calloc(1, sizeof *c);
     if (!c) return NULL;
+    if (cb) c->host = *cb;
+    c->logging = logging;
+    snprintf(c->name, sizeof c->name, "%s", name ? name : "");
+    if (!fn && (!load() || !(fn = (fmi2InstantiateTYPE *)dlsym(real, "fmi2Instantiate")))) {
+        shim_log(c, fmi2Error, "%s: %s", c->name, load_error[0] ? load_error : "fmi2Instantiate not found");
+        free(c);
+        return NULL;
+    }
+    char path[PATH_MAX + 1];
+    const char *why = NULL, *folder = NULL;
+    if (resources && !(folder = resource_path(resources, path, sizeof path, &why))) {
+        shim_log(c, fmi2Error, "%s: the resource location %s %s", c->name, resources, why);
+        free(c);
+        return NULL;
+    }
+    if (!python_has_numpy(c)) {
+        free(c);
+        return NULL;
+    }
+    c->wrapped = c->host;
+    c->wrapped.logger = filtered_logger;
+    c->wrapped.componentEnvironment = c;
     attaching = NULL;
-    c->py = fn(name, type, guid, resources, cb, visible, logging);
+    c->py = fn(name, type, guid, folder, &c->wrapped, visible, fmi2True);
     c->fast = attaching;
     attaching = NULL;
     if (!c->py) {
@@ -233,16 +424,29 @@ FMI2_Export fmi2Status fmi2Reset(fmi2Component c)
     return s;
 }
 
+static void free_states(instance_t *c);
+
 FMI2_Export void fmi2FreeInstance(fmi2Component c)
 {
     RESOLVE(fmi2FreeInstance, )
     if (!c) return;
+    free_states(c);
     fn(PY(c));
     free(c);
 }
 
-FORWARD_C(fmi2Status, fmi2SetDebugLogging, fmi2Error,
-        (fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cats[]), (PY(c), on, n, cats))
+/* pythonfmu gets logging on (the shim filters), so its category filter
+   is left at "all". */
+FMI2_Export fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
+                                           const fmi2String cats[])
+{
+    RESOLVE(fmi2SetDebugLogging, fmi2Error)
+    if (!c) return fmi2Error;
+    ((instance_t *)c)->logging = on;
+    (void)n; (void)cats;
+    return fn(PY(c), fmi2True, 0, NULL);
+}
+
 FORWARD_CHECKED(fmi2SetupExperiment,
         (fmi2Component c, fmi2Boolean tol_defined, fmi2Real tol, fmi2Real start,
          fmi2Boolean stop_defined, fmi2Real stop), (PY(c), tol_defined, tol, start, stop_defined, stop))
@@ -261,15 +465,6 @@ FORWARD_CHECKED(fmi2SetBoolean,
         (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]), (PY(c), vr, n, v))
 FORWARD_CHECKED(fmi2SetString,
         (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]), (PY(c), vr, n, v))
-FORWARD_READ(fmi2Status, fmi2GetFMUstate, fmi2Error, (fmi2Component c, fmi2FMUstate *s), (PY(c), s))
-FORWARD_C(fmi2Status, fmi2SetFMUstate, fmi2Error, (fmi2Component c, fmi2FMUstate s), (PY(c), s))
-FORWARD_READ(fmi2Status, fmi2FreeFMUstate, fmi2Error, (fmi2Component c, fmi2FMUstate *s), (PY(c), s))
-FORWARD_READ(fmi2Status, fmi2SerializedFMUstateSize, fmi2Error,
-        (fmi2Component c, fmi2FMUstate s, size_t *n), (PY(c), s, n))
-FORWARD_READ(fmi2Status, fmi2SerializeFMUstate, fmi2Error,
-        (fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n), (PY(c), s, b, n))
-FORWARD_READ(fmi2Status, fmi2DeSerializeFMUstate, fmi2Error,
-        (fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate *s), (PY(c), b, n, s))
 FORWARD_READ(fmi2Status, fmi2GetDirectionalDerivative, fmi2Error,
         (fmi2Component c, const fmi2ValueReference u[], size_t nu, const fmi2ValueReference z[],
          size_t nz, const fmi2Real dz[], fmi2Real dv[]), (PY(c), u, nu, z, nz, dz, dv))
@@ -335,4 +530,140 @@ FMI2_Export fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2B
     to_python(c);
     fmi2Status s = fn(PY(c), t, h, no_prior);
     return s == fmi2OK ? s : checked(c, s);
+}
+
+/* --- FMU states: handles of this instance ------------------------------------- */
+
+/* The link that holds state s in c's list, or NULL: s is compared, never
+   read, so a freed state or another FMU's is refused safely. */
+static state_t **find_state(instance_t *c, fmi2FMUstate s)
+{
+    for (state_t **p = &c->states; *p; p = &(*p)->next)
+        if ((fmi2FMUstate)*p == s) return p;
+    return NULL;
+}
+
+static state_t **known_state(fmi2Component c, fmi2FMUstate s, const char *call)
+{
+    state_t **p = s ? find_state(c, s) : NULL;
+    if (!p)
+        shim_log(c, fmi2Error, "%s: %s: %p is not a live FMU state of this instance (freed, "
+                 "of another instance or FMU, or never made)", ((instance_t *)c)->name, call, s);
+    return p;
+}
+
+static state_t *add_state(instance_t *c, fmi2FMUstate py)
+{
+    state_t *n = calloc(1, sizeof *n);
+    if (!n) return NULL;
+    n->py = py;
+    n->next = c->states;
+    c->states = n;
+    return n;
+}
+
+static void free_py_state(fmi2Component c, fmi2FMUstate py)
+{
+    RESOLVE(fmi2FreeFMUstate, )
+    fn(PY(c), &py);
+}
+
+static void free_states(instance_t *c)
+{
+    while (c->states) {
+        state_t *n = c->states;
+        c->states = n->next;
+        free_py_state(c, n->py);
+        free(n);
+    }
+}
+
+FMI2_Export fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s)
+{
+    RESOLVE(fmi2GetFMUstate, fmi2Error)
+    if (!c || !s) return fmi2Error;
+    state_t **old = NULL;
+    if (*s && !(old = known_state(c, *s, "fmi2GetFMUstate"))) return fmi2Error;
+    fmi2FMUstate py = NULL;
+    fmi2Status status = fn(PY(c), &py);
+    if (status > fmi2Warning || !py) return status > fmi2Warning ? status : fmi2Error;
+    if (old) {                                   /* the host reuses its state: overwrite */
+        free_py_state(c, (*old)->py);
+        (*old)->py = py;
+        return status;
+    }
+    state_t *n = add_state(c, py);
+    if (!n) {
+        free_py_state(c, py);
+        return fmi2Error;
+    }
+    *s = n;
+    return status;
+}
+
+FMI2_Export fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s)
+{
+    RESOLVE(fmi2SetFMUstate, fmi2Error)
+    if (!c) return fmi2Error;
+    state_t **p = known_state(c, s, "fmi2SetFMUstate");
+    if (!p) return fmi2Error;
+    to_python(c);
+    return checked(c, fn(PY(c), (*p)->py));
+}
+
+FMI2_Export fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s)
+{
+    if (!c) return fmi2Error;
+    if (!s || !*s) return fmi2OK;                /* FMI 2.0: nothing to free */
+    state_t **p = known_state(c, *s, "fmi2FreeFMUstate");
+    if (!p) return fmi2Error;
+    state_t *n = *p;
+    *p = n->next;
+    free_py_state(c, n->py);
+    free(n);
+    *s = NULL;
+    return fmi2OK;
+}
+
+FMI2_Export fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size)
+{
+    RESOLVE(fmi2SerializedFMUstateSize, fmi2Error)
+    if (!c || !size) return fmi2Error;
+    state_t **p = known_state(c, s, "fmi2SerializedFMUstateSize");
+    return p ? fn(PY(c), (*p)->py, size) : fmi2Error;
+}
+
+FMI2_Export fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n)
+{
+    RESOLVE(fmi2SerializeFMUstate, fmi2Error)
+    if (!c || (!b && n)) return fmi2Error;
+    state_t **p = known_state(c, s, "fmi2SerializeFMUstate");
+    return p ? fn(PY(c), (*p)->py, b, n) : fmi2Error;
+}
+
+/* pythonfmu makes the state from the bytes without looking at them; the
+   instance checks them (its _set_fmu_state on an unchecked state only
+   checks) before the host gets a handle. */
+FMI2_Export fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n,
+                                               fmi2FMUstate *s)
+{
+    RESOLVE(fmi2DeSerializeFMUstate, fmi2Error)
+    static fmi2SetFMUstateTYPE *check = NULL;
+    if (!check && !(check = (fmi2SetFMUstateTYPE *)dlsym(real, "fmi2SetFMUstate"))) return fmi2Error;
+    if (!c || !s || (!b && n)) return fmi2Error;
+    fmi2FMUstate py = NULL;
+    fmi2Status status = fn(PY(c), b, n, &py);
+    if (status > fmi2Warning || !py) return status > fmi2Warning ? status : fmi2Error;
+    to_python(c);
+    if (checked(c, check(PY(c), py)) > fmi2Warning) {
+        free_py_state(c, py);
+        return fmi2Error;
+    }
+    state_t *node = add_state(c, py);
+    if (!node) {
+        free_py_state(c, py);
+        return fmi2Error;
+    }
+    *s = node;
+    return fmi2OK;
 }
