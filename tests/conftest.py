@@ -1,5 +1,7 @@
 """Fixtures shared by the co-simulation and reliability tests."""
 
+import shutil
+import subprocess
 import tempfile
 import zipfile
 from pathlib import Path
@@ -31,6 +33,20 @@ def trivial_fmus(tmp_path_factory):
     here = Path(__file__).parent / "trivial"
     return {p.stem: FmuBuilder.build_FMU(here / f"{p.stem}.py", dest=out)
             for p in here.glob("trivial_*.py")}
+
+
+@pytest.fixture(scope="session")
+def c_host(tmp_path_factory):
+    """tests/c_host/host.c compiled: a non-Python FMI host."""
+    import fmpy
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.fail("the C host test needs a C compiler (cc)")
+    exe = tmp_path_factory.mktemp("c_host") / "host"
+    source = Path(__file__).parent / "c_host" / "host.c"
+    subprocess.run([cc, "-O1", "-Wall", "-Werror", f"-I{Path(fmpy.__file__).parent / 'c-code'}",
+                    str(source), "-o", str(exe), "-ldl"], check=True)
+    return exe
 
 
 @pytest.fixture

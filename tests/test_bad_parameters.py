@@ -19,14 +19,14 @@ def refused(system, tmp_path, capsys, *options) -> str:
 
 
 @pytest.mark.parametrize("setting, fragment", [
-    ("plant.robot.k1=-1", "plant: initialisation failed: Robot.k1 = -1.0 is outside the allowed "
+    ("plant.robot.k1=-1", "plant: initialisation failed: robot.k1 = -1.0 is outside the allowed "
                           "range (0, inf): stiffness of joint 1"),
-    ("plant.robot.Im1=0", "Robot.Im1 = 0.0 is outside the allowed range (0, inf)"),
-    ("plant.wall.x_w=0.9", "Wall.x_w = 0.9 is outside the allowed range"),
-    ("plant.noise.sigma_q=-0.05", "Noise.sigma_q = -0.05 is outside the allowed range [0, inf)"),
-    ("estimator.estimation.q_f1=-0.1", "Estimation.q_f1 = -0.1 is outside the allowed range (0, inf)"),
-    ("estimator.estimation.r_q=0", "Estimation.r_q = 0.0 is outside the allowed range (0, inf)"),
-    ("controller.gains.phi_f=0", "Gains.phi_f = 0.0 is outside the allowed range (0, inf)"),
+    ("plant.robot.Im1=0", "robot.Im1 = 0.0 is outside the allowed range (0, inf)"),
+    ("plant.wall.x_w=0.9", "wall.x_w = 0.9 is outside the allowed range"),
+    ("plant.noise.sigma_q=-0.05", "noise.sigma_q = -0.05 is outside the allowed range [0, inf)"),
+    ("estimator.estimation.q_f1=-0.1", "estimation.q_f1 = -0.1 is outside the allowed range (0, inf)"),
+    ("estimator.estimation.r_q=0", "estimation.r_q = 0.0 is outside the allowed range (0, inf)"),
+    ("controller.gains.phi_f=0", "gains.phi_f = 0.0 is outside the allowed range (0, inf)"),
 ])
 def test_an_impossible_parameter_is_named_with_value_and_range(system, tmp_path, scratch, capsys,
                                                                setting, fragment):
@@ -36,7 +36,7 @@ def test_an_impossible_parameter_is_named_with_value_and_range(system, tmp_path,
 def test_the_inertia_must_stay_positive_definite(system, tmp_path, scratch, capsys):
     # d1 d3 - d3^2 - d2^2 <= 0: D(q) singular at some q2
     err = refused(system, tmp_path, capsys, "--set", "plant.robot.d1=0.5")
-    assert "Robot.d1 = 0.5" in err and "positive definite" in err
+    assert "robot.d1 = 0.5" in err and "positive definite" in err
 
 
 @pytest.mark.parametrize("setting, fragment", [

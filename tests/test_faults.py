@@ -135,7 +135,9 @@ def test_a_diverging_loop_is_reported_at_its_first_bad_step(system, tmp_path, sc
                  "-o", str(out)])
     assert code == 1
     marker = assert_incomplete_after(out, k + 1, k * 1e-3)
-    assert f"plant: doStep failed at t = {k * 1e-3:.9g} s" in marker and message in marker
+    # the FMU names the parameter as its variable: integration.omega_max
+    assert f"plant: doStep failed at t = {k * 1e-3:.9g} s" in marker
+    assert message.replace("Integration.omega_max", "integration.omega_max") in marker
 
 
 def test_a_results_file_under_its_final_name_is_always_complete(unpacked, tmp_path):

@@ -1,7 +1,6 @@
 """The three FMUs: compliance, behaviour a host relies on, other hosts."""
 
 import dataclasses
-import shutil
 import subprocess
 import sys
 import zipfile
@@ -263,10 +262,10 @@ def test_a_fixed_parameter_set_after_initialisation_is_refused(fmus, name, param
 
 
 @pytest.mark.parametrize("name, parameter, value, fragment", [
-    ("FjrPlant", "robot.k1", -5.0, "Robot.k1 = -5.0 is outside the allowed range (0, inf)"),
-    ("FjrPlant", "wall.x_w", 0.9, "Wall.x_w = 0.9 is outside the allowed range"),
-    ("FjrEstimator", "estimation.mode", "kalman", "Estimation.mode = 'kalman'"),
-    ("FjrController", "gains.phi_p", 0.0, "Gains.phi_p = 0.0"),
+    ("FjrPlant", "robot.k1", -5.0, "robot.k1 = -5.0 is outside the allowed range (0, inf)"),
+    ("FjrPlant", "wall.x_w", 0.9, "wall.x_w = 0.9 is outside the allowed range"),
+    ("FjrEstimator", "estimation.mode", "kalman", "estimation.mode = 'kalman'"),
+    ("FjrController", "gains.phi_p", 0.0, "gains.phi_p = 0.0"),
 ])
 def test_bad_parameters_fail_initialisation_naming_the_parameter(fmus, name, parameter, value, fragment):
     logs = []
@@ -308,19 +307,6 @@ def test_plant_fmu_in_the_in_process_loop_equals_the_in_process_loop(fmus):
 
 
 # --- other hosts ------------------------------------------------------------------
-
-@pytest.fixture(scope="session")
-def c_host(tmp_path_factory):
-    import fmpy
-    cc = shutil.which("cc") or shutil.which("gcc")
-    if cc is None:
-        pytest.fail("the C host test needs a C compiler (cc)")
-    exe = tmp_path_factory.mktemp("c_host") / "host"
-    source = Path(__file__).parent / "c_host" / "host.c"
-    subprocess.run([cc, "-O1", "-Wall", "-Werror", f"-I{Path(fmpy.__file__).parent / 'c-code'}",
-                    str(source), "-o", str(exe), "-ldl"], check=True)
-    return exe
-
 
 @pytest.mark.parametrize("name", NAMES)
 def test_a_c_host_runs_each_fmu_and_matches_fmpy(fmus, name, c_host, tmp_path):

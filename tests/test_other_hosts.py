@@ -1,0 +1,471 @@
+"""The FMUs in hosts that are not our master (issue 15): fmpy's own loops,
+a host that passes nothing through initialisation, DefaultExperiment,
+errors with logging off, serialised states a host may hand back."""
+
+import dataclasses
+import pickle
+import random
+import subprocess
+import sys
+import urllib.parse
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+
+from fmu_host import Instance
+from fjr_fmu import model
+from fjr_fmu.master import callbacks_logging_to
+from fjr_fmu.parameters import Robot, Sampling, Task, Wall
+from fjr_fmu.scenarios import SCENARIOS, parameter_values
+from fjr_fmu.ssp_write import COMPONENTS, LOOP
+from fjr_fmu.summary import robot_summary
+from systems import cosim
+
+H = Sampling().h
+NAMES = list(COMPONENTS.values())
+PEAK_SPEED = 0.4 / 1.5 * 315 / 128          # max |P_d'| of the task (as test_cosim)
+
+
+@pytest.fixture(scope="module")
+def fmus(system, tmp_path_factory):
+    out = tmp_path_factory.mktemp("fmus_from_ssp")
+    with zipfile.ZipFile(system) as z:
+        z.extractall(out)
+    return {name: out / "resources" / f"{name}.fmu" for name in NAMES}
+
+
+def _bound(system, name, tmp_path):
+    """Our own Jacobi bound (test_cosim.test_jacobi_stays_stable): the
+    Gauss-Seidel error plus 2 h max|P_d'|, the lag of one more delay."""
+    columns, data = cosim(system, name, tmp_path)
+    return robot_summary(columns, data)["max |P_d - P| (m)"] + 2 * H * PEAK_SPEED
+
+
+def _check_run(columns, data, bound, scenario):
+    assert len(data) == round(Task().duration / H) + 1
+    assert np.all(np.isfinite(data))
+    summary = robot_summary(columns, data)
+    assert summary["max |P_d - P| (m)"] <= bound
+    if SCENARIOS[scenario].setup.wall.model != "none":
+        assert summary["min f (N)"] > 0
+
+
+# --- fmpy's simulate_ssp ------------------------------------------------------------
+
+class _Parameter:
+    def __init__(self, name, value):
+        self.name, self.value = name, value
+
+
+class _ParameterSet:                          # what simulate_ssp reads of an ssv:ParameterSet
+    def __init__(self, scenario):
+        self.parameters = [_Parameter(f"{component}.{name}", value)
+                           for component, values in parameter_values(SCENARIOS[scenario]).items()
+                           for name, value in values.items()]
+
+
+@pytest.mark.parametrize("scenario", ["exp1", "exp2"])
+def test_fmpy_simulate_ssp_runs_the_task(system, scenario, tmp_path, monkeypatch):
+    # simulate_ssp starts every connector at 0.0, passes no value through
+    # initialisation and its first doStep, and never applies the SSP's
+    # bindings: exp2 is the FMUs' defaults, exp1 goes in as its parameter
+    # set. Its set_value knows no Strings (estimation.mode, wall.model):
+    # those three lines are added here, the loop is fmpy's own.
+    import fmpy.ssp.simulation as sim
+    plain = sim.set_value
+
+    def set_value(component, name, value):
+        if component.variables[name].type == "String":
+            component.fmu.setString([component.variables[name].valueReference], [value])
+        else:
+            plain(component, name, value)
+    monkeypatch.setattr(sim, "set_value", set_value)
+    result = sim.simulate_ssp(str(system), stop_time=Task().duration, step_size=H,
+                              parameter_set=_ParameterSet(scenario))
+    columns = list(result.dtype.names)
+    data = np.column_stack([result[c] for c in columns])
+    _check_run(columns, data[: round(Task().duration / H) + 1], _bound(system, scenario, tmp_path),
+               scenario)
+
+
+# --- a plain Jacobi loop of fmpy FMU2Slaves -----------------------------------------
+
+def _slave(path, name):
+    md = read_model_description(str(path))
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)),
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+    return fmu, {v.name: v for v in md.modelVariables}, md
+
+
+@pytest.mark.parametrize("scenario", ["exp1", "exp2"])
+def test_a_plain_fmpy_jacobi_loop_runs_the_task(system, fmus, scenario, tmp_path):
+    # instantiate, setupExperiment, the parameter set, enter and exit
+    # initialisation with no input passed; then per step: get every
+    # output, set every input, doStep every FMU. Logging off.
+    slaves = {c: _slave(fmus[i], c) for c, i in COMPONENTS.items()}
+    values = parameter_values(SCENARIOS[scenario])
+    for component, (fmu, variables, md) in slaves.items():
+        fmu.instantiate(loggingOn=False)
+        fmu.setupExperiment(startTime=0.0)
+        for name, value in values[component].items():
+            vr = [variables[name].valueReference]
+            {"Real": fmu.setReal, "Integer": fmu.setInteger, "String": fmu.setString}[
+                variables[name].type](vr, [value])
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+    recorded = [("controller", "P_d"), ("controller", "f_d"), ("controller", "tau[1]"),
+                ("controller", "tau[2]"), ("plant", "y"), ("plant", "yd"), ("plant", "f")]
+    get = {c: (lambda n, c=c: slaves[c][0].getReal([slaves[c][1][n].valueReference])[0])
+           for c in slaves}
+    rows = []
+    steps = round(Task().duration / H)
+    for k in range(steps + 1):
+        rows.append([k * H] + [get[c](n) for c, n in recorded])
+        if k == steps:
+            break
+        feed = [(b, inp, get[a](out)) for a, out, b, inp in LOOP]
+        for b, inp, value in feed:
+            slaves[b][0].setReal([slaves[b][1][inp].valueReference], [value])
+        for fmu, _, _ in slaves.values():
+            fmu.doStep(currentCommunicationPoint=k * H, communicationStepSize=H)
+    for fmu, _, _ in slaves.values():
+        fmu.terminate()
+        fmu.freeInstance()
+    columns = ["time"] + [f"{c}.{n}" for c, n in recorded]
+    _check_run(columns, np.array(rows), _bound(system, scenario, tmp_path), scenario)
+
+
+# --- initialisation from the parameters alone -----------------------------------------
+
+def _inputs(md):
+    return [v for v in md.modelVariables if v.causality == "input"]
+
+
+def _rest_at_A():
+    robot, wall, task = Robot(), Wall(), Task()
+    q0 = model.inverse_kinematics(robot, wall.x_w, task.y_A)
+    tau = model.J(robot, q0[None])[0].T @ wall.n * task.f0     # K (qm - q) = J^T n f0 at rest
+    return q0, tau
+
+
+def test_with_every_input_at_zero_the_samplers_start_from_their_hold_values(fmus):
+    q0, tau = _rest_at_A()
+    expected = {"FjrController": {"tau[1]": tau[0], "tau[2]": tau[1], "v[1]": 0.0, "v[2]": 0.0,
+                                  "P_d": Task().y_A, "f_d": Task().f0, "S_p": 0.0, "e_f": 0.0},
+                "FjrEstimator": {"q_hat[1]": q0[0], "q_hat[2]": q0[1], "qd_hat[1]": 0.0,
+                                 "qdd_hat[2]": 0.0, "f_hat": Task().f0, "fd_hat": 0.0}}
+    for name, want in expected.items():
+        inst = Instance(fmus[name])
+        inst.fmu.setupExperiment(startTime=0.0)
+        inst.fmu.enterInitializationMode()
+        inst.set({v.name: 0.0 for v in _inputs(inst.md)})
+        inst.fmu.exitInitializationMode()
+        got = dict(zip(want, inst.get(list(want))))
+        inst.step()                   # every input still 0.0: the first step holds them
+        held = dict(zip(want, inst.get(list(want))))
+        inst.free()
+        for key in want:              # IK and J from the model module: 1e-12 of rounding
+            assert got[key] == pytest.approx(want[key], abs=1e-12), (name, key)
+            assert held[key] == got[key], (name, key)
+
+
+def test_every_input_starts_at_the_rest_state_at_A(fmus):
+    q0, tau = _rest_at_A()
+    expected = {"tau[1]": tau[0], "tau[2]": tau[1], "q_meas[1]": q0[0], "q_meas[2]": q0[1],
+                "q_hat[1]": q0[0], "q_hat[2]": q0[1], "qd_hat[1]": 0.0, "qd_meas[2]": 0.0,
+                "f_meas": Task().f0, "fd_hat": 0.0, "v[1]": 0.0}
+    for name in NAMES:
+        md = read_model_description(str(fmus[name]))
+        for v in _inputs(md):
+            if v.name in expected:
+                assert float(v.start) == pytest.approx(expected[v.name], abs=1e-12), (name, v.name)
+
+
+@pytest.mark.parametrize("name, variable", [("FjrController", "q_hat"), ("FjrEstimator", "q_meas")])
+def test_a_stretched_arm_at_a_step_is_fmi2_error_naming_the_input(fmus, name, variable):
+    logs = []
+    inst = Instance(fmus[name], logs=logs).initialize()
+    inst.step()
+    inst.set({f"{variable}[1]": 0.0, f"{variable}[2]": 0.0})
+    with pytest.raises(FMICallException) as e:
+        inst.step()
+    assert e.value.status == 3
+    assert any(f"input {variable}[1], {variable}[2] = 0.0, 0.0 rad" in m and "unconnected" in m
+               for _, m in logs), logs
+    inst.free()
+
+
+def test_inputs_at_zero_after_the_first_step_are_refused(fmus):
+    logs = []
+    inst = Instance(fmus["FjrController"], logs=logs)
+    inst.fmu.setupExperiment(startTime=0.0)
+    inst.fmu.enterInitializationMode()
+    inst.set({v.name: 0.0 for v in _inputs(inst.md)})
+    inst.fmu.exitInitializationMode()
+    inst.step()                                    # held: the host passes values after it
+    with pytest.raises(FMICallException):
+        inst.step()                                # still nothing passed: unconnected
+    assert any("is q_hat unconnected" in m for _, m in logs)
+    inst.free()
+
+
+# --- DefaultExperiment ----------------------------------------------------------
+
+@pytest.mark.parametrize("name", NAMES)
+def test_default_experiment_is_the_task_at_the_sample_time(fmus, name):
+    with zipfile.ZipFile(fmus[name]) as z:
+        root = ET.fromstring(z.read("modelDescription.xml"))
+    experiment = root.find("DefaultExperiment")
+    assert experiment is not None
+    assert float(experiment.get("startTime")) == 0.0
+    assert float(experiment.get("stopTime")) == Task().duration == 3.0
+    assert float(experiment.get("stepSize")) == Sampling().h == 0.001
+    tags = [c.tag for c in root]                    # FMI 2.0 order: before ModelVariables
+    assert tags.index("DefaultExperiment") < tags.index("ModelVariables")
+
+
+# --- errors reach the log with logging off ------------------------------------------
+
+@pytest.mark.parametrize("name, parameter, value, fragment", [
+    ("FjrPlant", "robot.l1", -1.0, "robot.l1 = -1.0 is outside the allowed range (0, inf)"),
+    ("FjrController", "gains.kp", 0.0, "gains.kp = 0.0 is outside the allowed range (0, inf)"),
+    ("FjrEstimator", "sampling.h", 2.0, "sampling.h = 2.0 is outside the allowed range (0, 1]"),
+])
+def test_errors_reach_the_logger_with_logging_off_naming_the_fmu_variable(
+        fmus, name, parameter, value, fragment):
+    md = read_model_description(str(fmus[name]))
+    fmu, variables, _ = _slave(fmus[name], "quiet")
+    logs = []
+    fmu.instantiate(loggingOn=False, callbacks=callbacks_logging_to(logs))
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.setReal([variables[parameter].valueReference], [value])
+    with pytest.raises(FMICallException) as e:
+        fmu.exitInitializationMode()
+    assert e.value.status == 3
+    assert [m for s, m in logs if s == 3 and fragment in m], logs
+    assert not [m for s, m in logs if s < 3], "logging off: only errors"
+    fmu.freeInstance()
+    assert md.guid
+
+
+# --- serialised states -------------------------------------------------------------
+
+class _Canary:
+    def __init__(self, path):
+        self.path = str(path)
+
+    def __reduce__(self):                     # unpickling this creates the file
+        return open, (self.path, "w")
+
+
+def _blobs(fmus):
+    """A serialised state of each FMU after 50 steps."""
+    blobs = {}
+    for name in NAMES:
+        inst = Instance(fmus[name]).initialize()
+        for _ in range(50):
+            inst.step()
+        state = inst.fmu.getFMUstate()
+        blobs[name] = inst.fmu.serializeFMUstate(state)
+        inst.fmu.freeFMUstate(state)
+        inst.free()
+    return blobs
+
+
+def _mutations(blob, others, canary, rng):
+    """500 states this FMU must refuse: flipped bits, cut, extended, another
+    FMU's, a pickle that would write the canary."""
+    yield pickle.dumps(_Canary(canary))
+    yield pickle.dumps({"values": _Canary(canary)}, protocol=2)
+    for other in others:
+        yield other
+        yield other[:len(blob)]
+    while True:
+        kind = rng.randrange(3)
+        if kind == 0:
+            bad = bytearray(blob)
+            for _ in range(rng.randint(1, 4)):
+                bad[rng.randrange(len(bad))] ^= 1 << rng.randrange(8)
+            yield bytes(bad)
+        elif kind == 1:
+            yield blob[:rng.randrange(len(blob))]
+        else:
+            yield blob + bytes(rng.randrange(256) for _ in range(rng.randint(1, 64)))
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_mutated_states_are_refused_and_a_valid_one_still_taken(fmus, name, tmp_path):
+    blobs = _blobs(fmus)
+    canary = tmp_path / "canary"
+    logs = []
+    inst = Instance(fmus[name], logs=logs).initialize()
+    rng = random.Random(15)
+    mutations = _mutations(blobs[name], [b for n, b in blobs.items() if n != name], canary, rng)
+    for i in range(500):
+        bad = next(mutations)
+        before = len(logs)
+        with pytest.raises(FMICallException) as e:
+            inst.fmu.deSerializeFMUstate(bad)
+        assert e.value.status == 3, i                          # fmi2Error, not fmi2Fatal
+        assert [m for s, m in logs[before:] if s == 3 and "serialised FMU state failed" in m], i
+    assert not canary.exists()
+    # the instance goes on: a valid state is taken and continues as the original
+    outputs = [v.name for v in inst.md.modelVariables if v.causality == "output"]
+    reference = Instance(fmus[name]).initialize()
+    for _ in range(60):
+        reference.step()
+    expected = reference.get(outputs)
+    reference.free()
+    inst.fmu.setFMUstate(inst.fmu.deSerializeFMUstate(blobs[name]))
+    inst.k = 50
+    for _ in range(10):
+        inst.step()
+    assert inst.get(outputs) == expected
+    inst.free()
+
+
+def test_a_freed_state_or_another_fmus_is_refused_and_the_instance_goes_on(fmus):
+    logs = []
+    plant = Instance(fmus["FjrPlant"], name="plant", logs=logs).initialize()
+    controller = Instance(fmus["FjrController"], name="controller").initialize()
+    foreign = controller.fmu.getFMUstate()
+    with pytest.raises(FMICallException) as e:
+        plant.fmu.setFMUstate(foreign)
+    assert e.value.status == 3
+    state = plant.fmu.getFMUstate()
+    plant.fmu.freeFMUstate(state)
+    for _ in range(3):                           # refused again and again, never a crash
+        with pytest.raises(FMICallException):
+            plant.fmu.setFMUstate(state)
+    assert sum("not a live FMU state of this instance" in m for _, m in logs) == 4
+    good = plant.fmu.getFMUstate()
+    y = plant.get(["y"])
+    plant.step()
+    plant.fmu.setFMUstate(good)
+    assert plant.get(["y"]) == y
+    controller.fmu.freeFMUstate(foreign)
+    plant.fmu.freeFMUstate(good)
+    plant.free()
+    controller.free()
+
+
+def test_the_state_format_refuses_well_formed_states_that_do_not_fit():
+    # A re-signed state (the checksum recomputed) gets past the checksum:
+    # the fields themselves are checked against the instance.
+    from fjr_fmu import build, state
+    cls = build.slave_classes()["FjrController"]
+    inst = cls(instance_name="fit", resources=None)
+    inst.setup_experiment(0.0)
+    inst.enter_initialization_mode()
+    inst.exit_initialization_mode()
+    snapshot = inst._get_fmu_state()
+    good = cls._fmu_state_to_bytes(snapshot)
+    fields = state.decode(good, "FjrController", snapshot["guid"])
+
+    def signed(items, fmu="FjrController", guid=snapshot["guid"]):
+        return state.encode(fmu, guid, items)
+    items = {n: v for n, (_, v) in fields.items()}
+    cases = {
+        "a state of FjrPlant": signed(items, fmu="FjrPlant"),
+        "with GUID {x}": signed(items, guid="{x}"),
+        "field k is missing": signed({n: v for n, v in items.items() if n != "k"}),
+        "field values.reals has shape (3,)": signed({**items, "values.reals": np.zeros(3)}),
+        "field t0 is a str": signed({**items, "t0": "0"}),
+        "unexpected fields ['evil']": signed({**items, "evil": 1}),
+        "model.kernel.state has shape (2,)": signed({**items, "model.kernel.state": np.zeros(2)}),
+        "format version 2": good[:8] + b"\x02\x00" + good[10:-32],
+    }
+    cases["format version 2"] += state.hashlib.sha256(cases["format version 2"]).digest()
+    for fragment, data in cases.items():
+        serialized = cls._fmu_state_from_bytes(data)
+        inst.log_queue.clear()
+        inst._set_fmu_state(serialized)
+        assert inst.values["status"] == 3, fragment
+        assert fragment in inst.log_queue[-1].msg, (fragment, inst.log_queue[-1].msg)
+        assert serialized.snapshot is None
+    inst._set_fmu_state(cls._fmu_state_from_bytes(good))
+    assert inst.values["status"] == 0
+    assert dataclasses.is_dataclass(inst.group("gains"))
+
+
+# --- a C host: what its machine and its paths are -------------------------------------
+
+def _c_host_run(c_host, fmu, folder, uri, env, steps=3):
+    md = read_model_description(str(fmu))
+    with zipfile.ZipFile(fmu) as z:
+        z.extractall(folder)
+    outputs = [str(v.valueReference) for v in md.modelVariables if v.causality == "output"][:3]
+    binary = folder / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
+    return subprocess.run([str(c_host), str(binary), uri(folder / "resources"), md.guid,
+                           str(steps), repr(H)] + outputs,
+                          capture_output=True, text=True, env=env, timeout=300)
+
+
+def test_a_python3_without_numpy_gets_null_and_one_logged_line(fmus, c_host, tmp_path):
+    bare = tmp_path / "bare"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(bare)], check=True)
+    python3 = bare / "bin" / "python3"
+    assert subprocess.run([str(python3), "-c", "import numpy"], capture_output=True).returncode
+    done = _c_host_run(c_host, fmus["FjrPlant"], tmp_path / "fmu", lambda p: p.as_uri(),
+                       {"PATH": str(python3.parent)})
+    assert done.returncode == 3 and "instantiate failed" in done.stderr, done.stderr[-2000:]
+    lines = [line for line in done.stderr.splitlines() if "numpy" in line]
+    assert len(lines) == 1, done.stderr
+    assert f"{python3} (Python 3." in lines[0]
+    assert "cannot import numpy" in lines[0] and f"'{python3} -m pip install numpy'" in lines[0]
+    assert lines[0].startswith("[c_host 3]")                 # fmi2Error, logging on or off
+
+
+AWKWARD = "t%25x=1 #y?z ä"                    # %, =, #, ?, a space and a non-ASCII letter
+
+
+@pytest.mark.parametrize("form", ["file:///", "file:/", "file://localhost/"])
+def test_resource_uris_are_decoded_with_awkward_characters(fmus, c_host, tmp_path, form):
+    # pythonfmu alone strips only file:// and decodes only %20: this
+    # crashed fmi2Instantiate (SIGSEGV) for the last two forms and for any
+    # other escape.
+    folder = tmp_path / AWKWARD
+    folder.mkdir()
+    env = {"PATH": str(Path(sys.executable).parent), "TMPDIR": str(folder)}
+    done = _c_host_run(c_host, fmus["FjrPlant"], folder / "fmu",
+                       lambda p: form + urllib.parse.quote(str(p).lstrip("/")), env)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert len(done.stdout.splitlines()) == 3 and "host: done" in done.stderr
+
+
+def test_a_resource_uri_that_is_not_a_file_is_null_and_a_logged_line(fmus, c_host, tmp_path):
+    env = {"PATH": str(Path(sys.executable).parent)}
+    done = _c_host_run(c_host, fmus["FjrPlant"], tmp_path / "fmu",
+                       lambda p: "http://example.invalid/resources", env)
+    assert done.returncode == 3
+    assert "is not a local file URI" in done.stderr and "[c_host 3]" in done.stderr
+
+
+def test_the_fmus_run_time_needs_no_scipy(fmus, tmp_path):
+    # Each FMU through a run (the plant with no torque, so it lifts off the
+    # wall: the event location runs) in a fresh process; no scipy module
+    # may be loaded by then.
+    script = f"""
+import sys
+from fmpy import simulate_fmu
+assert not [m for m in sys.modules if m.startswith("scipy")]
+for name in {NAMES!r}:
+    start = {{"tau[1]": 0.0, "tau[2]": 0.0}} if name == "FjrPlant" else {{}}
+    r = simulate_fmu(str({str(fmus["FjrPlant"].parent)!r}) + "/" + name + ".fmu", stop_time=0.2,
+                     step_size={H!r}, output_interval={H!r}, start_values=start)
+    if name == "FjrPlant":
+        print("contact", r["contact"][0], r["contact"][-1])
+print("scipy", sorted(m for m in sys.modules if m.split(".")[0] == "scipy"))
+"""
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=300, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "contact 1.0 0.0" in done.stdout                # it did lift off
+    assert "scipy []" in done.stdout
