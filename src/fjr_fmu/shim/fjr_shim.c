@@ -552,20 +552,25 @@ static state_t **known_state(fmi2Component c, fmi2FMUstate s, const char *call)
     return p;
 }
 
-static state_t *add_state(instance_t *c, fmi2FMUstate py)
-{
-    state_t *n = calloc(1, sizeof *n);
-    if (!n) return NULL;
-    n->py = py;
-    n->next = c->states;
-    c->states = n;
-    return n;
-}
-
 static void free_py_state(fmi2Component c, fmi2FMUstate py)
 {
     RESOLVE(fmi2FreeFMUstate, )
     fn(PY(c), &py);
+}
+
+/* Put pythonfmu's state py in c's list and give the host its handle. */
+static fmi2Status hand_out(instance_t *c, fmi2FMUstate py, fmi2FMUstate *s, fmi2Status status)
+{
+    state_t *n = calloc(1, sizeof *n);
+    if (!n) {
+        free_py_state(c, py);
+        return fmi2Error;
+    }
+    n->py = py;
+    n->next = c->states;
+    c->states = n;
+    *s = n;
+    return status;
 }
 
 static void free_states(instance_t *c)
@@ -592,13 +597,7 @@ FMI2_Export fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s)
         (*old)->py = py;
         return status;
     }
-    state_t *n = add_state(c, py);
-    if (!n) {
-        free_py_state(c, py);
-        return fmi2Error;
-    }
-    *s = n;
-    return status;
+    return hand_out(c, py, s, status);
 }
 
 FMI2_Export fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s)
@@ -659,11 +658,5 @@ FMI2_Export fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b
         free_py_state(c, py);
         return fmi2Error;
     }
-    state_t *node = add_state(c, py);
-    if (!node) {
-        free_py_state(c, py);
-        return fmi2Error;
-    }
-    *s = node;
-    return fmi2OK;
+    return hand_out(c, py, s, fmi2OK);
 }
