@@ -331,6 +331,32 @@ def test_mutated_states_are_refused_and_a_valid_one_still_taken(fmus, name, tmp_
     inst.free()
 
 
+def test_a_serialised_state_continues_as_the_saved_one_after_a_gain_change(fmus):
+    # gains.kp set after a step and before the state is saved: the next step
+    # packs the new gains, restored from memory or from bytes alike.
+    inst = Instance(fmus["FjrController"]).initialize()
+    for _ in range(20):
+        inst.step()
+    inst.set({"gains.kp": 30.0})
+    state = inst.fmu.getFMUstate()
+    blob = inst.fmu.serializeFMUstate(state)
+
+    def run():
+        inst.k = 20
+        rows = []
+        for _ in range(20):
+            inst.step()
+            rows.append(inst.get(["tau[1]", "tau[2]", "S_p"]))
+        return rows
+    from_memory = run()
+    inst.fmu.setFMUstate(inst.fmu.deSerializeFMUstate(blob))
+    from_bytes = run()
+    inst.fmu.setFMUstate(state)
+    assert from_bytes == from_memory == run()
+    inst.fmu.freeFMUstate(state)
+    inst.free()
+
+
 def test_a_freed_state_or_another_fmus_is_refused_and_the_instance_goes_on(fmus):
     logs = []
     plant = Instance(fmus["FjrPlant"], name="plant", logs=logs).initialize()

@@ -74,12 +74,13 @@ def leaves(obj, prefix: str, out: dict) -> dict:
     """Named leaves of a maths object, name -> (value, write(value)): float
     arrays (written in place, so the addresses the kernels hold stay
     valid), kernel buffers by array name, scalars, a noise generator.
-    Parameter dataclasses, tuples and lists (directions) are rebuilt from
-    the parameters, so they are not state; the addresses of kernel buffers belong to the
-    process."""
+    Parameter dataclasses, tuples and lists (directions) and the kernels'
+    packed parameters (``params``) are rebuilt from the parameters, so they
+    are not state; the addresses of kernel buffers belong to the process."""
     if isinstance(obj, native.Buffers):
         for name, a in obj.arrays.items():
-            out[f"{prefix}.{name}"] = (a, lambda v, a=a: np.copyto(a, v))
+            if name != "params":                   # the parameters packed: rebuilt with them
+                out[f"{prefix}.{name}"] = (a, lambda v, a=a: np.copyto(a, v))
         return out
     items = obj.items() if isinstance(obj, dict) else _attributes(obj).items()
     for key, value in items:
