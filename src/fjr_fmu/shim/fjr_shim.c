@@ -354,13 +354,15 @@ static int python_has_numpy(instance_t *c)
     void *executable = sys_get("executable");                 /* borrowed */
     const char *exe = executable ? as_utf8(executable) : NULL;
     if (!exe || !*exe) exe = python_exe[0] ? python_exe : "python3";
-    char ver[32];
+    char ver[32], minor[32];
     snprintf(ver, sizeof ver, "%s", version());
-    ver[strcspn(ver, " ")] = '\0';
+    ver[strcspn(ver, " ")] = '\0';                          /* 3.11.7 */
+    const char *dot = strchr(ver, '.');
+    snprintf(minor, sizeof minor, "%.*s", dot ? (int)(strcspn(dot + 1, ".") + (dot + 1 - ver)) : 0, ver);
     shim_log(c, fmi2Error, "%s: the python3 this FMU runs in, %s (Python %s), cannot import "
              "numpy (%s): the FMU needs Python's standard library and numpy; install it with "
-             "'%s -m pip install numpy' or put a python3 %.4s with numpy first on PATH",
-             c->name, exe, ver, reason ? reason : "not found", exe, ver);
+             "'%s -m pip install numpy' or put a python%s with numpy first on PATH",
+             c->name, exe, ver, reason ? reason : "not found", exe, minor);
     if (text) decref(text);
     if (type) decref(type);
     if (value) decref(value);
