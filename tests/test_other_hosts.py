@@ -466,12 +466,18 @@ def test_resource_uris_are_decoded_with_awkward_characters(fmus, c_host, tmp_pat
     assert len(done.stdout.splitlines()) == 3 and "host: done" in done.stderr
 
 
-def test_a_resource_uri_that_is_not_a_file_is_null_and_a_logged_line(fmus, c_host, tmp_path):
+@pytest.mark.parametrize("uri, fragment", [
+    ("http://example.invalid/resources", "is not a local file URI"),
+    ("file:///tmp/a%2", "has a % not followed by two hex digits"),
+    ("file:///tmp/%FF", "is not UTF-8 once decoded"),
+    ("-", "(NULL) is missing"),                                  # the C host passes NULL
+])
+def test_a_resource_uri_the_fmu_cannot_use_is_null_and_a_logged_line(fmus, c_host, tmp_path,
+                                                                      uri, fragment):
     env = {"PATH": str(Path(sys.executable).parent)}
-    done = _c_host_run(c_host, fmus["FjrPlant"], tmp_path / "fmu",
-                       lambda p: "http://example.invalid/resources", env)
+    done = _c_host_run(c_host, fmus["FjrPlant"], tmp_path / "fmu", lambda p: uri, env)
     assert done.returncode == 3
-    assert "is not a local file URI" in done.stderr and "[c_host 3]" in done.stderr
+    assert fragment in done.stderr and "[c_host 3]" in done.stderr, done.stderr
 
 
 def test_the_fmus_run_time_needs_no_scipy(fmus, tmp_path):

@@ -1,11 +1,12 @@
 /* A minimal non-Python FMI 2.0 co-simulation host for the tests.
- * usage: host BINARY RESOURCES_URI GUID STEPS H VR...
+ * usage: host BINARY RESOURCES_URI GUID STEPS H VR...   (URI "-": NULL)
  * Runs instantiate .. doStep x STEPS .. terminate with the inputs at their
  * start values and prints the Real outputs VR... after every step. */
 #include <dlfcn.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 
 #include "fmi2Functions.h"
 
@@ -40,7 +41,8 @@ int main(int argc, char **argv)
     fmi2Real *values = calloc(n, sizeof *values);
     for (size_t i = 0; i < n; i++) vr[i] = (fmi2ValueReference)atoi(argv[6 + i]);
     fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
-    fmi2Component c = fmi2Instantiate("c_host", fmi2CoSimulation, argv[3], argv[2], &cb,
+    const char *uri = strcmp(argv[2], "-") ? argv[2] : NULL;
+    fmi2Component c = fmi2Instantiate("c_host", fmi2CoSimulation, argv[3], uri, &cb,
                                       fmi2False, fmi2True);
     if (!c) { fprintf(stderr, "instantiate failed\n"); return 3; }
     if (fmi2SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0) > fmi2Warning ||

@@ -388,8 +388,10 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2St
     }
     char path[PATH_MAX + 1];
     const char *why = NULL, *folder = NULL;
-    if (resources && !(folder = resource_path(resources, path, sizeof path, &why))) {
-        shim_log(c, fmi2Error, "%s: the resource location %s %s", c->name, resources, why);
+    if (!resources || !(folder = resource_path(resources, path, sizeof path, &why))) {
+        shim_log(c, fmi2Error, "%s: the resource location %s %s", c->name,
+                 resources ? resources : "(NULL)", resources ? why : "is missing: the FMU runs "
+                 "the Python code in its resources folder");
         free(c);
         return NULL;
     }
