@@ -11,7 +11,10 @@ import numpy as np
 from fjr_fmu.closedloop import controller_signals
 from fjr_fmu.components import CONTROLLER
 from fjr_fmu.controller import Controller
-from fjr_fmu.fmi import Component, flatten
+from fjr_fmu.fmi import Component, flatten, stretched
+from fjr_fmu.parameters import Setup
+from fjr_fmu.plant import initial_state
+from fjr_fmu.trajectory import X_d, f_d
 
 
 class FjrController(Component, declaration=CONTROLLER):
@@ -25,6 +28,19 @@ class FjrController(Component, declaration=CONTROLLER):
 
     def outputs_at_start(self):
         return self._update(copy.deepcopy(self.model), self.t0)
+
+    def outputs_held(self):
+        # before the first sample: the static preload torque at A of its own model, v = 0
+        c = self.model
+        rest = initial_state(Setup(robot=c.robot, wall=c.wall, task=c.task))
+        return flatten({"tau": c.robot.K @ (rest.qm - rest.q), "v": np.zeros(2),
+                        "P_d": X_d(c.task, c.wall.x_w, self.t0)[0] @ c.wall.t,
+                        "f_d": f_d(c.task, self.t0)[0] if c.contact else 0.0,
+                        "S_p": 0.0, "S_f": 0.0, "e_P": 0.0, "e_f": 0.0,
+                        "P_d_dot": X_d(c.task, c.wall.x_w, self.t0)[1] @ c.wall.t})
+
+    def impossible_inputs(self):
+        return stretched("q_hat", self.vec("q_hat"))
 
     def advance(self, t, h):
         gains = self.group("gains")                     # tunable between steps

@@ -23,7 +23,8 @@ _F0 = Setup().task.f0
 ESTIMATOR = Declaration(
     "estimator", "FjrEstimator", "fjr_estimator",
     "Estimator of the linearised state: inverse of T (transform) or Kalman filter (lqe), section 5.3",
-    groups=(("estimation", Estimation), ("robot", Robot), ("wall", Wall), ("sampling", Sampling)),
+    groups=(("estimation", Estimation), ("robot", Robot), ("wall", Wall), ("task", Task),
+            ("sampling", Sampling)),
     inputs=tuple(vector("q_meas", "rad", "measured link angle", _AT_A.q, "plant")
                  + vector("qd_meas", "rad/s", "measured link velocity", _AT_A.qd, "plant")
                  + vector("qm_meas", "rad", "measured motor angle", _AT_A.qm, "plant")

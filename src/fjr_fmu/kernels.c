@@ -649,6 +649,11 @@ int fjr_fast_step(fjr_fast_t *f, double t, double h)
         in.v[i] = f->reals[f->in_vr[i]];
         if (!isfinite(in.v[i])) return FJR_FAST_DECLINED;
     }
+    /* the samplers' link angles: a stretched arm (an unconnected q = 0) is
+       Python's to refuse (fmi.stretched) */
+    if ((f->component == FJR_LQE || f->component == FJR_TRANSFORM) && sin(in.estimator.q_meas[1]) == 0.0)
+        return FJR_FAST_DECLINED;
+    if (f->component == FJR_CONTROLLER && sin(in.controller.q_hat[1]) == 0.0) return FJR_FAST_DECLINED;
     switch (f->component) {
     case FJR_PLANT: declined = plant_step(f, &in.plant, &out.plant, h); break;
     case FJR_LQE: declined = lqe_step(f, &in.estimator, &out.estimator); break;
