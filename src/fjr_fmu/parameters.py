@@ -57,7 +57,12 @@ class Range:
     def __str__(self) -> str:
         left = "(" if self.lo_open or self.lo == -INF else "["
         right = ")" if self.hi_open or self.hi == INF else "]"
-        return f"{left}{self.lo:g}, {self.hi:g}{right}"
+        return f"{left}{_number(self.lo)}, {_number(self.hi)}{right}"
+
+
+def _number(x: float) -> str:
+    """A bound as printed: an integer exactly, a float in %g."""
+    return str(x) if isinstance(x, int) else f"{x:g}"
 
 
 POSITIVE = Range(0.0, INF, lo_open=True)
@@ -91,7 +96,9 @@ class Validated:
             if isinstance(allowed, Range):
                 if isinstance(value, bool) or not isinstance(value, (int, float)):
                     fail(owner, f.name, value, allowed, "not a number")
-                if math.isnan(value) or value not in allowed:
+                if not math.isfinite(value):
+                    fail(owner, f.name, value, allowed, "not a finite number")
+                if value not in allowed:
                     fail(owner, f.name, value, allowed, f.metadata["doc"])
             elif value not in allowed:
                 fail(owner, f.name, value, allowed, f.metadata["doc"])
@@ -300,7 +307,8 @@ class Noise(Validated):
     sigma_qm: float = parameter(0.05, "sigma_qm", "rad", "std of motor-angle noise", NON_NEGATIVE)
     sigma_qmd: float = parameter(0.01, "sigma_qmd", "rad/s", "std of motor-velocity noise", NON_NEGATIVE)
     sigma_f: float = parameter(0.0, "sigma_f", "N", "std of force-sensor noise", NON_NEGATIVE)
-    seed: int = parameter(1, "-", "-", "seed of the noise generator", Range(0, 2 ** 32 - 1))
+    seed: int = parameter(1, "-", "-", "seed of the noise generator",
+                          Range(0, 2 ** 31 - 1))      # an fmi2Integer (C int) holds it all
 
 
 NOISE_FREE = Noise(sigma_q=0.0, sigma_qd=0.0, sigma_qm=0.0, sigma_qmd=0.0, sigma_f=0.0)
