@@ -12,7 +12,9 @@ access are refused; archive members may not leave the extraction folder.
 from __future__ import annotations
 
 import math
+import os
 import shutil
+import stat
 import tempfile
 import zipfile
 from dataclasses import dataclass, field
@@ -25,6 +27,8 @@ NS = {
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
 }
 SSD_NAME = "SystemStructure.ssd"
+EXTRACT_LIMIT = 500e6     # bytes an archive may unpack to (--max-extract-mb)
+MAX_DEPTH = 64            # folders an archive member or a source may be nested in
 
 
 class SSPError(ValueError):
@@ -119,36 +123,90 @@ def parse(path: Path, schema: str):
     return tree.getroot()
 
 
-def _safe_extract(archive: Path) -> Path:
-    try:
-        z = zipfile.ZipFile(archive)
-    except (zipfile.BadZipFile, OSError) as e:
-        raise SSPError(f"{archive}: not an SSP archive (a zip file): {e}") from None
+def extract(archive: Path, target: Path, limit: float, wanted=None) -> None:
+    """Unpack the members of a zip ``archive`` named in ``wanted`` (all if
+    None) into ``target``, at most ``limit`` bytes: their declared sizes are
+    checked before anything is written, the bytes actually written while
+    writing. Member names that would leave ``target`` or nest deeper than
+    MAX_DEPTH folders are refused. An SSPError says why; zipfile's errors
+    (not a zip, a corrupt member) go on."""
+    with zipfile.ZipFile(archive) as z:
+        members = z.infolist()
+        for member in members:
+            _check_member(archive, member.filename)
+        if wanted is not None:
+            members = [m for m in members if PurePosixPath(m.filename) in wanted and not m.is_dir()]
+        declared = sum(m.file_size for m in members)
+        if declared > limit:
+            raise SSPError(f"{archive}: unpacks to {declared / 1e6:.6g} MB, more than the limit of "
+                           f"{limit / 1e6:g} MB (--max-extract-mb raises it)")
+        written = 0
+        for member in members:
+            path = target.joinpath(*PurePosixPath(member.filename).parts)
+            if member.is_dir():
+                path.mkdir(parents=True, exist_ok=True)
+                continue
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with z.open(member) as src, open(path, "xb") as dst:
+                while chunk := src.read(1 << 20):
+                    written += len(chunk)
+                    if written > limit:
+                        raise SSPError(f"{archive}: {member.filename} unpacks to more than the "
+                                       f"limit of {limit / 1e6:g} MB (--max-extract-mb raises it)")
+                    dst.write(chunk)
+
+
+def _check_member(archive: Path, filename: str) -> None:
+    name = PurePosixPath(filename)
+    if name.is_absolute() or ".." in name.parts or "\\" in filename:
+        raise SSPError(f"{archive}: member {filename!r} would be written "
+                       f"outside the extraction folder")
+    if len(name.parts) > MAX_DEPTH:
+        raise SSPError(f"{archive}: member {filename[:60]!r}... is nested {len(name.parts) - 1} "
+                       f"folders deep (at most {MAX_DEPTH})")
+
+
+def _safe_extract(archive: Path, limit: float) -> Path:
+    """The SSD of an .ssp and the files it references (FMUs, .ssv), unpacked
+    into a new temporary folder."""
     target = Path(tempfile.mkdtemp(prefix="fjr_ssp_"))
     try:
-        with z:
-            for member in z.infolist():
-                name = PurePosixPath(member.filename)
-                if name.is_absolute() or ".." in name.parts or "\\" in member.filename:
-                    raise SSPError(f"{archive}: member {member.filename!r} would be written "
-                                   f"outside the extraction folder")
-            if SSD_NAME not in z.namelist():
-                raise SSPError(f"{archive}: no {SSD_NAME} at the root of the archive")
-            z.extractall(target)
+        try:
+            with zipfile.ZipFile(archive) as z:
+                if SSD_NAME not in z.namelist():
+                    raise SSPError(f"{archive}: no {SSD_NAME} at the root of the archive")
+            extract(archive, target, limit, {PurePosixPath(SSD_NAME)})
+            extract(archive, target, limit, _referenced(target / SSD_NAME))
+        except (zipfile.BadZipFile, OSError, EOFError) as e:
+            raise SSPError(f"{archive}: not an SSP archive (a zip file): {e}") from None
     except BaseException:
         shutil.rmtree(target, ignore_errors=True)
         raise
     return target
 
 
-def load(path: str | Path) -> SystemConfig:
-    """The system in ``path`` (an .ssp archive or a folder holding the SSD)."""
+def _referenced(ssd: Path) -> set[PurePosixPath]:
+    """The files an SSD names as sources (components, parameter files),
+    read without validation: what extraction needs; the full reading
+    checks them."""
+    from lxml import etree
+    try:
+        root = etree.fromstring(ssd.read_bytes(), _parser())
+    except etree.XMLSyntaxError:
+        return set()                           # the full reading reports it
+    return {PurePosixPath(el.get("source")) for el in root.iter(f"{{{NS['ssd']}}}Component",
+                                                                 f"{{{NS['ssd']}}}ParameterBinding")
+            if el.get("source")}
+
+
+def load(path: str | Path, limit: float = EXTRACT_LIMIT) -> SystemConfig:
+    """The system in ``path`` (an .ssp archive or a folder holding the SSD;
+    an archive unpacks to at most ``limit`` bytes)."""
     path = Path(path)
-    if not path.exists():
-        raise SSPError(f"{path}: no such file or folder")
-    root, cleanup = (path, []) if path.is_dir() else (None, None)
+    kind = input_kind(path)
+    root, cleanup = (path, []) if kind == "folder" else (None, None)
     if root is None:
-        root = _safe_extract(path)
+        root = _safe_extract(path, limit)
         cleanup = [root]
     try:
         config = _read_ssd(root)
@@ -158,6 +216,22 @@ def load(path: str | Path) -> SystemConfig:
         raise
     config.cleanup = cleanup
     return config
+
+
+def input_kind(path: Path) -> str:
+    """"file" or "folder"; anything else (missing, a FIFO, a device) is
+    refused without opening it."""
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise SSPError(f"{path}: no such file or folder") from None
+    except OSError as e:
+        raise SSPError(f"{path}: cannot be read: {e.strerror}") from None
+    if stat.S_ISDIR(mode):
+        return "folder"
+    if not stat.S_ISREG(mode):
+        raise SSPError(f"{path}: not a regular file or folder (a FIFO, device or socket)")
+    return "file"
 
 
 def _read_ssd(root: Path) -> SystemConfig:
@@ -173,7 +247,11 @@ def _read_ssd(root: Path) -> SystemConfig:
         if tag != "Component":
             raise SSPError(f"{ssd_path}:{el.sourceline}: nested ssd:{tag} "
                            f"{el.get('name')!r}: only FMU components are supported")
+        if el.get("name") in components:
+            raise SSPError(f"{ssd_path}:{el.sourceline}: two components named {el.get('name')!r}")
         components[el.get("name")] = _component(root, ssd_path, el)
+    if not components:
+        raise SSPError(f"{ssd_path}: the system has no components: nothing to run")
     connections = [_connection(c) for c in system.findall("ssd:Connections/ssd:Connection", NS)]
     config = SystemConfig(doc.get("name") or system.get("name"), root, components, connections)
     _experiment(doc, config)
@@ -198,6 +276,9 @@ def _resource(root: Path, source: str, ssd_path: Path, el) -> Path:
     if name.is_absolute() or ".." in name.parts or "://" in source:
         raise SSPError(f"{ssd_path}:{el.sourceline}: source {source!r} must be a relative "
                        f"path inside the system")
+    if len(name.parts) > MAX_DEPTH:
+        raise SSPError(f"{ssd_path}:{el.sourceline}: source {source[:60]!r}... is nested "
+                       f"{len(name.parts) - 1} folders deep (at most {MAX_DEPTH})")
     return root / name
 
 
