@@ -210,7 +210,7 @@ def test_validate_passes_our_files_and_counts_problems(system, trivial_fmus, tmp
     assert "InitialUnknowns" in capsys.readouterr().out
     folder = trivial_ssd(tmp_path / "sys", trivial_fmus, [("gain", "y", "integrator", "nope", "")])
     assert main(["validate", str(folder)]) >= 2          # two FMU problems + the connection
-    assert "connection to integrator.nope: no such variable" in capsys.readouterr().out
+    assert "connection to integrator.nope: component 'integrator' declares no connector 'nope'" in capsys.readouterr().out
 
 
 def test_run_with_plot_draws_the_figures(system, tmp_path, capsys):

@@ -34,13 +34,15 @@ from typing import Callable, NamedTuple
 
 import numpy as np
 
-from .ssp_read import SSPError, SystemConfig
+from .rules import check_connections, feedthrough
+from .ssp_read import EXTRACT_LIMIT, SSPError, SystemConfig, extract
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 TIME_BASES = ("float", "nanoseconds")
 DEFAULT_STEP = 1e-3
 SETTLE_ROUNDS = 50
 ROWS_PER_BLOCK = 500      # rows recorded between two hand-overs to the observer
+FMI2_INTEGER = (-2 ** 31, 2 ** 31 - 1)     # fmi2Integer is a C int
 
 
 class MasterError(RuntimeError):
@@ -62,6 +64,8 @@ class Slave:
     variables: dict[str, object]
     logs: list[tuple[int, str]] = field(default_factory=list)
     fatal: bool = False      # after fmi2Fatal no function of it may be called (FMI 2.0)
+    direct: set[str] | None = None                     # feedthrough(), once
+    by_vr: dict = field(default_factory=dict)         # (type, value reference) -> variable
 
     def last_error(self) -> str:
         errors = [m for s, m in self.logs if s >= 2]
@@ -69,14 +73,9 @@ class Slave:
 
     def feedthrough(self) -> set[str]:
         """Inputs that some output depends on directly."""
-        inputs = {v.name for v in self.md.modelVariables if v.causality == "input"}
-        direct = set()
-        for unknown in self.md.outputs:
-            deps = unknown.dependencies
-            if deps is None:                # attribute absent: depends on everything
-                return inputs
-            direct |= {d.name for d in deps if d.name in inputs}
-        return direct
+        if self.direct is None:
+            self.direct = feedthrough(self.md)
+        return self.direct
 
 
 def callbacks_logging_to(logs: list) -> object:
@@ -98,16 +97,31 @@ def callbacks_logging_to(logs: list) -> object:
     return callbacks
 
 
-def _instantiate(name: str, path) -> Slave:
+def _instantiate(name: str, path, limit: float = EXTRACT_LIMIT) -> Slave:
     import tempfile
+    from pathlib import Path
 
-    from fmpy import extract, platform, read_model_description, supported_platforms
-    from fmpy.fmi2 import FMU2Slave
     if not path.is_file():
         raise SSPError(f"component {name!r}: FMU {path.name} is missing from the system")
+    folder = tempfile.mkdtemp(prefix="fjr_fmu_")
     try:
-        md = read_model_description(str(path), validate=True)
-        platforms = supported_platforms(str(path))
+        return _load(name, path, Path(folder), limit)
+    except BaseException:
+        shutil.rmtree(folder, ignore_errors=True)
+        raise
+
+
+def _load(name: str, path, folder, limit: float = EXTRACT_LIMIT) -> Slave:
+    """The FMU ``path`` unpacked into ``folder`` (at most ``limit`` bytes),
+    read and instantiated."""
+    from fmpy import platform, read_model_description, supported_platforms
+    from fmpy.fmi2 import FMU2Slave
+    try:
+        extract(path, folder, limit)
+        md = read_model_description(str(folder), validate=True)
+        platforms = supported_platforms(str(folder))
+    except SSPError as e:
+        raise SSPError(f"component {name!r}: {e}") from None
     except Exception as e:
         raise SSPError(f"component {name!r}: {path.name} is not a usable FMU: {e}") from None
     if md.fmiVersion != "2.0" or md.coSimulation is None:
@@ -117,19 +131,14 @@ def _instantiate(name: str, path) -> Slave:
     if platform not in platforms:
         raise SSPError(f"component {name!r}: {path.name} has binaries for "
                        f"{', '.join(platforms) or 'no platform'} only; this machine is {platform}")
-    folder = tempfile.mkdtemp(prefix="fjr_fmu_")
-    slave = Slave(name, md, None, folder, {v.name: v for v in md.modelVariables})
+    slave = Slave(name, md, None, str(folder), {v.name: v for v in md.modelVariables},
+                  by_vr={(v.type, v.valueReference): v for v in reversed(md.modelVariables)})
     try:
-        extract(str(path), folder)
-        fmu = FMU2Slave(guid=md.guid, unzipDirectory=folder,
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(folder),
                         modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         fmu.instantiate(callbacks=callbacks_logging_to(slave.logs), loggingOn=True)
     except Exception as e:
-        shutil.rmtree(folder, ignore_errors=True)
         raise SSPError(f"component {name!r}: {path.name} cannot be loaded on this machine: {e}") from None
-    except BaseException:
-        shutil.rmtree(folder, ignore_errors=True)
-        raise
     slave.fmu = fmu          # fmu.callbacks keeps the struct (and its logger) alive
     return slave
 
@@ -205,6 +214,28 @@ class RealPort:
         return math.isfinite(sum(self.view.tolist())) or bool(np.isfinite(self.view).all())
 
 
+class OtherReads:
+    """What is recorded of one slave's Integer and Boolean variables: one
+    fmi2GetInteger and one fmi2GetBoolean each time (arguments made once),
+    the values put into ``view`` as floats (a Boolean as 0 or 1)."""
+
+    def __init__(self, fmu, wanted: list[tuple[str, int]], view: np.ndarray):
+        self.component, self.view, self.calls = c_void_p(fmu.component), view, []
+        for kind in ("Integer", "Boolean"):               # both are C ints in FMI 2.0
+            slots = [p for p, (t, _) in enumerate(wanted) if t == kind]
+            if slots:
+                into = (c_int * len(slots))()
+                self.calls.append((f"fmi2Get{kind}", _c_function(fmu.dll, f"fmi2Get{kind}"),
+                                   (c_uint * len(slots))(*[wanted[p][1] for p in slots]),
+                                   c_size_t(len(slots)), into, np.frombuffer(into, dtype=np.intc),
+                                   np.array(slots, dtype=np.intp)))
+
+    def read(self) -> None:
+        for name, get, vr, n, into, got, slots in self.calls:
+            _check(name, get(self.component, vr, n, into))
+            self.view[slots] = got
+
+
 def _c_function(dll, name: str):
     f = dll[name]                    # a fresh pointer: fmpy's own keeps its prototype
     f.restype = c_int
@@ -228,6 +259,8 @@ class Link:
     type: str
     factor: float
     offset: float
+    source_name: str = ""
+    target_name: str = ""
 
 
 class Execution:
@@ -237,7 +270,7 @@ class Execution:
                  step_size: float | None = None, stop_time: float | None = None,
                  algorithm: str = "gauss-seidel", record: tuple[str, ...] = (),
                  warn: Callable[[str], None] = lambda message: None, time_base: str = "float",
-                 overrides: dict[str, str] | None = None):
+                 overrides: dict[str, str] | None = None, extract_limit: float = EXTRACT_LIMIT):
         if algorithm not in ALGORITHMS:
             raise MasterError(f"unknown algorithm {algorithm!r}; choose {', '.join(ALGORITHMS)}")
         if time_base not in TIME_BASES:
@@ -255,10 +288,12 @@ class Execution:
         self.stop = stop
         self.slaves: list[Slave] = []
         try:
+            if not config.components:
+                raise SSPError("the system has no components: nothing to run")
             for name, comp in config.components.items():
-                self.slaves.append(_instantiate(name, comp.source))
+                self.slaves.append(_instantiate(name, comp.source, extract_limit))
             self.index = {s.name: i for i, s in enumerate(self.slaves)}
-            self.links = [self._link(c) for c in config.connections]
+            self.links = self._links()
             self.parameters = self._parameters(parameter_set)
             self._override(overrides or {})
             self.recorded = self._recorded(record)
@@ -270,43 +305,16 @@ class Execution:
 
     # --- set-up ---------------------------------------------------------------
 
-    def _variable(self, element: str, connector: str, role: str):
-        if element not in self.config.components:
-            raise SSPError(f"connection {role} {element}.{connector}: no component {element!r}")
-        comp = self.config.components[element]
-        if connector not in comp.connectors:
-            raise SSPError(f"connection {role} {element}.{connector}: component {element!r} "
-                           f"declares no connector {connector!r}")
-        slave = self.slaves[self.index[element]]
-        if connector not in slave.variables:
-            raise SSPError(f"connection {role} {element}.{connector}: the FMU of {element!r} "
-                           f"has no variable {connector!r}")
-        var, declared = slave.variables[connector], comp.connectors[connector]
-        if declared.type is not None and declared.type != var.type:
-            raise SSPError(f"connection {role} {element}.{connector}: the SSD declares it "
-                           f"{declared.type}, the FMU variable is {var.type}")
-        if declared.kind in ("input", "output") and var.causality in ("input", "output") \
-                and declared.kind != var.causality:
-            raise SSPError(f"connection {role} {element}.{connector}: the SSD declares it an "
-                           f"{declared.kind}, the FMU variable is an {var.causality}")
-        return var
-
-    def _link(self, c) -> Link:
-        src = self._variable(c.start_element, c.start_connector, "from")
-        dst = self._variable(c.end_element, c.end_connector, "to")
-        where = f"{c.start_element}.{c.start_connector} -> {c.end_element}.{c.end_connector}"
-        if src.causality not in ("output", "calculatedParameter", "parameter"):
-            raise SSPError(f"connection {where}: the source is an {src.causality}, not an output")
-        if dst.causality not in ("input", "parameter"):
-            raise SSPError(f"connection {where}: the target is an {dst.causality}, not an input")
-        if src.type != dst.type:
-            raise SSPError(f"connection {where}: {src.type} cannot feed {dst.type}")
-        if src.type not in ("Real", "Integer", "Boolean"):
-            raise SSPError(f"connection {where}: {src.type} connections are not supported")
-        if (c.factor != 1.0 or c.offset != 0.0) and src.type != "Real":
-            raise SSPError(f"connection {where}: a linear transformation needs Real variables")
-        return Link(self.index[c.start_element], src.valueReference, self.index[c.end_element],
-                    dst.valueReference, src.type, c.factor, c.offset)
+    def _links(self) -> list[Link]:
+        """The connections, checked by the rules (fjr_fmu.rules)."""
+        resolved, problems = check_connections(
+            self.config, {s.name: s.variables for s in self.slaves},
+            {s.name: s.feedthrough() for s in self.slaves})
+        if problems:
+            raise SSPError(problems[0])
+        return [Link(self.index[c.start_element], src.valueReference, self.index[c.end_element],
+                     dst.valueReference, src.type, c.factor, c.offset, src.name, dst.name)
+                for c, src, dst in resolved]
 
     def _parameters(self, name: str | None) -> list[dict[str, tuple[str, object]]]:
         """For each slave: the values of the chosen parameter set."""
@@ -321,10 +329,12 @@ class Execution:
                 values = sets[0].values if sets else {}
             else:
                 values = next((s.values for s in sets if s.name == name), {})
-            for var in values:
+            for var, (kind, value) in values.items():
                 if var not in slave.variables:
                     raise SSPError(f"parameter set {name or 'default'}: component {slave.name!r} "
                                    f"has no variable {var!r}")
+                if kind == "Integer":
+                    fmi2_integer(value, f"parameter set {name or 'default'}: {slave.name}.{var} = {value}")
             chosen.append(dict(values))
         return chosen
 
@@ -342,36 +352,48 @@ class Execution:
 
     def _recorded(self, extra) -> list[list[str]]:
         """Per slave, the variables to record: every connected output plus ``extra``."""
-        names = [[] for _ in self.slaves]
+        names = [{} for _ in self.slaves]                # dicts: ordered sets
         for link in self.links:
-            var = _by_vr(self.slaves[link.source], link.source_vr)
-            if var.name not in names[link.source]:
-                names[link.source].append(var.name)
+            names[link.source][link.source_name] = None
         for item in extra:
             comp, _, var = item.partition(".")
             if comp not in self.index or var not in self.slaves[self.index[comp]].variables:
                 raise SSPError(f"cannot record {item!r}: no such component.variable")
-            if var not in names[self.index[comp]]:
-                names[self.index[comp]].append(var)
-        return names
+            if self.slaves[self.index[comp]].variables[var].type == "String":
+                raise SSPError(f"cannot record {item!r}: a String, and the results hold numbers")
+            names[self.index[comp]][var] = None
+        return [list(n) for n in names]
 
     def _order(self) -> list[int]:
-        """Gauss-Seidel order (see the module doc)."""
+        """Gauss-Seidel order (see the module doc): Kahn's algorithm, the
+        ready slave listed first in the SSD going first."""
+        import heapq
         n = len(self.slaves)
-        after = {i: set() for i in range(n)}              # i must step after these
+        waits = [set() for _ in range(n)]                 # i must step after these
         for link in self.links:
-            target = self.slaves[link.target]
-            if _by_vr(target, link.target_vr).name in target.feedthrough() and link.source != link.target:
-                after[link.target].add(link.source)
-        order, done = [], set()
-        while len(order) < n:
-            ready = [i for i in range(n) if i not in done and after[i] <= done]
-            if not ready:
-                loop = [self.slaves[i].name for i in range(n) if i not in done]
-                raise MasterError("algebraic loop: " + " -> ".join(loop) + " feed each other "
-                                  "through outputs that depend directly on their inputs")
-            order.append(ready[0])
-            done.add(ready[0])
+            if link.source != link.target and \
+                    link.target_name in self.slaves[link.target].feedthrough():
+                waits[link.target].add(link.source)
+        feeds = [[] for _ in range(n)]
+        for i, sources in enumerate(waits):
+            for source in sources:
+                feeds[source].append(i)
+        count = [len(w) for w in waits]
+        ready = [i for i in range(n) if not count[i]]
+        heapq.heapify(ready)
+        order = []
+        while ready:
+            i = heapq.heappop(ready)
+            order.append(i)
+            for j in feeds[i]:
+                count[j] -= 1
+                if not count[j]:
+                    heapq.heappush(ready, j)
+        if len(order) < n:
+            done = set(order)
+            loop = [self.slaves[i].name for i in range(n) if i not in done]
+            raise MasterError("algebraic loop: " + " -> ".join(loop) + " feed each other "
+                              "through outputs that depend directly on their inputs")
         return order
 
     def _plan_transfers(self) -> None:
@@ -381,41 +403,61 @@ class Execution:
         those inputs in a run of their own (a value that feeds two slaves
         is read twice), then what is only recorded. Before a slave steps,
         one fmi2SetReal per source sets its inputs straight from that run.
-        Other types go one by one."""
+        Other types go one by one, and what is recorded of them is read
+        with its own call (:class:`OtherReads`) into the buffer after the
+        Reals."""
         n = len(self.slaves)
         read_vrs: list[list[int]] = [[] for _ in range(n)]
+        grouped: dict[tuple[int, int], list[Link]] = {}      # (target, source) -> Real links
+        for k in self.links:
+            if k.type == "Real":
+                grouped.setdefault((k.target, k.source), []).append(k)
         runs = [[] for _ in range(n)]         # target -> [(source, first slot in its reads, links)]
-        for target in range(n):
-            for source in range(n):
-                links = [k for k in self.links if k.type == "Real" and k.target == target
-                         and k.source == source]
-                if links:
-                    runs[target].append((source, len(read_vrs[source]), links))
-                    read_vrs[source] += [k.source_vr for k in links]
+        for (target, source), links in sorted(grouped.items()):
+            runs[target].append((source, len(read_vrs[source]), links))
+            read_vrs[source] += [k.source_vr for k in links]
+        others = [[] for _ in range(n)]       # (type, vr) of what is recorded of other types
         record = []
         for i, names in enumerate(self.recorded):
+            slot = {}
+            for p, vr in enumerate(read_vrs[i]):
+                slot.setdefault(vr, p)
             for name in names:
-                vr = self.slaves[i].variables[name].valueReference
-                if vr not in read_vrs[i]:
-                    read_vrs[i].append(vr)
-                record.append((i, read_vrs[i].index(vr)))
-        start = np.cumsum([0] + [len(v) for v in read_vrs])
+                var = self.slaves[i].variables[name]
+                if var.type != "Real":
+                    others[i].append((var.type, var.valueReference))
+                    record.append((i, None, len(others[i]) - 1))
+                    continue
+                if var.valueReference not in slot:
+                    slot[var.valueReference] = len(read_vrs[i])
+                    read_vrs[i].append(var.valueReference)
+                record.append((i, slot[var.valueReference], None))
+        sizes = [len(r) + len(o) for r, o in zip(read_vrs, others)]
+        start = np.cumsum([0] + sizes)
         self.values = np.zeros(start[-1])
-        self.record_index = np.array([start[i] + p for i, p in record], dtype=np.intp)
+        self.record_index = np.array([start[i] + (p if p is not None else len(read_vrs[i]) + q)
+                                      for i, p, q in record], dtype=np.intp)
         feeds = [[Feed([k.target_vr for k in links], start[source] + first,
                        start[source] + first + len(links), np.array([k.factor for k in links]),
                        np.array([k.offset for k in links])) for source, first, links in runs[i]]
                  for i in range(n)]
         self.ports = [RealPort(s.fmu, read_vrs[i], self.values, start[i], feeds[i])
                       for i, s in enumerate(self.slaves)]
-        self.other_links = [[link for link in self.links if link.type != "Real" and link.target == i]
-                            for i in range(n)]
+        self.other_reads = [OtherReads(s.fmu, others[i], self.values[start[i] + len(read_vrs[i]):
+                                                                     start[i + 1]])
+                            if others[i] else None for i, s in enumerate(self.slaves)]
+        self.other_links = [[] for _ in range(n)]
+        for link in self.links:
+            if link.type != "Real":
+                self.other_links[link.target].append(link)
 
     def _read(self, i: int, t: float) -> None:
         """Read slave i's values at communication point t into the buffer."""
         port = self.ports[i]
         try:
             port.read()
+            if self.other_reads[i] is not None:
+                self.other_reads[i].read()
         except Exception as e:
             self._failed(self.slaves[i], "reading outputs", t, e)
         if not port.finite():
@@ -425,7 +467,7 @@ class Execution:
         """A NaN or infinity from an FMU that did not report it: the run
         stops at the first step that produced one."""
         slave, port = self.slaves[i], self.ports[i]
-        bad = [f"{_by_vr(slave, vr).name} = {v}" for vr, v in zip(port.read_vrs, port.view)
+        bad = [f"{slave.by_vr['Real', vr].name} = {v}" for vr, v in zip(port.read_vrs, port.view)
                if not math.isfinite(v)]
         raise MasterError(f"{slave.name}: {', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''} "
                           f"at t = {t:.9g} s is not finite: the system diverged", slave.name, t)
@@ -468,21 +510,22 @@ class Execution:
 
     def _get(self, slave_index: int, vrs, kind="Real"):
         fmu = self.slaves[slave_index].fmu
+        if kind == "String":
+            return [v.decode(errors="replace") for v in fmu.getString(vrs)]
         return {"Real": fmu.getReal, "Integer": fmu.getInteger, "Boolean": fmu.getBoolean}[kind](vrs)
 
     def _transfer(self, links: list[Link], t: float) -> bool:
-        """Pass values along ``links``; whether any target changed."""
+        """Pass values along ``links``; whether any target changed (a NaN
+        that stays NaN is no change: the FMU's own checks report it)."""
         changed = False
         for link in links:
             value = self._get(link.source, [link.source_vr], link.type)[0]
             if link.type == "Real":
                 value = link.factor * value + link.offset
-            fmu = self.slaves[link.target].fmu
             old = self._get(link.target, [link.target_vr], link.type)[0]
-            if old != value:
+            if old != value and not (link.type == "Real" and math.isnan(old) and math.isnan(value)):
                 changed = True
-            {"Real": fmu.setReal, "Integer": fmu.setInteger, "Boolean": fmu.setBoolean}[link.type](
-                [link.target_vr], [value])
+            self._set(link, value, transformed=True)
         return changed
 
     def initialise(self) -> None:
@@ -535,12 +578,13 @@ class Execution:
             self._do_step(i, t, h)
             self._read(i, t1)
 
-    def _set(self, link: Link, value) -> None:
+    def _set(self, link: Link, value, transformed: bool = False) -> None:
         fmu = self.slaves[link.target].fmu
         if link.type == "Real":
-            fmu.setReal([link.target_vr], [link.factor * value + link.offset])
+            fmu.setReal([link.target_vr], [value if transformed else link.factor * value + link.offset])
         else:
-            {"Integer": fmu.setInteger, "Boolean": fmu.setBoolean}[link.type]([link.target_vr], [value])
+            {"Integer": fmu.setInteger, "Boolean": fmu.setBoolean,
+             "String": fmu.setString}[link.type]([link.target_vr], [value])
 
     def _do_step(self, i: int, t: float, h: float) -> None:
         try:
@@ -560,7 +604,7 @@ class Execution:
         self.initialise()
         block = np.empty((ROWS_PER_BLOCK, 1 + len(self.record_index)))
         self._record(block[0], 0)
-        n = 1
+        n = k = 1
         try:
             for k in range(self.steps):
                 if stop_requested():
@@ -573,6 +617,10 @@ class Execution:
                 n += 1
                 if progress:
                     progress(k + 1, self.steps)
+        except KeyboardInterrupt:
+            if k == 0:           # stopped before the first step: no rows, no results file
+                n = 0
+            raise
         finally:
             observer.rows(block[:n])
 
@@ -593,16 +641,12 @@ class Execution:
         self.slaves = []
 
 
-def _by_vr(slave: Slave, vr: int):
-    return next(v for v in slave.md.modelVariables if v.valueReference == vr)
-
-
 def _typed(kind: str, text: str, item: str):
     try:
         if kind == "Real":
             return float(text)
         if kind == "Integer":
-            return int(text)
+            return fmi2_integer(int(text), f"cannot set {item!r} to {text}")
     except ValueError:
         raise SSPError(f"cannot set {item!r} to {text!r}: not a {kind} value") from None
     if kind == "Boolean":
@@ -612,11 +656,25 @@ def _typed(kind: str, text: str, item: str):
     return text
 
 
+def fmi2_integer(value: int, what: str) -> int:
+    """``value`` if an fmi2Integer (a C int) holds it; else an SSPError
+    starting with ``what``, naming the range."""
+    lo, hi = FMI2_INTEGER
+    if not lo <= value <= hi:
+        raise SSPError(f"{what}: outside fmi2Integer's range [{lo}, {hi}]")
+    return value
+
+
 def _step_count(t0: float, stop: float, h: float) -> int:
     if not (h > 0 and math.isfinite(h)):
         raise MasterError(f"step size {h!r} s: must be a positive number")
+    if not math.isfinite(stop):
+        raise MasterError(f"stop time {stop!r} s: must be a finite number of seconds")
     if not stop > t0:
         raise MasterError(f"stop time {stop!r} s must be after the start time {t0!r} s")
+    if not (stop - t0) / h < 2 ** 53:
+        raise MasterError(f"stop time {stop!r} s is too far: {(stop - t0) / h:.3g} steps of {h!r} s "
+                          f"(at most 2^53, what a double counts exactly)")
     n = round((stop - t0) / h)
     if n < 1 or abs(n * h - (stop - t0)) > 1e-9 * h:
         raise MasterError(f"step size {h!r} s does not divide the run from {t0!r} s to {stop!r} s")

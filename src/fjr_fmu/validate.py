@@ -5,13 +5,16 @@ from __future__ import annotations
 from pathlib import Path
 
 
-def problems(path: str | Path) -> list[str]:
+def problems(path: str | Path, limit: float | None = None) -> list[str]:
+    from .ssp_read import EXTRACT_LIMIT, SSPError, input_kind
     path = Path(path)
-    if not path.exists():
-        return [f"{path}: no such file or folder"]
-    if path.suffix == ".fmu":
+    try:
+        input_kind(path)
+    except SSPError as e:
+        return [str(e)]
+    if path.suffix.lower() == ".fmu":
         return fmu_problems(path)
-    return ssp_problems(path)
+    return ssp_problems(path, EXTRACT_LIMIT if limit is None else limit)
 
 
 def fmu_problems(path: Path) -> list[str]:
@@ -23,18 +26,20 @@ def fmu_problems(path: Path) -> list[str]:
     return [f"{path.name}: {p}" for p in found]
 
 
-def ssp_problems(path: Path) -> list[str]:
-    """Schema, components, connections and parameter sets of a system."""
+def ssp_problems(path: Path, limit: float) -> list[str]:
+    """Schema, components, connections (fjr_fmu.rules) and parameter sets
+    of a system."""
     from fmpy import read_model_description
 
+    from .rules import check_connections, feedthrough
     from .ssp_read import SSPError, load
     try:
-        config = load(path)
+        config = load(path, limit)
     except SSPError as e:
         return [str(e)]
     found = []
     try:
-        variables = {}
+        variables, direct = {}, {}
         for name, comp in config.components.items():
             if not comp.source.is_file():
                 found.append(f"component {name!r}: FMU {comp.source.name} is missing")
@@ -44,24 +49,10 @@ def ssp_problems(path: Path) -> list[str]:
             try:
                 md = read_model_description(str(comp.source))
                 variables[name] = {v.name: v for v in md.modelVariables}
+                direct[name] = feedthrough(md)
             except Exception as e:
                 found.append(f"component {name!r}: {e}")
-        for c in config.connections:
-            for element, connector, role, kinds in (
-                    (c.start_element, c.start_connector, "from", ("output", "parameter", "calculatedParameter")),
-                    (c.end_element, c.end_connector, "to", ("input", "parameter"))):
-                if element not in config.components:
-                    found.append(f"connection {role} {element}.{connector}: no such component")
-                elif element in variables and connector not in variables[element]:
-                    found.append(f"connection {role} {element}.{connector}: no such variable")
-                elif element in variables and variables[element][connector].causality not in kinds:
-                    found.append(f"connection {role} {element}.{connector}: it is an "
-                                 f"{variables[element][connector].causality}")
-            ends = [variables.get(e, {}).get(v) for e, v in ((c.start_element, c.start_connector),
-                                                            (c.end_element, c.end_connector))]
-            if all(ends) and ends[0].type != ends[1].type:
-                found.append(f"connection {c.start_element}.{c.start_connector} -> "
-                             f"{c.end_element}.{c.end_connector}: {ends[0].type} cannot feed {ends[1].type}")
+        found += check_connections(config, variables, direct)[1]
         for name, comp in config.components.items():
             for pset in comp.parameter_sets:
                 for var in pset.values:
