@@ -53,7 +53,7 @@ def test_a_bad_fmu_is_refused_naming_component_and_reason(trivial_fmus, tmp_path
     assert main(["run", str(folder), "--step-size", "0.01", "-o", str(out)]) == 1
     errors = [line for line in capsys.readouterr().err.splitlines() if "warning:" not in line]
     assert len(errors) == 1 and fragment in errors[0], errors
-    assert not out.exists() and not (tmp_path / "r.csv.part").exists()
+    assert not out.exists() and not list(tmp_path.glob("r.csv*.part"))
 
 
 @pytest.mark.parametrize("damage, fragment", [

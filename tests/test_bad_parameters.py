@@ -14,7 +14,7 @@ def refused(system, tmp_path, capsys, *options) -> str:
     err = capsys.readouterr().err
     assert code == 1, err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
-    assert not out.exists() and not (tmp_path / "results.csv.part").exists()
+    assert not out.exists() and not list(tmp_path.glob("results.csv*.part"))
     return err
 
 

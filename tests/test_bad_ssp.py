@@ -43,7 +43,7 @@ def refused(ssp: Path, tmp_path: Path, capsys, *options) -> str:
     assert code == 1, err
     errors = [line for line in err.splitlines() if "warning:" not in line]
     assert len(errors) == 1 and "Traceback" not in err, err
-    assert not out.exists() and not out.with_name("results.csv.part").exists()
+    assert not out.exists() and not list(out.parent.glob("results.csv*.part"))
     return errors[0]
 
 

@@ -47,7 +47,7 @@ def assert_incomplete_after(out: Path, rows: int, t_last: float) -> str:
     _, data = load_csv(out)
     assert len(data) == rows and data[-1, 0] == pytest.approx(t_last, abs=1e-12)
     np.testing.assert_allclose(np.diff(data[:, 0]), data[1, 0] - data[0, 0], rtol=1e-9)
-    assert not out.with_name(out.name + ".part").exists()
+    assert not list(out.parent.glob(out.name + "*.part"))
     return lines[-1]
 
 
@@ -140,17 +140,17 @@ def test_a_diverging_loop_is_reported_at_its_first_bad_step(system, tmp_path, sc
 
 def test_a_results_file_under_its_final_name_is_always_complete(unpacked, tmp_path):
     # A crash (SIGKILL: no handler runs) mid-run: the previous results stay
-    # as they were, the rows so far are in results.csv.part. A kill in the
+    # as they were, the rows so far are in r.csv.<random>.part. A kill in the
     # middle of a write leaves the kernel's copy of it up to a page boundary
     # (Linux checks for a fatal signal between pages), so the last line may
     # be cut short; every line before it is whole, and load_csv drops it.
     out = tmp_path / "r.csv"
     out.write_text("previous results\n")
-    part = tmp_path / "r.csv.part"
     env = dict(os.environ, TMPDIR=str(tmp_path))        # the crash leaves its extraction here
-    proc = subprocess.Popen([sys.executable, "-m", "fjr_fmu", "run", str(unpacked), "-o", str(out)],
+    proc = subprocess.Popen([sys.executable, "-m", "fjr_fmu", "run", str(unpacked), "-o", str(out),
+                             "--stop-time", "30"],            # long enough never to end first
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    _wait_for(part, proc)
+    part = _wait_for(tmp_path, proc)
     proc.kill()
     proc.wait(timeout=60)
     assert out.read_text() == "previous results\n"
@@ -170,27 +170,31 @@ def test_reading_results_drops_only_a_last_line_cut_short(tmp_path, tail, rows):
     assert data[-1].tolist() == ([2.0, 5.0, 6.0] if rows == 3 else [1.0, 3.0, 4.0])
 
 
-def _wait_for(part: Path, proc, size: int = 200_000) -> None:
+def _wait_for(folder: Path, proc, size: int = 200_000) -> Path:
+    """The run's r.csv.<random>.part in ``folder`` once it holds ``size`` bytes."""
     deadline = time.time() + 120
-    while time.time() < deadline and not (part.exists() and part.stat().st_size > size):
+    while time.time() < deadline:
+        parts = list(folder.glob("r.csv.*.part"))
+        if parts and parts[0].stat().st_size > size:
+            return parts[0]
         assert proc.poll() is None, "the run ended before it could be interrupted"
         time.sleep(0.05)
-    assert part.exists(), "the run never started writing"
+    raise AssertionError("the run never started writing")
 
 
 @pytest.mark.parametrize("signum", ["SIGTERM", "SIGINT"])
 def test_an_interrupted_run_keeps_valid_results_and_cleans_up(unpacked, tmp_path, signum):
     out = tmp_path / "r.csv"
-    part = tmp_path / "r.csv.part"
     scratch = tmp_path / "scratch"
     scratch.mkdir()
     ssp = tmp_path / "system.ssp"
     shutil.make_archive(str(ssp.with_suffix("")), "zip", unpacked)
     shutil.move(str(ssp.with_suffix(".zip")), ssp)
-    proc = subprocess.Popen([sys.executable, "-m", "fjr_fmu", "run", str(ssp), "-o", str(out)],
+    proc = subprocess.Popen([sys.executable, "-m", "fjr_fmu", "run", str(ssp), "-o", str(out),
+                             "--stop-time", "30"],            # long enough never to end first
                             env=dict(os.environ, TMPDIR=str(scratch)),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    _wait_for(part, proc)
+    part = _wait_for(tmp_path, proc)
     proc.send_signal(getattr(signal, signum))
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, (stdout, stderr)
@@ -198,7 +202,7 @@ def test_an_interrupted_run_keeps_valid_results_and_cleans_up(unpacked, tmp_path
     lines = out.read_text().splitlines()
     assert lines[-1] == "# incomplete: interrupted"
     _, data = load_csv(out)
-    assert 10 < len(data) < 3001
+    assert 10 < len(data) < 30001
     np.testing.assert_allclose(np.diff(data[:, 0]), 1e-3, rtol=1e-9)      # every step kept
     assert not part.exists()
     assert not list(scratch.iterdir()), "extraction folders left behind"
@@ -208,9 +212,7 @@ def test_a_results_write_that_fails_is_an_error_not_a_silent_gap(tmp_path, monke
     # /dev/full fails every write with ENOSPC, as a full disk does; the
     # writer thread's failure must reach the run.
     from fjr_fmu import results
-    monkeypatch.setattr(results, "_open_part", lambda path, mode: (tmp_path / "r.part",
-                                                                    open("/dev/full", mode)))
-    observer = results.CSVObserver(tmp_path / "r.csv", ["time", "x"])
+    observer = results.CSVObserver("/dev/full", ["time", "x"])     # written through
     observer.rows(np.zeros((3, 2)))
     with pytest.raises(OSError, match="cannot write results to .*No space left"):
         for _ in range(10):                     # the failure shows at a later call

@@ -45,12 +45,21 @@ def _parser() -> argparse.ArgumentParser:
                      help="set a parameter on top of the parameter set, e.g. "
                           "controller.gains.kp=30 (repeatable)")
     run.add_argument("--plot", metavar="DIR", help="also draw the paper's figures into DIR")
+    _extract_limit_option(run)
     plot = sub.add_parser("plot", help="draw the paper's figures from a results CSV")
     plot.add_argument("results", help="a results CSV of fjr-cosim run")
     plot.add_argument("-o", "--outdir", default="figures", help="folder for the PNGs (default: figures)")
     check = sub.add_parser("validate", help="check an FMU or an SSP; exit code = problems found")
     check.add_argument("file", help="an .fmu, an .ssp or a folder with SystemStructure.ssd")
+    _extract_limit_option(check)
     return parser
+
+
+def _extract_limit_option(command) -> None:
+    from .ssp_read import EXTRACT_LIMIT
+    command.add_argument("--max-extract-mb", type=float, default=EXTRACT_LIMIT / 1e6, metavar="MB",
+                         help="most an archive (.ssp, .fmu) may unpack to, "
+                              f"declared and actual (default: {EXTRACT_LIMIT / 1e6:g})")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -78,7 +87,7 @@ def _build(args) -> int:
 
 def _validate(args) -> int:
     from .validate import problems
-    found = problems(args.file)
+    found = problems(args.file, args.max_extract_mb * 1e6)
     for p in found:
         print(p)
     print(f"{args.file}: {len(found)} problem{'s' if len(found) != 1 else ''}")
@@ -118,21 +127,27 @@ class _StopRequests:
 
 def _run(args) -> int:
     from .master import Execution
-    from .results import Fanout, observer_for
+    from .results import Fanout, check_output, observer_for, results_format
     from .ssp_read import load
     from .summary import RobotSummary
 
     overrides = _overrides(args.set)
+    check_output(args.output, args.ssp)
+    if args.plot and results_format(args.output) != ".csv":
+        raise ValueError("--plot draws from a CSV results file (-o results.csv)")
     stop = _StopRequests()
     execution, config = None, None
     try:
-        config = load(args.ssp)
+        config = load(args.ssp, args.max_extract_mb * 1e6)
         known = {f"{c}.{v}" for c, comp in config.components.items() for v in comp.connectors}
         wanted = [s for s in ROBOT_SIGNALS if s in known or _in_fmu(config, s)] + args.record
         execution = Execution(config, args.parameter_set, args.step_size, args.stop_time,
                               args.algorithm, tuple(dict.fromkeys(wanted)),
                               warn=lambda m: print(f"fjr-cosim run: warning: {m}", file=sys.stderr),
-                              time_base=args.time_base, overrides=overrides)
+                              time_base=args.time_base, overrides=overrides,
+                              extract_limit=args.max_extract_mb * 1e6)
+        if stop():                 # stopped during set-up: no results file is touched
+            raise KeyboardInterrupt
         observer = observer_for(args.output, execution.columns())
         summary = RobotSummary(execution.columns())
         failure = None
@@ -155,8 +170,6 @@ def _run(args) -> int:
         if failure is not None:
             raise failure
         if args.plot:
-            if not str(path).endswith(".csv"):
-                raise ValueError("--plot draws from a CSV results file (-o results.csv)")
             _plot(argparse.Namespace(results=path, outdir=args.plot))
         return 0
     finally:
