@@ -289,8 +289,11 @@ class Gains(Validated):
     eq 52 for the paper's uncertainty, the 0.98 kg block
     (:func:`fjr_fmu.controller.switching_gains`; a test keeps them there)."""
 
-    kp: float = parameter(25.0, "kappa_p", "1/s", "position sliding-surface gain", POSITIVE)
-    kf: float = parameter(60.0, "kappa_f", "1/s", "force sliding-surface gain", POSITIVE)
+    # The sliding surfaces use kp^4 and kf^2 (eqs 33, 34): bounded so they stay finite.
+    kp: float = parameter(25.0, "kappa_p", "1/s", "position sliding-surface gain",
+                          Range(0.0, 1e76, lo_open=True))
+    kf: float = parameter(60.0, "kappa_f", "1/s", "force sliding-surface gain",
+                          Range(0.0, 1e150, lo_open=True))
     phi_p: float = parameter(2.0, "phi_p", "m/s3", "position boundary-layer thickness", POSITIVE)
     phi_f: float = parameter(5.0, "phi_f", "N/s", "force boundary-layer thickness", POSITIVE)
     Kd_p: float = parameter(730.0, "K_d,p", "m/s4", "position switching gain (0: no switching term)", NON_NEGATIVE)
