@@ -333,8 +333,7 @@ class Execution:
                 if var not in slave.variables:
                     raise SSPError(f"parameter set {name or 'default'}: component {slave.name!r} "
                                    f"has no variable {var!r}")
-                if kind == "Integer":
-                    fmi2_integer(value, f"parameter set {name or 'default'}: {slave.name}.{var} = {value}")
+                _checked(kind, value, f"parameter set {name or 'default'}: {slave.name}.{var} = {value}")
             chosen.append(dict(values))
         return chosen
 
@@ -354,7 +353,8 @@ class Execution:
         """Per slave, the variables to record: every connected output plus ``extra``."""
         names = [{} for _ in self.slaves]                # dicts: ordered sets
         for link in self.links:
-            names[link.source][link.source_name] = None
+            if link.type != "String":                  # the results hold numbers
+                names[link.source][link.source_name] = None
         for item in extra:
             comp, _, var = item.partition(".")
             if comp not in self.index or var not in self.slaves[self.index[comp]].variables:
@@ -643,12 +643,11 @@ class Execution:
 
 def _typed(kind: str, text: str, item: str):
     try:
-        if kind == "Real":
-            return float(text)
-        if kind == "Integer":
-            return fmi2_integer(int(text), f"cannot set {item!r} to {text}")
+        value = float(text) if kind == "Real" else int(text) if kind == "Integer" else None
     except ValueError:
         raise SSPError(f"cannot set {item!r} to {text!r}: not a {kind} value") from None
+    if value is not None:
+        return _checked(kind, value, f"cannot set {item!r} to {text}")
     if kind == "Boolean":
         if text.lower() not in ("true", "false", "1", "0"):
             raise SSPError(f"cannot set {item!r} to {text!r}: not a Boolean (true or false)")
@@ -656,11 +655,15 @@ def _typed(kind: str, text: str, item: str):
     return text
 
 
-def fmi2_integer(value: int, what: str) -> int:
-    """``value`` if an fmi2Integer (a C int) holds it; else an SSPError
-    starting with ``what``, naming the range."""
+def _checked(kind: str, value, what: str):
+    """``value`` if it can be a value of a variable of type ``kind``: a
+    Real finite (no parameter or start value of ours, nor a meaningful
+    one of FMI's, is NaN or infinite), an Integer within what an
+    fmi2Integer (a C int) holds; else an SSPError starting with ``what``."""
     lo, hi = FMI2_INTEGER
-    if not lo <= value <= hi:
+    if kind == "Real" and not math.isfinite(value):
+        raise SSPError(f"{what}: not a finite number")
+    if kind == "Integer" and not lo <= value <= hi:
         raise SSPError(f"{what}: outside fmi2Integer's range [{lo}, {hi}]")
     return value
 
