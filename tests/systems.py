@@ -10,10 +10,16 @@ from fjr_fmu.results import CSVObserver
 from fjr_fmu.ssp_read import NS, load
 
 # component -> (model identifier, [(connector, kind, type)])
-TRIVIAL = {"gain": ("TrivialGain", [("u", "input", "Real"), ("y", "output", "Real")]),
+_GAIN = [("u", "input", "Real"), ("y", "output", "Real"), ("n", "output", "Integer"),
+         ("positive", "output", "Boolean"), ("label", "output", "String")]
+TRIVIAL = {"gain": ("TrivialGain", _GAIN),
            "integrator": ("TrivialIntegrator", [("u", "input", "Real"), ("x", "output", "Real"),
-                                                ("hold", "input", "Boolean")]),
-           "gain2": ("TrivialGain", [("u", "input", "Real"), ("y", "output", "Real")])}
+                                                ("hold", "input", "Boolean"),
+                                                ("m", "input", "Integer"),
+                                                ("m_seen", "output", "Integer"),
+                                                ("label", "input", "String"),
+                                                ("label_length", "output", "Integer")]),
+           "gain2": ("TrivialGain", _GAIN)}
 
 
 def parameter_set(name: str, values: dict[str, float]) -> str:
