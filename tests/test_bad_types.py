@@ -1,0 +1,147 @@
+"""Signals and parameters of every type (issue 16): Integer, Boolean and
+String variables connected and recorded with their own FMI calls; no
+32-bit wrap; non-finite values refused naming the parameter; stop times
+and empty systems with their own message."""
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fjr_fmu.cli import main
+from fjr_fmu.results import load_csv
+from systems import trivial_ssd
+
+README = Path(__file__).parents[1] / "README.md"
+
+
+def one_line(capsys) -> str:
+    out = capsys.readouterr()
+    assert len(out.err.strip().splitlines()) == 1 and "Traceback" not in out.err, out.err
+    return out.err
+
+
+def refused(capsys, argv, fragment, tmp_path):
+    out = tmp_path / "r.csv"
+    assert main(argv + ["-o", str(out)]) == 1
+    err = one_line(capsys)
+    assert fragment in err, err
+    assert not out.exists() and not list(tmp_path.glob("r.csv*.part"))
+    return err
+
+
+EVERY_TYPE = [("gain", "y", "integrator", "u", ""), ("gain", "n", "integrator", "m", ""),
+              ("gain", "positive", "integrator", "hold", ""),
+              ("gain", "label", "integrator", "label", "")]
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_integer_boolean_and_string_signals_are_connected_and_recorded(
+        trivial_fmus, tmp_path, scratch, algorithm):
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, EVERY_TYPE)
+    out = tmp_path / "r.csv"
+    assert main(["run", str(folder), "--step-size", "0.01", "--stop-time", "0.2",
+                 "--algorithm", algorithm, "--record", "integrator.m_seen",
+                 "integrator.label_length", "integrator.x", "-o", str(out)]) == 0
+    columns, data = load_csv(out)
+    assert columns == ["time", "gain.y", "gain.n", "gain.positive", "integrator.m_seen",
+                       "integrator.label_length", "integrator.x"]
+    col = dict(zip(columns, data.T))
+    k = np.arange(21)
+    np.testing.assert_array_equal(col["gain.n"], k)                   # steps the gain took
+    np.testing.assert_array_equal(col["gain.positive"], 1.0)          # y = 0.5 * 3 > 0
+    # m_seen(t_k) is the m the integrator stepped from t_k-1 with: the
+    # gain's n after its step (Gauss-Seidel) or before it (Jacobi).
+    lag = 0 if algorithm == "gauss-seidel" else 1
+    np.testing.assert_array_equal(col["integrator.m_seen"], np.maximum(k - lag, 0))
+    np.testing.assert_array_equal(col["integrator.label_length"], len("positive"))
+    np.testing.assert_array_equal(col["integrator.x"], 0.0)          # held: hold = positive
+
+
+def test_a_string_is_not_recorded_in_numeric_results(trivial_fmus, tmp_path, scratch, capsys):
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, EVERY_TYPE)
+    refused(capsys, ["run", str(folder), "--step-size", "0.01", "--record", "integrator.label"],
+            "cannot record 'integrator.label': a String", tmp_path)
+
+
+@pytest.mark.parametrize("value", ["4294967296", "2147483648", "-2147483649", "3000000000"])
+def test_integers_beyond_fmi2integer_are_refused_not_wrapped(trivial_fmus, tmp_path, scratch,
+                                                           capsys, value):
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, EVERY_TYPE)
+    refused(capsys, ["run", str(folder), "--step-size", "0.01", "--set", f"integrator.m={value}"],
+            f"to {value}: outside fmi2Integer's range [-2147483648, 2147483647]", tmp_path)
+
+
+def test_an_integer_binding_beyond_fmi2integer_is_refused(trivial_fmus, tmp_path, scratch, capsys):
+    binding = ('<ssd:ParameterBindings><ssd:ParameterBinding><ssd:ParameterValues>'
+               '<ssv:ParameterSet version="1.0" name="wide"><ssv:Parameters>'
+               '<ssv:Parameter name="m"><ssv:Integer value="4294967296"/></ssv:Parameter>'
+               '</ssv:Parameters></ssv:ParameterSet></ssd:ParameterValues></ssd:ParameterBinding>'
+               '</ssd:ParameterBindings>')
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, EVERY_TYPE, bindings=binding)
+    refused(capsys, ["run", str(folder), "--step-size", "0.01"],
+            "parameter set default: integrator.m = 4294967296: outside fmi2Integer's range", tmp_path)
+
+
+def test_the_seeds_advertised_range_is_what_is_accepted(system, tmp_path, scratch, capsys):
+    # fmi2Integer is a C int: the largest seed it can carry is 2^31 - 1.
+    row = next(line for line in README.read_text().splitlines() if line.startswith("| `Noise.seed`"))
+    assert "| [0, 2147483647] |" in row, row
+    out = tmp_path / "ok.csv"
+    assert main(["run", str(system), "--stop-time", "0.01", "--set",
+                 "plant.noise.seed=2147483647", "-o", str(out)]) == 0
+    assert len(load_csv(out)[1]) == 11
+    capsys.readouterr()
+    refused(capsys, ["run", str(system), "--stop-time", "0.01", "--set", "plant.noise.seed=2147483648"],
+            "outside fmi2Integer's range", tmp_path)
+    refused(capsys, ["run", str(system), "--stop-time", "0.01", "--set", "plant.noise.seed=-1"],
+            "Noise.seed = -1 is outside the allowed range [0, 2147483647]", tmp_path)
+
+
+@pytest.mark.parametrize("item", ["plant.robot.k1=inf", "plant.robot.k1=nan", "plant.robot.k1=-inf",
+                                  "controller.gains.kp=inf"])
+def test_a_non_finite_set_is_refused_naming_the_parameter(system, tmp_path, scratch, capsys, item):
+    name, _, value = item.partition("=")
+    refused(capsys, ["run", str(system), "--stop-time", "0.01", "--set", item],
+            f"cannot set '{name}' to {value}: not a finite number", tmp_path)
+
+
+def test_a_non_finite_ssv_value_is_refused_naming_the_parameter(unpacked, tmp_path, scratch, capsys):
+    import shutil
+    folder = tmp_path / "sys"
+    shutil.copytree(unpacked, folder)
+    ssv = folder / "resources" / "exp2" / "plant.ssv"
+    text = ssv.read_text()
+    new = re.sub(r'(name="robot\.k1">\s*<ssv:Real value=")[^"]*"', r'\1INF"', text)
+    assert new != text
+    ssv.write_text(new)
+    refused(capsys, ["run", str(folder), "--stop-time", "0.01", "--parameter-set", "exp2"],
+            "parameter set exp2: plant.robot.k1 = inf: not a finite number", tmp_path)
+
+
+def test_a_gain_whose_powers_overflow_is_refused_naming_it(system, tmp_path, scratch, capsys):
+    refused(capsys, ["run", str(system), "--stop-time", "0.01", "--set", "controller.gains.kp=1e308"],
+            "Gains.kp = 1e+308 is outside the allowed range (0, 1e+76]", tmp_path)
+
+
+@pytest.mark.parametrize("stop, fragment", [
+    ("inf", "stop time inf s: must be a finite number of seconds"),
+    ("nan", "stop time nan s: must be a finite number of seconds"),
+    ("1e308", "stop time 1e+308 s is too far: inf steps of 0.001 s"),
+    ("1e20", "stop time 1e+20 s is too far: 1e+23 steps of 0.001 s"),
+])
+def test_a_stop_time_out_of_reach_has_its_own_message(system, tmp_path, scratch, capsys, stop,
+                                                      fragment):
+    refused(capsys, ["run", str(system), "--stop-time", stop], fragment, tmp_path)
+
+
+def test_a_system_without_components_says_so(trivial_fmus, tmp_path, scratch, capsys):
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, [])
+    ssd = folder / "SystemStructure.ssd"       # no Elements, no Connections: the schema wants
+    ssd.write_text(ssd.read_text().replace("<ssd:Elements></ssd:Elements>", "")     # children
+                   .replace("<ssd:Connections></ssd:Connections>", ""))
+    refused(capsys, ["run", str(folder), "--step-size", "0.01"],
+            "the system has no components: nothing to run", tmp_path)
+    assert main(["validate", str(folder)]) == 1
+    assert "the system has no components" in capsys.readouterr().out
