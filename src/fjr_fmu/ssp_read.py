@@ -131,9 +131,12 @@ def extract(archive: Path, target: Path, limit: float, wanted=None) -> None:
     MAX_DEPTH folders are refused. An SSPError says why; zipfile's errors
     (not a zip, a corrupt member) go on."""
     with zipfile.ZipFile(archive) as z:
-        members = z.infolist()
+        members, seen = z.infolist(), set()
         for member in members:
             _check_member(archive, member.filename)
+            if member.filename in seen:
+                raise SSPError(f"{archive}: member {member.filename!r} appears twice")
+            seen.add(member.filename)
         if wanted is not None:
             members = [m for m in members if PurePosixPath(m.filename) in wanted and not m.is_dir()]
         declared = sum(m.file_size for m in members)
