@@ -38,7 +38,6 @@ def plot_results(csv: str | Path, outdir: str | Path) -> list[Path]:
         raise ValueError(f"{csv}: too few rows to plot ({len(data)})")
     s = Aligned(columns, data)
     outdir = Path(outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
     written = []
 
     def figure(name, panels, title):
@@ -56,6 +55,7 @@ def plot_results(csv: str | Path, outdir: str | Path) -> list[Path]:
         axes[-1, 0].set_xlabel("time (s)")
         fig.suptitle(title)
         fig.tight_layout()
+        outdir.mkdir(parents=True, exist_ok=True)
         path = outdir / f"{name}.png"
         fig.savefig(path, dpi=110)
         plt.close(fig)
@@ -86,6 +86,11 @@ def plot_results(csv: str | Path, outdir: str | Path) -> list[Path]:
     figure("motors", _motor_panels(s), "Motor angles and velocities: actual and estimated (eq 1)")
     figure("torques", [(f"tau{i} (N m)", [("torque", s[f"controller.tau[{i}]"], "-")]
                         if s.has(f"controller.tau[{i}]") else []) for i in (1, 2)], "Motor torques")
+    if not written:
+        from .cli import ROBOT_SIGNALS
+        missing = [n for n in ROBOT_SIGNALS if n not in columns]
+        raise ValueError(f"{csv}: nothing to plot: none of the robot's signals is in it "
+                         f"(missing: {', '.join(missing[:5])}, ... {len(missing)} in all)")
     return written
 
 
