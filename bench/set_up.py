@@ -11,7 +11,7 @@ instance. ``--ref REF`` sets up the same systems with the master.py of git
 revision REF as well, in the same run (only up to --ref-max components:
 it was cubic).
 
-Run: python bench/setup.py [--sizes 300 1000 3000 10000] [--ref main]
+Run: python bench/set_up.py [--sizes 300 1000 3000 10000] [--ref main]
 """
 
 from __future__ import annotations
