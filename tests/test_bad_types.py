@@ -11,24 +11,10 @@ import pytest
 
 from fjr_fmu.cli import main
 from fjr_fmu.results import load_csv
+from refusals import refused
 from systems import trivial_ssd
 
 README = Path(__file__).parents[1] / "README.md"
-
-
-def one_line(capsys) -> str:
-    out = capsys.readouterr()
-    assert len(out.err.strip().splitlines()) == 1 and "Traceback" not in out.err, out.err
-    return out.err
-
-
-def refused(capsys, argv, fragment, tmp_path):
-    out = tmp_path / "r.csv"
-    assert main(argv + ["-o", str(out)]) == 1
-    err = one_line(capsys)
-    assert fragment in err, err
-    assert not out.exists() and not list(tmp_path.glob("r.csv*.part"))
-    return err
 
 
 EVERY_TYPE = [("gain", "y", "integrator", "u", ""), ("gain", "n", "integrator", "m", ""),
@@ -102,9 +88,11 @@ def test_the_seeds_advertised_range_is_what_is_accepted(system, tmp_path, scratc
 @pytest.mark.parametrize("item", ["plant.robot.k1=inf", "plant.robot.k1=nan", "plant.robot.k1=-inf",
                                   "controller.gains.kp=inf"])
 def test_a_non_finite_set_is_refused_naming_the_parameter(system, tmp_path, scratch, capsys, item):
-    name, _, value = item.partition("=")
-    refused(capsys, ["run", str(system), "--stop-time", "0.01", "--set", item],
-            f"cannot set '{name}' to {value}: not a finite number", tmp_path)
+    component, _, rest = item.partition(".")
+    name, _, value = rest.partition("=")
+    err = refused(capsys, ["run", str(system), "--stop-time", "0.01", "--set", item],
+                  f"{component}: setting {name} failed at t = 0 s", tmp_path)
+    assert f"{name} = {value}: not a finite number" in err
 
 
 def test_a_non_finite_ssv_value_is_refused_naming_the_parameter(unpacked, tmp_path, scratch, capsys):
@@ -117,7 +105,8 @@ def test_a_non_finite_ssv_value_is_refused_naming_the_parameter(unpacked, tmp_pa
     assert new != text
     ssv.write_text(new)
     refused(capsys, ["run", str(folder), "--stop-time", "0.01", "--parameter-set", "exp2"],
-            "parameter set exp2: plant.robot.k1 = inf: not a finite number", tmp_path)
+            "plant: setting robot.k1 failed at t = 0 s: plant: setting variables failed: "
+            "robot.k1 = inf: not a finite number", tmp_path)
 
 
 def test_a_gain_whose_powers_overflow_is_refused_naming_it(system, tmp_path, scratch, capsys):
@@ -145,3 +134,14 @@ def test_a_system_without_components_says_so(trivial_fmus, tmp_path, scratch, ca
             "the system has no components: nothing to run", tmp_path)
     assert main(["validate", str(folder)]) == 1
     assert "the system has no components" in capsys.readouterr().out
+
+
+def test_a_nan_start_value_settles_and_is_reported_not_looped_on(trivial_fmus, tmp_path, scratch,
+                                                                capsys):
+    # The trivial FMUs check nothing: y = k u = NaN feeds the integrator.
+    # NaN != NaN made every initial transfer a change ("did not settle in
+    # 50 rounds"); the NaN output is what to report.
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, [("gain", "y", "integrator", "u", "")])
+    err = refused(capsys, ["run", str(folder), "--step-size", "0.01", "--set", "gain.k=nan"],
+                  "gain: y = nan at t = 0 s is not finite", tmp_path)
+    assert "settle" not in err

@@ -124,6 +124,8 @@ class Component(Fmi2Slave):
         self._real_vrs = frozenset(self.values.vr.values())
         self._fixed_vrs = frozenset(vr for vr, v in self.vars.items()
                                     if v.variability == Fmi2Variability.fixed)
+        self._parameter_vrs = frozenset(vr for vr, v in self.vars.items() if vr in self._real_vrs
+                                        and v.causality == Fmi2Causality.parameter)
         self.initialising, self._start_key = False, None
         self._fast_init(kinds + [0])
 
@@ -183,7 +185,8 @@ class Component(Fmi2Slave):
     def set_real(self, vrs, values):
         if not self._real_vrs.issuperset(vrs):
             return super().set_real(vrs, values)
-        if self._guard("setting variables", self._check_settable, vrs):
+        if self._guard("setting variables", self._check_settable, vrs) and \
+                self._guard("setting variables", self._check_finite, vrs, values):
             self.values.reals[vrs] = values
 
     def set_integer(self, vrs, values):
@@ -197,6 +200,16 @@ class Component(Fmi2Slave):
     def set_boolean(self, vrs, values):
         if self._guard("setting variables", self._check_settable, vrs):
             super().set_boolean(vrs, values)
+
+    def _check_finite(self, vrs, values) -> None:
+        """Every parameter is a finite number (parameters.Validated): a NaN
+        or an infinity is refused when it is set, naming the parameter, not
+        at initialisation after other components have computed with it."""
+        if self._parameter_vrs.isdisjoint(vrs):
+            return
+        for vr, value in zip(vrs, values):
+            if vr in self._parameter_vrs and not math.isfinite(value):
+                raise ParameterError(f"{self.vars[vr].name} = {value!r}: not a finite number")
 
     def _check_settable(self, vrs) -> None:
         """FMI 2.0: a fixed parameter may not change once initialised (the

@@ -656,13 +656,11 @@ def _typed(kind: str, text: str, item: str):
 
 
 def _checked(kind: str, value, what: str):
-    """``value`` if it can be a value of a variable of type ``kind``: a
-    Real finite (no parameter or start value of ours, nor a meaningful
-    one of FMI's, is NaN or infinite), an Integer within what an
-    fmi2Integer (a C int) holds; else an SSPError starting with ``what``."""
+    """``value`` if a variable of type ``kind`` can hold it: an Integer
+    within what an fmi2Integer (a C int) holds; else an SSPError starting
+    with ``what``. (Whether a Real may be infinite is the FMU's to say: an
+    FMU of ours refuses it when it is set, naming the parameter.)"""
     lo, hi = FMI2_INTEGER
-    if kind == "Real" and not math.isfinite(value):
-        raise SSPError(f"{what}: not a finite number")
     if kind == "Integer" and not lo <= value <= hi:
         raise SSPError(f"{what}: outside fmi2Integer's range [{lo}, {hi}]")
     return value
