@@ -80,10 +80,10 @@ def check_output(path: str | Path, system: str | Path) -> None:
     write or that would destroy its input: a folder, a block device or
     socket, the system's .ssp itself or a file inside its folder."""
     path = Path(path)
-    results_format(path)
     s = _stat(path)
     if s is not None and stat.S_ISDIR(s.st_mode):
         raise ValueError(f"cannot write results to {path}: it is a folder")
+    results_format(path)
     if s is not None and not stat.S_ISREG(s.st_mode) and not _streamed(s):
         raise ValueError(f"cannot write results to {path}: not a regular file, FIFO or character device")
     if _streamed(s):
