@@ -18,13 +18,8 @@ import pytest
 
 from fjr_fmu.cli import main
 from fjr_fmu.results import MATObserver, load_csv
+from refusals import one_line
 from systems import trivial_ssd
-
-
-def one_line(capsys) -> str:
-    out = capsys.readouterr()
-    assert len(out.err.strip().splitlines()) == 1 and "Traceback" not in out.err, out.err
-    return out.err
 
 
 def no_part_files(folder: Path) -> None:

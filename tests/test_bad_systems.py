@@ -4,7 +4,6 @@ self-loop, names that need CSV quoting, inputs that are not files, and
 results CSVs that cannot be plotted."""
 
 import os
-import shutil
 import subprocess
 import sys
 import zipfile
@@ -15,24 +14,10 @@ import pytest
 from fjr_fmu.cli import main
 from fjr_fmu.results import load_csv
 from fjr_fmu.ssp_read import SSD_NAME, load
+from refusals import one_line, refused
 from systems import trivial_ssd
 
 MB = 1_000_000
-
-
-def one_line(capsys) -> str:
-    out = capsys.readouterr()
-    assert len(out.err.strip().splitlines()) == 1 and "Traceback" not in out.err, out.err
-    return out.err
-
-
-def refused(capsys, argv, fragment, tmp_path):
-    out = tmp_path / "r.csv"
-    assert main(argv + ["-o", str(out)]) == 1
-    err = one_line(capsys)
-    assert fragment in err, err
-    assert not out.exists() and not list(tmp_path.glob("r.csv*.part"))
-    return err
 
 
 def ramp(tmp_path, trivial_fmus, connections=(("gain", "y", "integrator", "u", ""),)):

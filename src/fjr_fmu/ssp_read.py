@@ -164,9 +164,15 @@ def _check_member(archive: Path, filename: str) -> None:
     if name.is_absolute() or ".." in name.parts or "\\" in filename:
         raise SSPError(f"{archive}: member {filename!r} would be written "
                        f"outside the extraction folder")
-    if len(name.parts) > MAX_DEPTH:
-        raise SSPError(f"{archive}: member {filename[:60]!r}... is nested {len(name.parts) - 1} "
-                       f"folders deep (at most {MAX_DEPTH})")
+    _check_depth(f"{archive}: member", filename)
+
+
+def _check_depth(what: str, path: str) -> None:
+    """Refuse a path nested deeper than MAX_DEPTH folders (a zip with 2000
+    of them reached Python's recursion limit in the folder making)."""
+    depth = len(PurePosixPath(path).parts) - 1
+    if depth >= MAX_DEPTH:
+        raise SSPError(f"{what} {path[:60]!r}... is nested {depth} folders deep (at most {MAX_DEPTH})")
 
 
 def _safe_extract(archive: Path, limit: float) -> Path:
@@ -279,9 +285,7 @@ def _resource(root: Path, source: str, ssd_path: Path, el) -> Path:
     if name.is_absolute() or ".." in name.parts or "://" in source:
         raise SSPError(f"{ssd_path}:{el.sourceline}: source {source!r} must be a relative "
                        f"path inside the system")
-    if len(name.parts) > MAX_DEPTH:
-        raise SSPError(f"{ssd_path}:{el.sourceline}: source {source[:60]!r}... is nested "
-                       f"{len(name.parts) - 1} folders deep (at most {MAX_DEPTH})")
+    _check_depth(f"{ssd_path}:{el.sourceline}: source", source)
     return root / name
 
 
