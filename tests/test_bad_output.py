@@ -58,6 +58,15 @@ def test_a_fifo_is_streamed_through(trivial_fmus, tmp_path, scratch):
     no_part_files(tmp_path)
 
 
+def test_a_fifo_nobody_reads_is_refused_not_waited_on(trivial_fmus, tmp_path, scratch, capsys):
+    fifo = tmp_path / "results.csv"
+    os.mkfifo(fifo)
+    assert main(["run", str(ramp(tmp_path, trivial_fmus)), *RAMP, "-o", str(fifo)]) == 1
+    assert "no process reads the FIFO" in one_line(capsys)
+    assert stat.S_ISFIFO(os.lstat(fifo).st_mode)
+    no_part_files(tmp_path)
+
+
 def test_a_symlink_is_written_through_to_its_target_and_stays(trivial_fmus, tmp_path, scratch):
     target = tmp_path / "elsewhere" / "target.csv"
     target.parent.mkdir()

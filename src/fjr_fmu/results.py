@@ -10,6 +10,7 @@ run that fails still keeps every row it computed, with a last line
 from __future__ import annotations
 
 import csv
+import errno
 import fcntl
 import os
 import queue
@@ -94,6 +95,20 @@ def check_output(path: str | Path, system: str | Path) -> None:
                          f"{system} being run")
 
 
+def _open_streamed(path: Path) -> int:
+    """A FIFO or device opened for writing without waiting: a FIFO nobody
+    reads is refused (a blocking open would wait for a reader, deaf to
+    Ctrl-C), then the writes block as usual."""
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_NONBLOCK)
+    except OSError as e:
+        if e.errno == errno.ENXIO:
+            raise OSError(errno.ENXIO, "no process reads the FIFO") from None
+        raise
+    os.set_blocking(fd, True)
+    return fd
+
+
 class OutputClash(OSError):
     """Another run published the same results file while this one ran."""
 
@@ -118,7 +133,7 @@ class Output:
         try:
             if _streamed(s):
                 self.temp, self.final = None, self.path
-                self.file = open(os.open(self.path, os.O_WRONLY), mode, newline=None if binary else "")
+                self.file = open(_open_streamed(self.path), mode, newline=None if binary else "")
                 return
             self.final = Path(os.path.realpath(self.path))
             self.final.parent.mkdir(parents=True, exist_ok=True)
