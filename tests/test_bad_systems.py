@@ -107,6 +107,8 @@ def test_an_fmu_over_the_limit_is_refused(trivial_fmus, tmp_path, scratch, capsy
     err = refused(capsys, ["run", str(folder), "--step-size", "0.01", "--max-extract-mb", "20"],
                   "component 'gain': ", tmp_path)
     assert "TrivialGain.fmu: unpacks to 30.6" in err and "more than the limit of 20 MB" in err
+    assert main(["validate", str(folder), "--max-extract-mb", "20"]) >= 1   # not read whole
+    assert "TrivialGain.fmu: unpacks to 30.6" in capsys.readouterr().out
 
 
 def test_deeply_nested_folders_get_a_proper_message(trivial_fmus, tmp_path, scratch, capsys):

@@ -131,18 +131,7 @@ def extract(archive: Path, target: Path, limit: float, wanted=None) -> None:
     MAX_DEPTH folders are refused. An SSPError says why; zipfile's errors
     (not a zip, a corrupt member) go on."""
     with zipfile.ZipFile(archive) as z:
-        members, seen = z.infolist(), set()
-        for member in members:
-            _check_member(archive, member.filename)
-            if member.filename in seen:
-                raise SSPError(f"{archive}: member {member.filename!r} appears twice")
-            seen.add(member.filename)
-        if wanted is not None:
-            members = [m for m in members if PurePosixPath(m.filename) in wanted and not m.is_dir()]
-        declared = sum(m.file_size for m in members)
-        if declared > limit:
-            raise SSPError(f"{archive}: unpacks to {declared / 1e6:.6g} MB, more than the limit of "
-                           f"{limit / 1e6:g} MB (--max-extract-mb raises it)")
+        members = checked_members(archive, z, limit, wanted)
         written = 0
         for member in members:
             path = target.joinpath(*PurePosixPath(member.filename).parts)
@@ -157,6 +146,24 @@ def extract(archive: Path, target: Path, limit: float, wanted=None) -> None:
                         raise SSPError(f"{archive}: {member.filename} unpacks to more than the "
                                        f"limit of {limit / 1e6:g} MB (--max-extract-mb raises it)")
                     dst.write(chunk)
+
+
+def checked_members(archive: Path, z: zipfile.ZipFile, limit: float, wanted=None) -> list:
+    """The members of ``z`` named in ``wanted`` (all if None), once their
+    names and declared sizes are checked (see :func:`extract`)."""
+    members, seen = z.infolist(), set()
+    for member in members:
+        _check_member(archive, member.filename)
+        if member.filename in seen:
+            raise SSPError(f"{archive}: member {member.filename!r} appears twice")
+        seen.add(member.filename)
+    if wanted is not None:
+        members = [m for m in members if PurePosixPath(m.filename) in wanted and not m.is_dir()]
+    declared = sum(m.file_size for m in members)
+    if declared > limit:
+        raise SSPError(f"{archive}: unpacks to {declared / 1e6:.6g} MB, more than the limit of "
+                       f"{limit / 1e6:g} MB (--max-extract-mb raises it)")
+    return members
 
 
 def _check_member(archive: Path, filename: str) -> None:
@@ -340,12 +347,15 @@ def _experiment(doc, config: SystemConfig) -> None:
         config.step_size = h
 
 
-def fmu_variable_names(fmu: Path) -> set[str]:
-    """Variable names of an FMU, from its modelDescription.xml alone."""
+def fmu_variable_names(fmu: Path, limit: float = EXTRACT_LIMIT) -> set[str]:
+    """Variable names of an FMU, from its modelDescription.xml alone (none
+    if it cannot be read within ``limit`` bytes: the run says why)."""
     from lxml import etree
     try:
         with zipfile.ZipFile(fmu) as z:
-            root = etree.fromstring(z.read("modelDescription.xml"), _parser())
-    except (zipfile.BadZipFile, KeyError, OSError, etree.XMLSyntaxError):
+            checked_members(fmu, z, limit, {PurePosixPath("modelDescription.xml")})
+            with z.open("modelDescription.xml") as md:
+                root = etree.fromstring(md.read(int(limit) + 1)[:int(limit)], _parser())
+    except (zipfile.BadZipFile, KeyError, OSError, etree.XMLSyntaxError, SSPError):
         return set()
     return {sv.get("name") for sv in root.iter("ScalarVariable")}

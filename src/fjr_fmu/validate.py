@@ -12,13 +12,33 @@ def problems(path: str | Path, limit: float | None = None) -> list[str]:
         input_kind(path)
     except SSPError as e:
         return [str(e)]
+    limit = EXTRACT_LIMIT if limit is None else limit
     if path.suffix.lower() == ".fmu":
-        return fmu_problems(path)
-    return ssp_problems(path, EXTRACT_LIMIT if limit is None else limit)
+        return fmu_problems(path, limit)
+    return ssp_problems(path, limit)
 
 
-def fmu_problems(path: Path) -> list[str]:
+def _too_large(path: Path, limit: float) -> str | None:
+    """Why an FMU is not read (fmpy reads it whole), or None."""
+    import zipfile
+
+    from .ssp_read import SSPError, checked_members
+    try:
+        with zipfile.ZipFile(path) as z:
+            checked_members(path, z, limit)
+    except SSPError as e:
+        return str(e)
+    except Exception:
+        return None                 # not a zip: fmpy says so
+    return None
+
+
+def fmu_problems(path: Path, limit: float) -> list[str]:
+    """fmpy's validation of an FMU whose declared size is within ``limit``."""
     from fmpy.validation import validate_fmu
+    too_large = _too_large(path, limit)
+    if too_large:
+        return [too_large]
     try:
         found = validate_fmu(str(path))
     except Exception as e:          # not a zip, no modelDescription.xml, ...
@@ -44,8 +64,10 @@ def ssp_problems(path: Path, limit: float) -> list[str]:
             if not comp.source.is_file():
                 found.append(f"component {name!r}: FMU {comp.source.name} is missing")
                 continue
-            fmu_found = fmu_problems(comp.source)
+            fmu_found = fmu_problems(comp.source, limit)
             found += [f"component {name!r}: {p}" for p in fmu_found]
+            if _too_large(comp.source, limit):
+                continue
             try:
                 md = read_model_description(str(comp.source))
                 variables[name] = {v.name: v for v in md.modelVariables}
