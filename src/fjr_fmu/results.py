@@ -157,7 +157,10 @@ class Output:
             return None
         folder = os.open(self.final.parent, os.O_RDONLY | os.O_DIRECTORY)
         try:
-            fcntl.flock(folder, fcntl.LOCK_EX)
+            try:
+                fcntl.flock(folder, fcntl.LOCK_EX)
+            except OSError:
+                pass          # a file system without flock (some NFS): the check alone
             if _identity(self.final) != self.before:
                 raise OutputClash(f"{self.path} was written by another run while this one ran: "
                                   f"not replaced; this run's results are in {self.temp}")
