@@ -237,7 +237,7 @@ def test_default_experiment_is_the_task_at_the_sample_time(fmus, name):
 
 @pytest.mark.parametrize("name, parameter, value, fragment", [
     ("FjrPlant", "robot.l1", -1.0, "robot.l1 = -1.0 is outside the allowed range (0, inf)"),
-    ("FjrController", "gains.kp", 0.0, "gains.kp = 0.0 is outside the allowed range (0, inf)"),
+    ("FjrController", "gains.kp", 0.0, "gains.kp = 0.0 is outside the allowed range (0, 1e+76]"),
     ("FjrEstimator", "sampling.h", 2.0, "sampling.h = 2.0 is outside the allowed range (0, 1]"),
 ])
 def test_errors_reach_the_logger_with_logging_off_naming_the_fmu_variable(

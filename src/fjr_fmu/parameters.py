@@ -57,7 +57,12 @@ class Range:
     def __str__(self) -> str:
         left = "(" if self.lo_open or self.lo == -INF else "["
         right = ")" if self.hi_open or self.hi == INF else "]"
-        return f"{left}{self.lo:g}, {self.hi:g}{right}"
+        return f"{left}{_number(self.lo)}, {_number(self.hi)}{right}"
+
+
+def _number(x: float) -> str:
+    """A bound as printed: an integer exactly, a float in %g."""
+    return str(x) if isinstance(x, int) else f"{x:g}"
 
 
 POSITIVE = Range(0.0, INF, lo_open=True)
@@ -91,7 +96,9 @@ class Validated:
             if isinstance(allowed, Range):
                 if isinstance(value, bool) or not isinstance(value, (int, float)):
                     fail(owner, f.name, value, allowed, "not a number")
-                if math.isnan(value) or value not in allowed:
+                if not math.isfinite(value):
+                    fail(owner, f.name, value, allowed, "not a finite number")
+                if value not in allowed:
                     fail(owner, f.name, value, allowed, f.metadata["doc"])
             elif value not in allowed:
                 fail(owner, f.name, value, allowed, f.metadata["doc"])
@@ -282,8 +289,11 @@ class Gains(Validated):
     eq 52 for the paper's uncertainty, the 0.98 kg block
     (:func:`fjr_fmu.controller.switching_gains`; a test keeps them there)."""
 
-    kp: float = parameter(25.0, "kappa_p", "1/s", "position sliding-surface gain", POSITIVE)
-    kf: float = parameter(60.0, "kappa_f", "1/s", "force sliding-surface gain", POSITIVE)
+    # The sliding surfaces use kp^4 and kf^2 (eqs 33, 34): bounded so they stay finite.
+    kp: float = parameter(25.0, "kappa_p", "1/s", "position sliding-surface gain",
+                          Range(0.0, 1e76, lo_open=True))
+    kf: float = parameter(60.0, "kappa_f", "1/s", "force sliding-surface gain",
+                          Range(0.0, 1e150, lo_open=True))
     phi_p: float = parameter(2.0, "phi_p", "m/s3", "position boundary-layer thickness", POSITIVE)
     phi_f: float = parameter(5.0, "phi_f", "N/s", "force boundary-layer thickness", POSITIVE)
     Kd_p: float = parameter(730.0, "K_d,p", "m/s4", "position switching gain (0: no switching term)", NON_NEGATIVE)
@@ -300,7 +310,8 @@ class Noise(Validated):
     sigma_qm: float = parameter(0.05, "sigma_qm", "rad", "std of motor-angle noise", NON_NEGATIVE)
     sigma_qmd: float = parameter(0.01, "sigma_qmd", "rad/s", "std of motor-velocity noise", NON_NEGATIVE)
     sigma_f: float = parameter(0.0, "sigma_f", "N", "std of force-sensor noise", NON_NEGATIVE)
-    seed: int = parameter(1, "-", "-", "seed of the noise generator", Range(0, 2 ** 32 - 1))
+    seed: int = parameter(1, "-", "-", "seed of the noise generator",
+                          Range(0, 2 ** 31 - 1))      # an fmi2Integer (C int) holds it all
 
 
 NOISE_FREE = Noise(sigma_q=0.0, sigma_qd=0.0, sigma_qm=0.0, sigma_qmd=0.0, sigma_f=0.0)
