@@ -286,6 +286,7 @@ class Execution:
         self.t0 = config.start_time
         self.steps = _step_count(self.t0, stop, self.h)
         self.stop = stop
+        self.parameter_set = parameter_set
         self.slaves: list[Slave] = []
         try:
             if not config.components:
@@ -623,6 +624,16 @@ class Execution:
             raise
         finally:
             observer.rows(block[:n])
+
+    def reset(self, overrides: dict[str, str] | None = None) -> None:
+        """Make the system fresh for another :meth:`run` with other
+        ``overrides`` on the same parameter set: fmi2Reset of every
+        instance, nothing extracted or instantiated again."""
+        for slave in self.slaves:
+            slave.logs.clear()
+            self._call(slave, "reset", self.t0, slave.fmu.reset)
+        self.parameters = self._parameters(self.parameter_set)
+        self._override(overrides or {})
 
     def close(self) -> None:
         for slave in self.slaves:
