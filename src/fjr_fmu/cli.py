@@ -43,6 +43,8 @@ def _parser() -> argparse.ArgumentParser:
     plot = sub.add_parser("plot", help="draw the paper's figures from a results CSV")
     plot.add_argument("results", help="a results CSV of fjr-cosim run")
     plot.add_argument("-o", "--outdir", default="figures", help="folder for the PNGs (default: figures)")
+    from .sweep import add_parser as add_sweep_parser
+    add_sweep_parser(sub)
     check = sub.add_parser("validate", help="check an FMU or an SSP; exit code = problems found")
     check.add_argument("file", help="an .fmu, an .ssp or a folder with SystemStructure.ssd")
     _extract_limit_option(check)
@@ -59,7 +61,8 @@ def _extract_limit_option(command) -> None:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        return {"build": _build, "run": _run, "validate": _validate, "plot": _plot}[args.command](args)
+        return {"build": _build, "run": _run, "validate": _validate, "plot": _plot,
+                "sweep": _sweep}[args.command](args)
     except KeyboardInterrupt:
         print(f"fjr-cosim {args.command}: interrupted", file=sys.stderr)
         return 130
@@ -93,6 +96,11 @@ def _plot(args) -> int:
     for path in plot_results(args.results, args.outdir):
         print(f"figure: {path}")
     return 0
+
+
+def _sweep(args) -> int:
+    from .sweep import sweep
+    return sweep(args)
 
 
 class _StopRequests:

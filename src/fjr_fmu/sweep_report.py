@@ -1,0 +1,143 @@
+"""The end of a sweep: the table of its error figures against the paper's
+bounds, and the plots, both read from the sweep's CSV (so they cover the
+rows of earlier, resumed sessions too).
+
+For each varied parameter the runs are grouped by its value (by quantile
+bins of five when it takes more than MAX_GROUPS values, as draws do); each
+group gives the median, 95th percentile and max of each error figure over
+its runs that finished, and the fraction of its runs inside the paper's
+experimental bounds (P < 4 mm, P' < 0.04 m/s) and simulation bounds
+(0.25 mm, 1.25 mm/s, 0.006 N). A failed run is inside no bound.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .sweep import EXPERIMENT_BOUNDS, F_ERR, P_ERR, SIMULATION_BOUNDS, STATUS, V_ERR, read_rows
+
+ERRORS = {P_ERR: ("P err (mm)", 1e3), V_ERR: ("P' err (mm/s)", 1e3), F_ERR: ("f err (N)", 1.0)}
+MAX_GROUPS = 20
+BINS = 5
+
+
+class Sweep:
+    """The varied values (texts) and the error figures (floats; NaN where a
+    run failed) of a sweep CSV."""
+
+    def __init__(self, path: Path, names: tuple[str, ...]):
+        header, rows = read_rows(path)
+        at = {c: i for i, c in enumerate(header)}
+        self.errors = [e for e in ERRORS if e in at]
+        values, figures, ok = [], [], []
+        for row in rows:
+            values.append(row[:len(names)])
+            good = row[at[STATUS]] == "ok"
+            ok.append(good)
+            figures.append([float(row[at[e]]) if good else np.nan for e in self.errors])
+        self.names = names
+        self.values = np.array(values, dtype=object).reshape(len(values), len(names))
+        self.figures = np.array(figures, dtype=float).reshape(len(values), len(self.errors))
+        self.ok = np.array(ok, dtype=bool)
+
+    def inside(self, bounds: dict[str, float]) -> np.ndarray:
+        keep = self.ok.copy()
+        for name, bound in bounds.items():
+            if name in self.errors:
+                keep &= np.nan_to_num(self.figures[:, self.errors.index(name)], nan=np.inf) < bound
+        return keep
+
+    def groups(self, j: int) -> list[tuple[str, np.ndarray]]:
+        """(label, mask) per value of parameter j, or per quantile bin."""
+        texts = self.values[:, j]
+        distinct = list(dict.fromkeys(texts))
+        if len(distinct) <= MAX_GROUPS:
+            try:
+                distinct.sort(key=float)
+            except ValueError:
+                pass
+            return [(v, texts == v) for v in distinct]
+        x = texts.astype(float)
+        edges = np.quantile(x, np.linspace(0, 1, BINS + 1))
+        which = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, BINS - 1)
+        return [(f"[{edges[b]:.4g}, {edges[b + 1]:.4g}]", which == b) for b in range(BINS)]
+
+
+def table(path: Path, names: tuple[str, ...]) -> str:
+    s = Sweep(Path(path), names)
+    heads = [f"{ERRORS[e][0]} med / p95 / max" for e in s.errors]
+    lines = [f"{'group':32s} {'runs':>5s} {'failed':>6s}  " + "  ".join(f"{h:>30s}" for h in heads)
+             + "  in exp bounds  in sim bounds"]
+    every = [("all runs", np.ones(len(s.ok), dtype=bool))]
+    for label, mask in every + [(f"{n} = {v}", m) for j, n in enumerate(names)
+                                for v, m in s.groups(j)]:
+        lines.append(_line(s, label, mask))
+    return "\n".join(lines)
+
+
+def _line(s: Sweep, label: str, mask: np.ndarray) -> str:
+    n = int(mask.sum())
+    cells = []
+    for k, e in enumerate(s.errors):
+        x = s.figures[mask & s.ok, k] * ERRORS[e][1]
+        cells.append(" / ".join(f"{v:8.4g}" for v in (np.median(x), np.percentile(x, 95), x.max()))
+                     if len(x) else f"{'-':>30s}")
+    exp, sim = (s.inside(b)[mask].mean() if n else np.nan for b in (EXPERIMENT_BOUNDS, SIMULATION_BOUNDS))
+    return (f"{label[:32]:32s} {n:5d} {int((mask & ~s.ok).sum()):6d}  "
+            + "  ".join(f"{c:>30s}" for c in cells) + f"  {exp:13.0%}  {sim:13.0%}")
+
+
+def plot(path: Path, names: tuple[str, ...], outdir: str | Path) -> list[Path]:
+    """Each error figure against each varied parameter (box plots per value,
+    a strip of points for draws), a heat map of the median position error
+    for two parameters, and histograms of the error figures over all runs."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    s = Sweep(Path(path), names)
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    written = []
+
+    def save(fig, name):
+        fig.tight_layout()
+        fig.savefig(outdir / name, dpi=110)
+        plt.close(fig)
+        written.append(outdir / name)
+    for j, name in enumerate(names):
+        fig, axes = plt.subplots(1, len(s.errors), figsize=(4.5 * len(s.errors), 3.6), squeeze=False)
+        distinct = len(set(s.values[:, j])) <= MAX_GROUPS
+        for k, e in enumerate(s.errors):
+            ax, scale = axes[0, k], ERRORS[e][1]
+            if distinct:
+                groups = s.groups(j)
+                ax.boxplot([s.figures[m & s.ok, k] * scale for _, m in groups],
+                           tick_labels=[v for v, _ in groups])
+                ax.tick_params(axis="x", labelrotation=45)
+            else:
+                ax.plot(s.values[s.ok, j].astype(float), s.figures[s.ok, k] * scale, ".", ms=3)
+            ax.set_xlabel(name)
+            ax.set_ylabel(ERRORS[e][0])
+        save(fig, f"sweep-{name.replace('[', '_').replace(']', '')}.png")
+    if len(names) == 2 and P_ERR in s.errors and all(len(s.groups(j)) <= MAX_GROUPS for j in (0, 1)):
+        rows, cols = s.groups(0), s.groups(1)
+        k = s.errors.index(P_ERR)
+        grid = np.array([[np.nanmedian(np.where(a & b & s.ok, s.figures[:, k], np.nan)) * 1e3
+                          if (a & b & s.ok).any() else np.nan for _, b in cols] for _, a in rows])
+        fig, ax = plt.subplots(figsize=(6, 4.5))
+        im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
+        ax.set_xticks(range(len(cols)), [v for v, _ in cols], rotation=45)
+        ax.set_yticks(range(len(rows)), [v for v, _ in rows])
+        ax.set_xlabel(names[1])
+        ax.set_ylabel(names[0])
+        fig.colorbar(im, label=f"median {ERRORS[P_ERR][0]}")
+        save(fig, "sweep-heatmap.png")
+    fig, axes = plt.subplots(1, len(s.errors), figsize=(4.5 * len(s.errors), 3.4), squeeze=False)
+    for k, e in enumerate(s.errors):
+        axes[0, k].hist(s.figures[s.ok, k] * ERRORS[e][1], bins=30)
+        axes[0, k].set_xlabel(ERRORS[e][0])
+        axes[0, k].set_ylabel("runs")
+    save(fig, "sweep-histograms.png")
+    return written
