@@ -38,6 +38,7 @@ import tempfile
 import threading
 import time
 import zipfile
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
@@ -306,7 +307,7 @@ def _line(values: list[object]) -> str:
 class RowWriter:
     """Appends whole lines: one os.write and one fsync per row."""
 
-    def __init__(self, path: Path, columns: list[str], resume: bool):
+    def __init__(self, path: Path, columns: list[str]):
         self.path, self.columns = path, columns
         new = not path.exists()
         try:
@@ -314,7 +315,7 @@ class RowWriter:
             self.fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
         except OSError as e:
             raise OSError(f"cannot write the sweep to {path}: {e.strerror}") from None
-        if new or not resume:
+        if new:
             self._write(_line(columns))
 
     def row(self, values: dict[str, object]) -> None:
@@ -414,22 +415,32 @@ def _prepare(args, varies: list[Vary]) -> tuple[Settings, list[str]]:
     return settings, list(summary.result())
 
 
+@contextmanager
 def _client(workers: int | None, scheduler: str | None):
     """A dask client: on an existing scheduler, or on a LocalCluster of
     single-threaded worker processes (one per core unless ``workers``),
     whose scheduler retries a run whose worker died once (allowed-failures
-    1), then reports it failed."""
+    1), then reports it failed. The cluster's scratch folder goes with it."""
     import logging
 
     import dask
     from dask.distributed import Client, LocalCluster
     if scheduler:
-        return Client(scheduler, timeout="10s"), None
-    with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
-        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                               processes=True, dashboard_address=None,
-                               silence_logs=logging.CRITICAL)
-    return Client(cluster), cluster
+        with Client(scheduler, timeout="10s") as client:
+            yield client
+        return
+    scratch = tempfile.mkdtemp(prefix="fjr_dask_")      # the cluster's files; its HTTP
+    # server on a free port (another cluster on this machine may hold 8787)
+    try:
+        with dask.config.set({"distributed.scheduler.allowed-failures": 1,
+                              "temporary-directory": scratch}):
+            cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
+                                   processes=True, dashboard_address="127.0.0.1:0",
+                                   silence_logs=logging.CRITICAL, local_directory=scratch)
+        with cluster, Client(cluster) as client:
+            yield client
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
 
 
 class Progress:
@@ -531,26 +542,21 @@ def _sweep(args) -> int:
     total = run_count(varies, args.samples)
     todo = ((i, p) for i, p in enumerate(points(varies, args.samples, args.seed)) if p not in done)
     ssp = _archive_bytes(Path(args.ssp))
-    writer = RowWriter(output, columns, args.resume)
-    progress = Progress(total, len(done))
-    client, cluster = None, None
+    writer = RowWriter(output, columns)
+    progress = Progress(total, sum(p in done for p in points(varies, args.samples, args.seed)))
     previous = {s: signal.signal(s, _interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        if len(done) < total:
-            client, cluster = _client(args.workers, args.scheduler)
-            execute(client, ssp, settings, names, todo, writer, progress)
+        if progress.done < total:
+            with _client(args.workers, args.scheduler) as client:
+                execute(client, ssp, settings, names, todo, writer, progress)
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
         progress.end()
         writer.close()
-        if client is not None:
-            client.close()
-        if cluster is not None:
-            cluster.close()
     from .sweep_report import plot, table
     print(f"sweep: {output} ({progress.done} of {total} runs; this time "
-          f"{progress.done - len(done)} run, {progress.failed} failed)")
+          f"{progress.done - progress.skipped} run, {progress.failed} failed)")
     print(table(output, names))
     if args.plot:
         for path in plot(output, names, args.plot):

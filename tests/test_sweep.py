@@ -1,0 +1,243 @@
+"""fjr-cosim sweep (issue 14): rows equal single runs whatever the workers
+or the scheduler, failed runs are rows, finished work survives a killed
+worker and an interrupted client, --resume completes without re-running.
+
+Runs are short (--stop-time 0.3: exp2's noise sets the errors apart from
+one seed to the next well within it), so each sweep takes seconds."""
+
+import csv
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fjr_fmu.cli import main
+from fjr_fmu.results import load_csv
+from fjr_fmu.summary import robot_summary
+from fjr_fmu.sweep import ContactWatch, Vary, parse_vary, points
+
+STOP = "0.3"
+SEEDS_X_PAYLOADS = ["--vary", "plant.noise.seed=1:4", "--vary", "plant.payload.m=0,0.98"]
+NAMES = ("plant.noise.seed", "plant.payload.m")
+DASK = str(Path(sys.executable).parent / "dask")
+
+
+def rows_of(path) -> dict[tuple, dict]:
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    by_key = {tuple(r[n] for n in NAMES if n in r): r for r in rows}
+    assert len(by_key) == len(rows), "a run is in the output twice"
+    return by_key
+
+
+def without_wall_time(rows: dict) -> dict:
+    return {k: {c: v for c, v in r.items() if c != "wall time (s)"} for k, r in rows.items()}
+
+
+def sweep(system, out, *options) -> int:
+    return main(["sweep", str(system), "--stop-time", STOP, "-o", str(out), *options])
+
+
+@pytest.fixture(scope="module")
+def two_workers(system, tmp_path_factory):
+    """4 seeds x 2 payloads on a LocalCluster of 2 workers, with its table and plots."""
+    import contextlib
+    import io
+    folder = tmp_path_factory.mktemp("sweep")
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        assert sweep(system, folder / "sweep.csv", *SEEDS_X_PAYLOADS, "--workers", "2",
+                     "--plot", str(folder / "figures")) == 0
+    return folder / "sweep.csv", printed.getvalue(), folder / "figures"
+
+
+def test_a_sweep_equals_single_runs_row_by_row(system, two_workers, tmp_path, capsys):
+    rows = rows_of(two_workers[0])
+    assert set(rows) == {(str(s), m) for s in range(1, 5) for m in ("0", "0.98")}
+    seen = set()
+    for (seed, m), row in rows.items():
+        out = tmp_path / "run.csv"
+        capsys.readouterr()
+        assert main(["run", str(system), "--stop-time", STOP, "-o", str(out),
+                     "--set", f"plant.noise.seed={seed}", "--set", f"plant.payload.m={m}"]) == 0
+        printed = {line[:26].strip(): line[26:].strip()
+                   for line in capsys.readouterr().out.splitlines() if line.startswith("  ")}
+        expected = robot_summary(*load_csv(out))       # from the run's 17-digit CSV
+        assert set(expected) == set(printed) and len(expected) == 6
+        for name, value in expected.items():
+            assert float(row[name]) == value, (seed, m, name)     # the same double
+            assert f"{float(row[name]):.6g}" == printed[name]     # so the same printed digits
+        assert row["status"] == "ok" and row["contact lost"] == "0"
+        seen.add(row["max |P_d - P| (m)"])
+    assert len(seen) == 8, "the varied values did not reach the runs"
+
+
+def test_one_and_two_workers_give_identical_rows(system, two_workers, tmp_path, scratch, capsys):
+    out = tmp_path / "one.csv"
+    assert sweep(system, out, *SEEDS_X_PAYLOADS, "--workers", "1") == 0
+    assert without_wall_time(rows_of(out)) == without_wall_time(rows_of(two_workers[0]))
+
+
+def test_the_table_gives_median_p95_max_and_the_bounds(two_workers):
+    rows = rows_of(two_workers[0])
+    line = next(l for l in two_workers[1].splitlines() if l.startswith("plant.payload.m = 0.98"))
+    p = np.array([float(r["max |P_d - P| (m)"]) for (s, m), r in rows.items() if m == "0.98"]) * 1e3
+    v = np.array([float(r["max |P_d' - P'| (m/s)"]) for (s, m), r in rows.items() if m == "0.98"])
+    cells = line[32:].split()
+    assert cells[:2] == ["4", "0"]
+    assert cells[2:7] == [f"{np.median(p):.4g}", "/", f"{np.percentile(p, 95):.4g}", "/", f"{p.max():.4g}"]
+    inside = np.mean((p < 4) & (v < 0.04))
+    assert cells[-2:] == [f"{inside:.0%}", "0%"]      # no exp2 run meets the simulation bounds
+    figures = sorted(p.name for p in two_workers[2].iterdir())
+    assert figures == ["sweep-heatmap.png", "sweep-histograms.png", "sweep-plant.noise.seed.png",
+                       "sweep-plant.payload.m.png"]
+
+
+def test_a_failing_run_is_a_row_and_the_next_run_is_unharmed(system, tmp_path, scratch, capsys):
+    out, kept = tmp_path / "sweep.csv", tmp_path / "runs"
+    # payload.m allows [0, 50]: 60 fails at initialisation, inside the FMU
+    assert sweep(system, out, "--vary", "plant.payload.m=60,0.98", "--workers", "1",
+                 "--keep-runs", str(kept)) == 0
+    rows = rows_of(out)
+    assert rows[("0.98",)]["status"] == "ok"
+    assert "allowed range [0, 50]" in rows[("60",)]["status"]
+    assert "payload.m = 60" in rows[("60",)]["status"].lower()
+    assert rows[("60",)]["max |P_d - P| (m)"] == ""
+    assert sorted(p.name for p in kept.iterdir()) == ["run-00001.csv"]    # a failed run has no rows
+    columns, data = load_csv(kept / "run-00001.csv")
+    assert len(data) == round(float(STOP) / 1e-3) + 1
+    assert float(rows[("0.98",)]["max |P_d - P| (m)"]) == robot_summary(columns, data)["max |P_d - P| (m)"]
+
+
+def test_monte_carlo_draws_are_reproducible_and_distinct():
+    vary = [parse_vary("plant.payload.m=normal(1,0.1)"), parse_vary("plant.noise.seed=1,2,3")]
+    a, b = list(points(vary, 50, seed=7)), list(points(vary, 50, seed=7))
+    assert a == b and len(set(a)) == 50
+    m = np.array([float(p[0]) for p in a])
+    assert abs(m.mean() - 1) < 4 * 0.1 / np.sqrt(50)         # 4 standard errors of the mean
+    assert {p[1] for p in a} == {"1", "2", "3"}
+    assert list(points(vary, 50, seed=8)) != a
+
+
+def test_ranges_and_lists():
+    assert parse_vary("plant.noise.seed=1:4").values == ("1", "2", "3", "4")
+    assert parse_vary("plant.payload.m=0:2:5").values == ("0.0", "0.5", "1.0", "1.5", "2.0")
+    assert parse_vary("plant.payload.m=0, 0.5,0.98").values == ("0", "0.5", "0.98")
+    assert parse_vary("plant.payload.m=uniform(0,2)") == Vary("plant.payload.m", distribution=("uniform", 0, 2))
+
+
+def test_contact_lost_is_a_contact_made_then_broken():
+    def watch(*blocks):
+        w = ContactWatch(["time", "plant.contact"])
+        for b in blocks:
+            w.rows(np.array([[0.0, c] for c in b]))
+        return w.lost
+    assert not watch([1, 1], [1, 1])
+    assert not watch([0, 0, 1], [1])            # made late, kept
+    assert watch([1, 1], [1, 0])
+    assert watch([1, 0, 1])
+    assert watch([1], [0])
+    assert not watch([0, 0], [0])               # never made
+
+
+# --- a real scheduler and workers, as separate processes ---------------------------------
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextmanager
+def dask_processes(n_workers: int):
+    """`dask scheduler` and n `dask worker` processes on 127.0.0.1, the
+    scheduler retrying a run whose worker died once (as the sweep's own
+    LocalCluster does), stopped at the end."""
+    from distributed import Client
+    address = f"tcp://127.0.0.1:{_free_port()}"
+    scratch = tempfile.mkdtemp(prefix="fjr_test_dask_")
+    # TMPDIR: what a worker killed with -9 leaves (its extracted FMUs) goes with scratch
+    env = {**os.environ, "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "1", "TMPDIR": scratch}
+    quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    procs = [subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port",
+                               address.rsplit(":", 1)[1], "--no-dashboard"], **quiet)]
+    try:
+        procs += [subprocess.Popen([DASK, "worker", address, "--nthreads", "1", "--no-nanny",
+                                    "--no-dashboard", "--local-directory", scratch], **quiet)
+                  for _ in range(n_workers)]
+        with Client(address, timeout="60s") as client:
+            client.wait_for_workers(n_workers, timeout=60)
+        yield address, procs[1:]
+    finally:
+        for p in procs[1:] + procs[:1]:       # the workers first: without a scheduler they linger
+            p.terminate()
+            try:
+                p.wait(30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        import shutil
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+def test_on_a_dask_scheduler_and_worker_processes(system, two_workers, tmp_path):
+    out = tmp_path / "sweep.csv"
+    with dask_processes(2) as (address, _):
+        assert sweep(system, out, *SEEDS_X_PAYLOADS, "--scheduler", address) == 0
+    assert without_wall_time(rows_of(out)) == without_wall_time(rows_of(two_workers[0]))
+
+
+def _client_process(system, out, runs: int, *options) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "fjr_fmu", "sweep", str(system), "--stop-time",
+                             STOP, "-o", str(out), "--vary", f"plant.noise.seed=1:{runs}", *options],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for_rows(out: Path, n: int, client: subprocess.Popen) -> None:
+    deadline = time.monotonic() + 120
+    while not (out.exists() and out.read_text().count("\n") > n):
+        assert client.poll() is None, client.communicate()
+        assert time.monotonic() < deadline, "no rows in two minutes"
+        time.sleep(0.05)
+
+
+def test_a_killed_worker_costs_nothing_the_run_is_retried(system, tmp_path):
+    out, runs = tmp_path / "sweep.csv", 300
+    with dask_processes(2) as (address, workers):
+        client = _client_process(system, out, runs, "--scheduler", address)
+        _wait_for_rows(out, 5, client)
+        workers[0].send_signal(signal.SIGKILL)
+        rows_at_kill = out.read_text().count("\n") - 1
+        assert client.poll() is None and rows_at_kill < runs      # killed mid-sweep
+        stdout, stderr = client.communicate(timeout=300)
+    assert client.returncode == 0, stderr
+    rows = rows_of(out)
+    assert set(rows) == {(str(s),) for s in range(1, runs + 1)}
+    assert {r["status"] for r in rows.values()} == {"ok"}, "the killed worker's runs were not retried"
+
+
+def test_an_interrupted_sweep_keeps_its_rows_and_resume_completes_it(system, tmp_path):
+    out, runs = tmp_path / "sweep.csv", 300
+    client = _client_process(system, out, runs, "--workers", "2")
+    _wait_for_rows(out, 5, client)
+    client.send_signal(signal.SIGINT)
+    stdout, stderr = client.communicate(timeout=120)
+    assert client.returncode == 130 and "interrupted" in stderr, stderr
+    kept = out.read_text()
+    finished = kept.count("\n") - 1
+    assert kept.endswith("\n") and 5 <= finished < runs
+    assert len(rows_of(out)) == finished and {r["status"] for r in rows_of(out).values()} == {"ok"}
+    resumed = _client_process(system, out, runs, "--workers", "2", "--resume")
+    stdout, stderr = resumed.communicate(timeout=300)
+    assert resumed.returncode == 0, stderr
+    assert out.read_text().startswith(kept)      # the finished rows, byte for byte (wall times too)
+    assert set(rows_of(out)) == {(str(s),) for s in range(1, runs + 1)}
+    assert f"this time {runs - finished} run" in stdout
