@@ -261,17 +261,20 @@ _local = threading.local()
 
 def _system(ssp: bytes, settings: Settings) -> WorkerSystem:
     """This thread's system for ``ssp`` and ``settings``, made on first use."""
+    if getattr(_local, "ssp", None) is ssp and _local.settings == settings:
+        return _local.system          # the same scattered bytes: no hashing them again
     key = (hashlib.sha256(ssp).hexdigest(), settings)
     if getattr(_local, "key", None) != key:
         _drop_system()
         _local.system, _local.key = WorkerSystem(ssp, settings), key
         atexit.register(_local.system.close)
+    _local.ssp, _local.settings = ssp, settings
     return _local.system
 
 
 def _drop_system() -> None:
     system = getattr(_local, "system", None)
-    _local.system = _local.key = None
+    _local.system = _local.key = _local.ssp = _local.settings = None
     if system is not None:
         atexit.unregister(system.close)
         system.close()
@@ -420,7 +423,8 @@ def _client(workers: int | None, scheduler: str | None):
     """A dask client: on an existing scheduler, or on a LocalCluster of
     single-threaded worker processes (one per core unless ``workers``),
     whose scheduler retries a run whose worker died once (allowed-failures
-    1), then reports it failed. The cluster's scratch folder goes with it."""
+    1), then reports it failed. The cluster's scratch folder goes with it.
+    On an existing cluster both are the cluster's own settings."""
     import logging
 
     import dask
@@ -432,7 +436,10 @@ def _client(workers: int | None, scheduler: str | None):
     scratch = tempfile.mkdtemp(prefix="fjr_dask_")      # the cluster's files; its HTTP
     # server on a free port (another cluster on this machine may hold 8787)
     try:
+        # the workers' statistical profiler samples their stacks every 10 ms
+        # under the GIL: it made each run about 40 % slower
         with dask.config.set({"distributed.scheduler.allowed-failures": 1,
+                              "distributed.worker.profile.enabled": False,
                               "temporary-directory": scratch}):
             cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
                                    processes=True, dashboard_address="127.0.0.1:0",
