@@ -91,7 +91,7 @@ def test_the_table_gives_median_p95_max_and_the_bounds(two_workers):
     line = next(l for l in two_workers[1].splitlines() if l.startswith("plant.payload.m = 0.98"))
     p = np.array([float(r["max |P_d - P| (m)"]) for (s, m), r in rows.items() if m == "0.98"]) * 1e3
     v = np.array([float(r["max |P_d' - P'| (m/s)"]) for (s, m), r in rows.items() if m == "0.98"])
-    cells = line[32:].split()
+    cells = line[40:].split()
     assert cells[:2] == ["4", "0"]
     assert cells[2:7] == [f"{np.median(p):.4g}", "/", f"{np.percentile(p, 95):.4g}", "/", f"{p.max():.4g}"]
     inside = np.mean((p < 4) & (v < 0.04))
@@ -156,42 +156,66 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-@contextmanager
-def dask_processes(n_workers: int):
-    """`dask scheduler` and n `dask worker` processes on 127.0.0.1, the
+class DaskProcesses:
+    """`dask scheduler` and `dask worker` processes on 127.0.0.1, the
     scheduler retrying a run whose worker died once (as the sweep's own
-    LocalCluster does), stopped at the end."""
-    from distributed import Client
-    address = f"tcp://127.0.0.1:{_free_port()}"
-    scratch = tempfile.mkdtemp(prefix="fjr_test_dask_")
-    # TMPDIR: what a worker killed with -9 leaves (its extracted FMUs) goes with scratch
-    env = {**os.environ, "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "1", "TMPDIR": scratch}
-    quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
-    procs = [subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port",
-                               address.rsplit(":", 1)[1], "--no-dashboard"], **quiet)]
-    try:
-        procs += [subprocess.Popen([DASK, "worker", address, "--nthreads", "1", "--no-nanny",
-                                    "--no-dashboard", "--local-directory", scratch], **quiet)
-                  for _ in range(n_workers)]
-        with Client(address, timeout="60s") as client:
-            client.wait_for_workers(n_workers, timeout=60)
-        yield address, procs[1:]
-    finally:
-        for p in procs[1:] + procs[:1]:       # the workers first: without a scheduler they linger
+    LocalCluster does)."""
+
+    def __init__(self, scratch: str):
+        self.address = f"tcp://127.0.0.1:{_free_port()}"
+        # TMPDIR: what a worker killed with -9 leaves (its extracted FMUs) goes with scratch
+        env = {**os.environ, "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "1", "TMPDIR": scratch}
+        self.options = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+        self.scratch, self.workers = scratch, []
+        self.scheduler = subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port",
+                                           self.address.rsplit(":", 1)[1], "--no-dashboard"],
+                                          **self.options)
+
+    def add_workers(self, n: int) -> None:
+        from distributed import Client
+        self.workers += [subprocess.Popen([DASK, "worker", self.address, "--nthreads", "1",
+                                           "--no-nanny", "--no-dashboard", "--local-directory",
+                                           self.scratch], **self.options) for _ in range(n)]
+        alive = sum(w.poll() is None for w in self.workers)
+        with Client(self.address, timeout="60s") as client:
+            client.wait_for_workers(alive, timeout=60)
+
+    def processing(self) -> int:
+        """How many runs the scheduler sees its workers processing."""
+        from distributed import Client
+        with Client(self.address, timeout="60s") as client:
+            return sum(len(keys) for keys in client.processing().values())
+
+    def stop(self) -> None:
+        for p in self.workers + [self.scheduler]:     # the workers first: without a scheduler they linger
             p.terminate()
             try:
                 p.wait(30)
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
-        import shutil
+
+
+@contextmanager
+def dask_processes(n_workers: int):
+    """A scheduler and n workers as separate processes, stopped at the end."""
+    import shutil
+    scratch = tempfile.mkdtemp(prefix="fjr_test_dask_")
+    cluster = None
+    try:
+        cluster = DaskProcesses(scratch)
+        cluster.add_workers(n_workers)
+        yield cluster
+    finally:
+        if cluster is not None:
+            cluster.stop()
         shutil.rmtree(scratch, ignore_errors=True)
 
 
 def test_on_a_dask_scheduler_and_worker_processes(system, two_workers, tmp_path):
     out = tmp_path / "sweep.csv"
-    with dask_processes(2) as (address, _):
-        assert sweep(system, out, *SEEDS_X_PAYLOADS, "--scheduler", address) == 0
+    with dask_processes(2) as cluster:
+        assert sweep(system, out, *SEEDS_X_PAYLOADS, "--scheduler", cluster.address) == 0
     assert without_wall_time(rows_of(out)) == without_wall_time(rows_of(two_workers[0]))
 
 
@@ -211,10 +235,10 @@ def _wait_for_rows(out: Path, n: int, client: subprocess.Popen) -> None:
 
 def test_a_killed_worker_costs_nothing_the_run_is_retried(system, tmp_path):
     out, runs = tmp_path / "sweep.csv", 300
-    with dask_processes(2) as (address, workers):
-        client = _client_process(system, out, runs, "--scheduler", address)
+    with dask_processes(2) as cluster:
+        client = _client_process(system, out, runs, "--scheduler", cluster.address)
         _wait_for_rows(out, 5, client)
-        workers[0].send_signal(signal.SIGKILL)
+        cluster.workers[0].send_signal(signal.SIGKILL)
         rows_at_kill = out.read_text().count("\n") - 1
         assert client.poll() is None and rows_at_kill < runs      # killed mid-sweep
         stdout, stderr = client.communicate(timeout=300)
@@ -222,6 +246,31 @@ def test_a_killed_worker_costs_nothing_the_run_is_retried(system, tmp_path):
     rows = rows_of(out)
     assert set(rows) == {(str(s),) for s in range(1, runs + 1)}
     assert {r["status"] for r in rows.values()} == {"ok"}, "the killed worker's runs were not retried"
+
+
+def test_a_run_whose_worker_dies_twice_is_a_failed_row(system, tmp_path):
+    out = tmp_path / "sweep.csv"
+    with dask_processes(1) as cluster:
+        # one long run (30 s simulated: seconds of wall time), killed under it twice
+        client = subprocess.Popen([sys.executable, "-m", "fjr_fmu", "sweep", str(system),
+                                   "--stop-time", "30", "-o", str(out), "--vary",
+                                   "plant.noise.seed=1", "--scheduler", cluster.address],
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        for attempt in range(2):
+            deadline = time.monotonic() + 120
+            while not cluster.processing():
+                assert client.poll() is None, client.communicate()
+                assert time.monotonic() < deadline, "the run never started"
+                time.sleep(0.1)
+            time.sleep(0.5)                 # inside the run (extraction, instantiation or steps)
+            cluster.workers[-1].send_signal(signal.SIGKILL)
+            cluster.workers[-1].wait()
+            if attempt == 0:
+                cluster.add_workers(1)
+        stdout, stderr = client.communicate(timeout=120)
+    assert client.returncode == 0, stderr
+    rows = rows_of(out)
+    assert rows[("1",)]["status"] == "its worker died twice (retried once)", rows
 
 
 def test_an_interrupted_sweep_keeps_its_rows_and_resume_completes_it(system, tmp_path):

@@ -12,7 +12,7 @@ run`` does it (the same parameter set, overrides, recorded signals and
   ``fjr-cosim run --set C.V=<that text>`` sets the same double.
 - The engine: dask.distributed, a LocalCluster of single-threaded worker
   processes or an existing scheduler. The SSP reaches the workers as the
-  archive's bytes (scattered once); each worker thread extracts and
+  archive's bytes (in a worker plugin); each worker thread extracts and
   instantiates the system once and runs every later point after
   :meth:`~fjr_fmu.master.Execution.reset` (fmi2Reset).
 - The output: one CSV line per finished run, appended in one write and
@@ -38,7 +38,7 @@ import tempfile
 import threading
 import time
 import zipfile
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
@@ -478,17 +478,34 @@ class Progress:
 def execute(client, ssp: bytes, settings: Settings, names: tuple[str, ...],
             todo: Iterator[tuple[int, tuple[str, ...]]], writer: RowWriter,
             progress: Progress) -> None:
+    """Run ``todo`` on the client's cluster, the SSP's bytes given to its
+    workers in a worker plugin (see :mod:`fjr_fmu.sweep_worker`)."""
+    from .sweep_worker import SystemBytes
+    plugin = SystemBytes(ssp)
+    client.register_plugin(plugin)
+    try:
+        _stream(client, plugin.name, settings, names, todo, writer, progress)
+    finally:
+        with suppress(Exception):        # a client cut off by an interrupt: the cluster goes anyway
+            client.unregister_worker_plugin(plugin.name)
+
+
+def _stream(client, plugin: str, settings: Settings, names: tuple[str, ...],
+            todo: Iterator[tuple[int, tuple[str, ...]]], writer: RowWriter,
+            progress: Progress) -> None:
     """Submit the runs a few per worker ahead, write each row as its run
     finishes (in the order they finish), forget it."""
     from distributed import KilledWorker, as_completed
-    shared = client.scatter(ssp, broadcast=True, hash=True)
+
+    from .results import one_line
+    from .sweep_worker import run_on_worker
     limit = IN_FLIGHT_PER_WORKER * max(1, len(client.scheduler_info().get("workers", {})))
     flying: dict[str, tuple[int, tuple[str, ...]]] = {}
     finished = as_completed()
 
     def submit() -> None:
         for index, values in itertools.islice(todo, 1):
-            future = client.submit(run_point, shared, settings, index, names, values, pure=False)
+            future = client.submit(run_on_worker, plugin, settings, index, names, values, pure=False)
             flying[future.key] = (index, values)
             finished.add(future)
     for _ in range(limit):
@@ -500,7 +517,6 @@ def execute(client, ssp: bytes, settings: Settings, names: tuple[str, ...],
         except KilledWorker:
             row = {STATUS: "its worker died twice (retried once)"}
         except Exception as e:
-            from .results import one_line
             row = {STATUS: one_line(str(e)) or type(e).__name__}
         future.release()
         writer.row({**dict(zip(names, values)), **row})

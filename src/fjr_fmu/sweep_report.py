@@ -62,13 +62,13 @@ class Sweep:
         x = texts.astype(float)
         edges = np.quantile(x, np.linspace(0, 1, BINS + 1))
         which = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, BINS - 1)
-        return [(f"[{edges[b]:.4g}, {edges[b + 1]:.4g}]", which == b) for b in range(BINS)]
+        return [(f"[{edges[b]:.3g}, {edges[b + 1]:.3g}]", which == b) for b in range(BINS)]
 
 
 def table(path: Path, names: tuple[str, ...]) -> str:
     s = Sweep(Path(path), names)
     heads = [f"{ERRORS[e][0]} med / p95 / max" for e in s.errors]
-    lines = [f"{'group':32s} {'runs':>5s} {'failed':>6s}  " + "  ".join(f"{h:>30s}" for h in heads)
+    lines = [f"{'group':40s} {'runs':>5s} {'failed':>6s}  " + "  ".join(f"{h:>30s}" for h in heads)
              + "  in exp bounds  in sim bounds"]
     every = [("all runs", np.ones(len(s.ok), dtype=bool))]
     for label, mask in every + [(f"{n} = {v}", m) for j, n in enumerate(names)
@@ -85,7 +85,7 @@ def _line(s: Sweep, label: str, mask: np.ndarray) -> str:
         cells.append(" / ".join(f"{v:8.4g}" for v in (np.median(x), np.percentile(x, 95), x.max()))
                      if len(x) else f"{'-':>30s}")
     exp, sim = (s.inside(b)[mask].mean() if n else np.nan for b in (EXPERIMENT_BOUNDS, SIMULATION_BOUNDS))
-    return (f"{label[:32]:32s} {n:5d} {int((mask & ~s.ok).sum()):6d}  "
+    return (f"{label[:40]:40s} {n:5d} {int((mask & ~s.ok).sum()):6d}  "
             + "  ".join(f"{c:>30s}" for c in cells) + f"  {exp:13.0%}  {sim:13.0%}")
 
 

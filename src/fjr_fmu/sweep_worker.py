@@ -1,0 +1,27 @@
+"""The worker's side of fjr-cosim sweep on dask.distributed (imported on
+the workers, and by the client only when a sweep runs)."""
+
+from __future__ import annotations
+
+import hashlib
+
+from distributed import WorkerPlugin, get_worker
+
+from .sweep import Settings, run_point
+
+
+class SystemBytes(WorkerPlugin):
+    """The SSP archive's bytes as a worker plugin: the scheduler keeps it
+    and gives it to every worker, those that join later too, so a worker
+    that dies takes nothing with it that the others need (data scattered
+    to the workers would be lost with the last worker holding it)."""
+
+    def __init__(self, ssp: bytes):
+        self.ssp = ssp
+        self.name = f"fjr-sweep-{hashlib.sha256(ssp).hexdigest()[:16]}"
+
+
+def run_on_worker(plugin: str, settings: Settings, index: int, names: tuple[str, ...],
+                  values: tuple[str, ...]) -> dict[str, object]:
+    """:func:`fjr_fmu.sweep.run_point` on the bytes of the plugin ``plugin``."""
+    return run_point(get_worker().plugins[plugin].ssp, settings, index, names, values)
