@@ -130,6 +130,7 @@ def test_monte_carlo_draws_are_reproducible_and_distinct():
 def test_ranges_and_lists():
     assert parse_vary("plant.noise.seed=1:4").values == ("1", "2", "3", "4")
     assert parse_vary("plant.payload.m=0:2:5").values == ("0.0", "0.5", "1.0", "1.5", "2.0")
+    assert parse_vary("plant.payload.m=0:2:11").values[3] == "0.6"     # not 3 x 0.2 = 0.6000000000000001
     assert parse_vary("plant.payload.m=0, 0.5,0.98").values == ("0", "0.5", "0.98")
     assert parse_vary("plant.payload.m=uniform(0,2)") == Vary("plant.payload.m", distribution=("uniform", 0, 2))
 

@@ -106,7 +106,10 @@ def parse_vary(item: str) -> Vary:
     elif len(parts) == 3:
         start, stop = _numbers(",".join(parts[:2]), where)
         count = _integer(parts[2], where)
-        values = tuple(repr(float(v)) for v in np.linspace(start, stop, max(count, 0)))
+        # start + (stop - start) k / (count - 1): 0:2:11 gives 0.6, where
+        # numpy.linspace's start + k step gives 0.6000000000000001
+        values = tuple(repr(start + (stop - start) * k / (count - 1)) if count > 1 else repr(start)
+                       for k in range(max(count, 0)))
     else:
         raise SpecError(f"{where}: a range is FIRST:LAST (integers) or START:STOP:COUNT")
     if not values:
