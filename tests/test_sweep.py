@@ -86,6 +86,15 @@ def test_one_and_two_workers_give_identical_rows(system, two_workers, tmp_path, 
     assert without_wall_time(rows_of(out)) == without_wall_time(rows_of(two_workers[0]))
 
 
+def test_an_unpacked_system_folder_runs_as_its_archive(unpacked, two_workers, tmp_path, scratch):
+    out = tmp_path / "folder.csv"
+    assert sweep(unpacked, out, "--vary", "plant.noise.seed=3", "--workers", "1") == 0
+    (row,) = rows_of(out).values()
+    expected = rows_of(two_workers[0])[("3", "0.98")]       # exp2's payload is 0.98 kg
+    figures = [c for c in row if c.startswith(("max", "min"))]
+    assert len(figures) == 6 and all(row[c] == expected[c] for c in figures)
+
+
 def test_the_table_gives_median_p95_max_and_the_bounds(two_workers):
     rows = rows_of(two_workers[0])
     line = next(l for l in two_workers[1].splitlines() if l.startswith("plant.payload.m = 0.98"))

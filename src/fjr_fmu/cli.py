@@ -43,7 +43,7 @@ def _parser() -> argparse.ArgumentParser:
     plot = sub.add_parser("plot", help="draw the paper's figures from a results CSV")
     plot.add_argument("results", help="a results CSV of fjr-cosim run")
     plot.add_argument("-o", "--outdir", default="figures", help="folder for the PNGs (default: figures)")
-    from .sweep import add_parser as add_sweep_parser
+    from .sweep_cli import add_parser as add_sweep_parser
     add_sweep_parser(sub)
     check = sub.add_parser("validate", help="check an FMU or an SSP; exit code = problems found")
     check.add_argument("file", help="an .fmu, an .ssp or a folder with SystemStructure.ssd")
