@@ -386,7 +386,8 @@ def _prepare(args, varies: list[Vary]) -> tuple[Settings, list[str]]:
     set, --set, times, every --vary) and give the settings and the figures
     a run reports. Errors of the system itself are raised as `run` raises
     them; a bad --vary is a SpecError."""
-    from .cli import ROBOT_SIGNALS, _overrides
+    from .cli import _overrides
+    from .components import DIAGNOSTICS
     from .master import Execution
     from .ssp_read import load
     from .summary import RobotSummary
@@ -404,7 +405,7 @@ def _prepare(args, varies: list[Vary]) -> tuple[Settings, list[str]]:
             check_vary(vary, variables, args.samples is None)
             if vary.name in fixed:
                 raise SpecError(f"--vary {vary.name}: it is also fixed by --set")
-        record = tuple(s for s in ROBOT_SIGNALS if s in variables)
+        record = tuple(s for s in DIAGNOSTICS if s in variables)      # as run records them
         columns = execution.columns()
     finally:
         if execution is not None:
