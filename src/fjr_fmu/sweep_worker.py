@@ -4,6 +4,7 @@ the workers, and by the client only when a sweep runs)."""
 from __future__ import annotations
 
 import hashlib
+import uuid
 
 from distributed import WorkerPlugin, get_worker
 
@@ -18,7 +19,9 @@ class SystemBytes(WorkerPlugin):
 
     def __init__(self, ssp: bytes):
         self.ssp = ssp
-        self.name = f"fjr-sweep-{hashlib.sha256(ssp).hexdigest()[:16]}"
+        # one name per sweep: another sweep of the same system on a shared
+        # cluster keeps its own when this one unregisters at its end
+        self.name = f"fjr-sweep-{hashlib.sha256(ssp).hexdigest()[:16]}-{uuid.uuid4().hex[:12]}"
 
 
 def run_on_worker(plugin: str, settings: Settings, index: int, names: tuple[str, ...],
