@@ -20,6 +20,7 @@ from fjr_fmu.cli import main
      "a distribution draws Real values; it is Integer"),
     (["--vary", "plant.noise.seed=1,2.5"], "'2.5' is not a Integer value"),
     (["--vary", "plant.payload.m=0,,1"], "an empty value in the list"),
+    (["--vary", "plant.payload.m=0,1,0"], "a value is listed twice"),
     (["--vary", "plant.payload.m=a:b:3"], "is not a list of numbers"),
     (["--vary", "plant.payload.m"], "expected COMPONENT.VARIABLE=SPEC"),
     ([], "give at least one --vary"),

@@ -100,6 +100,8 @@ def parse_vary(item: str) -> Vary:
         values = tuple(v.strip() for v in spec.split(","))
         if not all(values):
             raise SpecError(f"{where}: an empty value in the list")
+        if len(set(values)) < len(values):      # rows are told apart by their values
+            raise SpecError(f"{where}: a value is listed twice")
     elif len(parts) == 2:
         first, last = (_integer(p, where) for p in parts)
         values = tuple(str(k) for k in range(first, last + 1))
@@ -265,7 +267,7 @@ _local = threading.local()
 def _system(ssp: bytes, settings: Settings) -> WorkerSystem:
     """This thread's system for ``ssp`` and ``settings``, made on first use."""
     if getattr(_local, "ssp", None) is ssp and _local.settings == settings:
-        return _local.system          # the same scattered bytes: no hashing them again
+        return _local.system          # the same bytes object (the plugin's): no hashing again
     key = (hashlib.sha256(ssp).hexdigest(), settings)
     if getattr(_local, "key", None) != key:
         _drop_system()
