@@ -1,12 +1,14 @@
 """The robustness studies of issue 14 (item 5), as fjr-cosim sweeps.
 
 - exp2 over noise seeds 1..100: the distribution of every error figure;
-- payload mass 0 to 2 kg: with the experiment-1 premise (exp1-payload,
-  no noise, transform estimator) and with exp2 (20 seeds per mass);
-- the controller's model of the joint stiffness (k1, k2 of the controller
-  and of the transform estimator, scaled together 0.5 to 1.5, the plant
-  unchanged) with the transform (exp1-payload) and with the LQE
-  (exp1-payload-lqe), one noise-free run per scale;
+- payload mass 0 to 2 kg, unknown to the controller: without noise
+  (exp1-payload-nominal, the transform through the nominal model) and
+  with exp2 (20 seeds per mass);
+- the controller's model of the joint stiffness (k1, k2 scaled together
+  0.5 to 1.5, the plant unchanged) with the transform on the true
+  parameters (exp1-payload), with the LQE (exp1-payload-lqe), and with the
+  transform through that model (exp1-payload-nominal), one noise-free run
+  per scale;
 - the LQE's Qf (estimator.estimation.q_f1 = q_f2) over 100 seeds each: the
   fraction of seeds inside the paper's experimental bounds;
 - the filter's start: its priors on q'' and q''' (prior_qdd, prior_qddd)
@@ -42,20 +44,28 @@ QF = ("0.001", "0.01", "0.1", "1", "10", "100", "1000")
 def studies(seeds: int) -> list[tuple[str, list[str]]]:
     out = [
         ("exp2-seeds", ["--vary", f"plant.noise.seed=1:{seeds}"]),
-        ("payload-exp1", ["--parameter-set", "exp1-payload", "--vary", "plant.payload.m=0:2:11"]),
+        # the payload unknown to the controller and to the transform (its
+        # -nominal model): in exp1-payload the transform reads the plant's
+        # true parameters for 0.98 kg, whatever the plant's mass
+        ("payload-exp1", ["--parameter-set", "exp1-payload-nominal", "--vary",
+                          "plant.payload.m=0:2:11"]),
         ("payload-exp2", ["--vary", "plant.payload.m=0:2:11", "--vary", "plant.noise.seed=1:20"]),
         ("priors-exp2", ["--vary", "estimator.estimation.prior_qdd=1,10,100", "--vary",
                          "estimator.estimation.prior_qddd=10,100,1000", "--vary",
                          "plant.noise.seed=1:20"]),
     ]
-    # the controller's model: the controller's inverse dynamics and the
-    # transform estimator's (the LQE has none); one noise-free run per scale
-    out += [(f"stiffness-{estimator}-{scale}", ["--parameter-set", parameter_set, "--vary",
-                                                "plant.noise.seed=1"]
-             + [o for c in ("controller", "estimator") for k, K in (("k1", K1), ("k2", K2))
+    # the controller's model of k1, k2 (the transform of exp1-payload reads
+    # the plant's true parameters, the LQE none; the -nominal transform
+    # reads the controller's model, so it is scaled there too); one
+    # noise-free run per scale
+    cases = (("transform", "exp1-payload", ("controller",)),
+             ("lqe", "exp1-payload-lqe", ("controller",)),
+             ("nominal", "exp1-payload-nominal", ("controller", "estimator")))
+    out += [(f"stiffness-{case}-{scale}", ["--parameter-set", parameter_set, "--vary",
+                                           "plant.noise.seed=1"]
+             + [o for c in scaled for k, K in (("k1", K1), ("k2", K2))
                 for o in ("--set", f"{c}.robot.{k}={K * scale!r}")])
-            for estimator, parameter_set in (("transform", "exp1-payload"), ("lqe", "exp1-payload-lqe"))
-            for scale in SCALES]
+            for case, parameter_set, scaled in cases for scale in SCALES]
     out += [(f"qf-{qf}", ["--set", f"estimator.estimation.q_f1={qf}", "--set",
                           f"estimator.estimation.q_f2={qf}", "--vary", f"plant.noise.seed=1:{seeds}"])
             for qf in QF]
@@ -126,7 +136,8 @@ def main_() -> None:
                     continue
                 if name.startswith("stiffness-"):
                     estimator, scale = name.split("-")[1:]
-                    print(f"model k1, k2 x {scale:5s} ({estimator:9s}): {figures_line(folder / f'{name}.csv')}")
+                    print(f"model k1, k2 x {scale:5s} ({estimator:9s}): "
+                          f"{figures_line(folder / f'{name}.csv')}")
                     continue
                 print(f"== {name}: fjr-cosim sweep {' '.join(options)}")
                 print("\n".join(line for line in text.splitlines() if not line.startswith("figure:")))
