@@ -88,28 +88,3 @@ def test_singular_jacobian_is_refused():
     x = np.zeros((4, 2))          # q2 = 0: arm stretched, J singular
     with pytest.raises(ControllerError, match="singular"):
         _controller(setup).update(0.0, x, 1.0, 0.0)
-
-
-def test_the_float_arm_maths_equals_the_jet_model():
-    # scalar.ArmJets spells out for floats what model.py computes over
-    # jets; on random states, forces and commands they must agree to
-    # rounding (relative 1e-13: a few dozen operations of size ~1 each).
-    from fjr_fmu.controller import torque
-    from fjr_fmu.scalar import ArmJets, cond_2x2
-    rng = np.random.default_rng(7)
-    robot = Robot.ideas()
-    for _ in range(200):
-        x = rng.normal(size=(4, 2))
-        x[0] = rng.uniform([-1.5, 0.3], [1.5, 2.8])
-        n = rng.normal(size=2)
-        n /= np.linalg.norm(n)
-        F, X4, f2 = rng.normal(size=(2, 2)), 10 * rng.normal(size=2), rng.normal()
-        tau, v = torque(robot, x, F, X4, f2, n)
-        arm = ArmJets(robot, x)
-        q4 = arm.q4(X4)
-        scale = 1.0 + np.abs(tau).max()
-        np.testing.assert_allclose(arm.X, model.X(robot, x), rtol=0, atol=1e-13)
-        np.testing.assert_allclose(q4, v, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(arm.torque(q4, (F[0], F[1], n * f2)), tau, rtol=0, atol=1e-13 * scale)
-        J = model.J(robot, x[:1])[0]
-        assert cond_2x2(*J.ravel()) == pytest.approx(np.linalg.cond(J), rel=1e-9)

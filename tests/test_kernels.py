@@ -1,9 +1,12 @@
-"""kernels.c against the Python it spells out (plant.rk4, Plant.guard and
-contact_force, ChainKF.update, estimator.transform, Controller.update),
-where it comes from, and what runs without it. The physics tests
-elsewhere run whichever is in use (the compiled kernels wherever a C
-compiler is); these hold the other to it."""
+"""kernels.c against the Python reference it stands in for (plant.rk4,
+Plant.guard, contact_force and end_effector, ChainKF.update,
+estimator.transform, Controller.update: every function marked
+@native.twin), the one place that chooses between them, where the library
+comes from, and what runs without it. The physics tests elsewhere run
+whichever is in use (the compiled kernels wherever a C compiler is);
+these hold the other to it."""
 
+import importlib
 import os
 import subprocess
 import sys
@@ -12,7 +15,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from fjr_fmu import native
+from fjr_fmu import compiled as adapters, model, native
 from fjr_fmu.closedloop import Loop, simulate, tracking_errors
 from fjr_fmu.controller import Controller, ControllerError, desired_jets
 from fjr_fmu.estimator import ChainKF, Transform
@@ -54,6 +57,24 @@ def test_the_plant_step_is_the_python_reference(wall, python_only):
         assert f == pytest.approx(plant.contact_force(Y, contact), rel=1e-13, abs=1e-15)
 
 
+def test_the_end_effector_is_the_jet_model(python_only):
+    # The C multiplies (-l1 s1) q1' where model.X's sin/cos jet multiplies
+    # l1 (-(s1 q1')), and numpy's sin, cos may round otherwise than libm's:
+    # measured 3 ulp of the row's largest entry; 4 ulp allowed.
+    plant = Plant(robot=Setup(payload=Payload()).plant_robot)
+    rng = np.random.default_rng(3)
+    Y0 = initial_state(Setup()).Y
+    for _ in range(200):
+        Y = Y0 + rng.normal(0.0, 0.5, 8) * np.repeat([1.0, 3.0], 4)
+        assert python_only(False) is not None
+        X = plant.end_effector(Y)
+        reference = model.X(plant.robot, np.stack([Y[0:2], Y[4:6]]))
+        ulp = np.spacing(np.abs(reference).max(axis=1, keepdims=True))
+        assert np.all(np.abs(X - reference) <= 4 * ulp), (X, reference)
+        assert python_only() is None
+        np.testing.assert_array_equal(plant.end_effector(Y), reference)
+
+
 def _filter_run(kf_args, y_shape, steps, seed):
     rng = np.random.default_rng(seed)
     kf = ChainKF(*kf_args)
@@ -83,7 +104,10 @@ def test_the_kalman_step_is_the_python_reference(kf_args, y_shape, python_only):
 @pytest.mark.parametrize("wall", ["rigid", "none"])
 def test_the_transform_estimator_is_the_python_reference(wall, python_only):
     # Perturbed readings around the task, pressing (f > 0, f' from the
-    # constraint) and not (f <= 0: f' = 0). Same formulas, same order.
+    # constraint) and not (f <= 0: f' = 0). The C sums W's Leibniz terms in
+    # its own order, numpy's einsum and solve in theirs: measured 2e-14 of
+    # each order's largest entry (q''' up to ~100 rad/s^3: atol 1e-12),
+    # f' relative 1.2e-15.
     setup = Setup(payload=Payload(), wall=Wall(model=wall))
     estimator = Transform(Robot(), setup.wall)
     rng = np.random.default_rng(4)
@@ -102,8 +126,10 @@ def test_the_transform_estimator_is_the_python_reference(wall, python_only):
 @pytest.mark.parametrize("wall", ["rigid", "none"])
 def test_the_controller_sample_is_the_python_reference(wall, python_only):
     # 300 samples of a perturbed task state (so S leaves the boundary layer
-    # and sat() saturates), integrals running: same formulas, same order, so
-    # equal to rounding (kp^4 = 3.9e5 multiplies ulp-level differences of z).
+    # and sat() saturates), integrals running. The C sums the jets' Leibniz
+    # terms in its own order, numpy's einsum, matmul and solve in theirs:
+    # measured relative 1.7e-13 in v (kp^4 = 3.9e5 multiplies ulp-level
+    # differences of z), 1.3e-14 in tau; 1e-12 allowed.
     setup = Setup(wall=Wall(model=wall))
     gains = Gains()
     rng = np.random.default_rng(8)
@@ -140,9 +166,59 @@ def test_a_singular_jacobian_is_refused_alike_and_leaves_the_state(python_only):
         assert not controller.kernel.state.any()
 
 
+def test_a_nearly_singular_jacobian_is_refused_with_the_same_condition_number(python_only):
+    # The C's closed form s_max^2 / det and numpy's SVD both lose about
+    # cond * eps (5e-9 at cond ~ 5e7): the message's 3 digits are equal.
+    setup = Setup()
+    x = np.zeros((4, 2))
+    x[0] = [0.3, 1e-7]
+    messages = []
+    for off in (False, True):
+        python_only(off)
+        controller = Controller(setup.plant_robot, setup.wall, setup.task, Gains(), 1e-3)
+        with pytest.raises(ControllerError, match=r"cond\(J\) = \d\.\d\de\+07 > 1e\+06") as refused:
+            controller.update(0.0, x, 1.0, 0.0)
+        messages.append(str(refused.value))
+    assert messages[0] == messages[1]
+
+
+def _twins() -> dict:
+    """Every function marked @native.twin in the maths modules, by its twin's name."""
+    found = {}
+    for name in ("plant", "estimator", "controller"):
+        module = importlib.import_module(f"fjr_fmu.{name}")
+        for owner in [module] + [v for v in vars(module).values() if isinstance(v, type)]:
+            for value in vars(owner).values():
+                if getattr(value, "__module__", None) == module.__name__ and hasattr(value, "twin"):
+                    found[value.twin] = value
+    return found
+
+
+def test_every_reference_has_its_adapter_and_every_adapter_a_reference():
+    made_here = {name for name, value in vars(adapters).items()
+                 if callable(value) and not name.startswith("_")
+                 and getattr(value, "__module__", None) == adapters.__name__}
+    assert set(_twins()) == made_here
+    assert len(made_here) == 6      # rk4_guard, contact_force, end_effector, kf_step, transform, controller
+
+
+def test_the_switch_is_read_at_every_call(python_only, monkeypatch):
+    # The dispatcher chooses, at each call: with the kernels on, the
+    # adapter (given the library first); off, the reference.
+    calls = []
+    monkeypatch.setattr(adapters, "contact_force", lambda lib, *args: calls.append(lib) or -1.0)
+    plant, Y = Plant(), initial_state(Setup()).Y
+    lib = python_only(False)
+    assert plant.contact_force(Y, True) == -1.0 and calls == [lib]
+    python_only(True)
+    assert plant.contact_force(Y, True) == pytest.approx(Setup().task.f0, rel=1e-12)
+    assert calls == [lib]
+
+
 def test_the_closed_loop_is_the_same_either_way(python_only):
     # exp2 (LQE, noise, payload) over the whole task: the rounding-level
-    # differences of the Kalman step stay at rounding level in the loop.
+    # differences of the Kalman step, the controller's sample and the end
+    # effector stay at rounding level in the loop.
     sc = SCENARIOS["exp2"]
     python_only(False)
     compiled = tracking_errors(sc, simulate(sc))

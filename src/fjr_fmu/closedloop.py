@@ -17,7 +17,6 @@ import numpy as np
 from .controller import Controller
 from .estimator import make_estimator
 from .plant import Plant, advance, initial_state
-from .scalar import end_effector
 from .scenarios import Scenario
 from .sensors import Sensors
 from .trajectory import X_d
@@ -60,7 +59,7 @@ def record(plant, state, f, y, est, out, t) -> dict:
 
 def plant_signals(plant, state, f, y) -> dict:
     """What the plant shows: true state, end effector, force, sensor readings."""
-    x, y_, xd, yd = end_effector(plant.robot, state.q, state.qd)
+    (x, y_), (xd, yd) = plant.end_effector(state.Y).tolist()
     return {"q": state.q, "qd": state.qd, "qm": state.qm, "qmd": state.qmd,
             "x": x, "y": y_, "xd": xd, "yd": yd,
             "f": f, "contact": float(state.contact),

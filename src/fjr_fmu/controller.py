@@ -32,7 +32,6 @@ import numpy as np
 
 from . import layout, model, native
 from .parameters import Gains, Robot, Setup, Task, Wall
-from .scalar import ArmJets, cond_2x2
 from .trajectory import S9_DERIVATIVES, X_d, f_d
 
 COND_MAX = 1e6   # cond(J) beyond which the arm is taken to be singular
@@ -54,8 +53,8 @@ class Output(NamedTuple):
     P_d_dot: float       # desired tangential velocity P_d'
 
 
-def sat(x: float) -> float:
-    return min(1.0, max(-1.0, x))
+def sat(x):
+    return np.clip(x, -1.0, 1.0)
 
 
 def directions(wall: Wall) -> np.ndarray:
@@ -90,103 +89,74 @@ def linear_terms(robot: Robot, x, F, E, n, contact: bool):
 class Controller:
     """The sliding-mode hybrid controller with its own ("hat") robot model.
 
-    One sample is a few dozen floating-point operations per position
-    direction e (a column of E): plain floats, not numpy, at these sizes;
-    with the compiled kernels (:mod:`fjr_fmu.native`) kernels.c's
-    ``fjr_controller_update``. Both keep the controller's state in
-    ``kernel.state``: the integrals I_p (one per direction) and I_f, the
-    last sample's z_p and z_f (trapezoid rule), and 1 once there was one."""
+    :meth:`update` is the Python reference of one sample, on model.py's
+    jets; with the compiled kernels (:mod:`fjr_fmu.native`) kernels.c's
+    ``fjr_controller_update`` runs instead. Both keep the controller's
+    state in ``kernel.state`` (fjr_controller_state_t): the integrals I_p
+    (one per direction) and I_f, the last sample's z_p and z_f (trapezoid
+    rule), and 1 once there was one."""
 
     def __init__(self, robot: Robot, wall: Wall, task: Task, gains: Gains, h: float):
         self.robot, self.wall, self.task, self.gains, self.h = robot, wall, task, gains, h
-        self.dirs = [tuple(map(float, e)) for e in directions(wall).T]
+        self.E = directions(wall)
         self.contact = wall.model != "none"
-        self.kernel = native.Buffers(params=self._params(),
+        self.kernel = native.Buffers(params=self.params(),
                                      state=np.zeros(len(layout.slots("fjr_controller_state_t"))),
                                      x=np.zeros((4, 2)),
                                      out=np.zeros(len(layout.slots("fjr_sample_t"))))
-        self._packed = gains
+        self.packed_gains = gains            # the gains kernel.params holds
 
-    def _params(self) -> np.ndarray:
+    def params(self) -> np.ndarray:
         """fjr_controller_t of kernels.h."""
         s9 = [[0.0] * (10 - len(c)) + c for c in S9_DERIVATIVES[:5]]
         return layout.pack("fjr_controller_t", robot=self.robot, wall=self.wall, task=self.task,
                            gains=self.gains, sampling={"h": self.h}, cond_max=COND_MAX, s9=s9)
 
+    @native.twin("controller_update")
     def update(self, t: float, x: np.ndarray, f: float, fd: float) -> Output:
         """Torque from the estimate x = [q, q', q'', q'''] and the force f, f'
         at sample time t."""
-        lib = native.kernels()
-        if lib is not None:
-            return self._update_compiled(lib, t, x, f, fd)
-        self._check_finite(x, f, fd)
-        arm = ArmJets(self.robot, x)
-        c = cond_2x2(*arm.J())
+        self.check_finite(x, f, fd)
+        x = np.asarray(x, dtype=float)
+        c = np.linalg.cond(model.J(self.robot, x[:1])[0])
         if c > COND_MAX:
-            raise _singular(x, c)
-        g = self.gains
+            raise singular_error(x, c)
+        g, E, n = self.gains, self.E, self.wall.n
         kp, kf = g.kp, g.kf
-        Xd = X_d(self.task, self.wall.x_w, t).tolist()
-        dX = [(Xd[k][0] - arm.X[k][0], Xd[k][1] - arm.X[k][1]) for k in range(4)]
-        z = [[d[0] * e[0] + d[1] * e[1] for e in self.dirs] for d in dX]   # z .. z''' per e
-        fdj = f_d(self.task, t).tolist() if self.contact else [0.0, 0.0, 0.0]
-        z_f = (fdj[0] - f, fdj[1] - fd) if self.contact else (0.0, 0.0)
+        Xd = X_d(self.task, self.wall.x_w, t)
+        z = (Xd[:4] - model.X(self.robot, x)) @ E                   # z .. z''' per direction
+        fdj = f_d(self.task, t) if self.contact else np.zeros(3)
+        z_f = fdj[:2] - [f, fd] if self.contact else np.zeros(2)
         I_p, I_f = self._integrate(z[0], z_f[0])
-        S_p, X4 = [], [0.0, 0.0]
-        for j, e in enumerate(self.dirs):
-            S = (z[3][j] + 4 * kp * z[2][j] + 6 * kp ** 2 * z[1][j] + 4 * kp ** 3 * z[0][j]
-                 + kp ** 4 * I_p[j])
-            P4 = (Xd[4][0] * e[0] + Xd[4][1] * e[1] + 4 * kp * z[3][j] + 6 * kp ** 2 * z[2][j]
-                  + 4 * kp ** 3 * z[1][j] + kp ** 4 * z[0][j] + g.Kd_p * sat(S / g.phi_p))
-            S_p.append(S)
-            X4[0] += e[0] * P4
-            X4[1] += e[1] * P4
+        S_p = z[3] + 4 * kp * z[2] + 6 * kp ** 2 * z[1] + 4 * kp ** 3 * z[0] + kp ** 4 * I_p
+        P4 = (Xd[4] @ E + 4 * kp * z[3] + 6 * kp ** 2 * z[2] + 4 * kp ** 3 * z[1]
+              + kp ** 4 * z[0] + g.Kd_p * sat(S_p / g.phi_p))
         S_f = z_f[1] + 2 * kf * z_f[0] + kf ** 2 * I_f
         f2 = fdj[2] + 2 * kf * z_f[1] + kf ** 2 * z_f[0] + g.Kd_f * sat(S_f / g.phi_f)
-        n1, n2 = self.wall.n
-        if self.contact:
-            F = ((n1 * f, n2 * f), (n1 * fd, n2 * fd), (n1 * f2, n2 * f2))
-        else:
-            F = ((0.0, 0.0),) * 3
-        v = arm.q4(X4)                                           # eq 27, then eq 20
-        tau = arm.torque(v, F)
-        t1, t2 = self.wall.t
-        return Output(np.array(tau), np.array(v), Xd[0][0] * t1 + Xd[0][1] * t2,
-                      fdj[0], np.array(S_p), S_f, np.array(z[0]), z_f[0], Xd[1][0] * t1 + Xd[1][1] * t2)
+        F = np.outer([f, fd], n) if self.contact else np.zeros((2, 2))
+        tau, v = torque(self.robot, x, F, E @ P4, f2 if self.contact else 0.0, n)   # eqs 27, 20
+        tg = self.wall.t
+        return Output(tau, v, float(Xd[0] @ tg), float(fdj[0]), S_p, float(S_f), z[0],
+                      float(z_f[0]), float(Xd[1] @ tg))
 
-    def _integrate(self, z_p, z_f) -> tuple[list[float], float]:
+    def _integrate(self, z_p: np.ndarray, z_f: float) -> tuple[np.ndarray, float]:
         """I_p, I_f by the trapezoid rule up to this sample (kept in the state)."""
-        s, m = layout.View("fjr_controller_state_t", self.kernel.state), len(self.dirs)
-        I_p, I_f = s.I_p[:m].tolist(), s.I_f
+        s, m = layout.View("fjr_controller_state_t", self.kernel.state), len(z_p)
+        I_p, I_f = s.I_p[:m].copy(), s.I_f
         if s.started:
-            I_p = [I + 0.5 * self.h * (a + b) for I, a, b in zip(I_p, s.z_p[:m].tolist(), z_p)]
+            I_p = I_p + 0.5 * self.h * (s.z_p[:m] + z_p)
             I_f = I_f + 0.5 * self.h * (s.z_f + z_f)
         s.I_p[:m], s.I_f, s.z_p[:m], s.z_f, s.started = I_p, I_f, z_p, z_f, 1.0
         return I_p, I_f
 
-    def _update_compiled(self, lib, t, x, f, fd) -> Output:
-        b = self.kernel
-        if self._packed is not self.gains:          # the FMU's gains are tunable
-            b.params[:] = self._params()
-            self._packed = self.gains
-        b.x[:] = x
-        refused = lib.fjr_controller_update(b.at["params"], b.at["state"], t, b.at["x"], f, fd,
-                                            b.at["out"])
-        if refused:
-            self._check_finite(x, f, fd)
-            raise _singular(x, layout.View("fjr_sample_t", b.out).cond)
-        o, m = layout.View("fjr_sample_t", b.out), len(self.dirs)
-        return Output(o.tau.copy(), o.v.copy(), o.P_d, o.f_d, o.S_p[:m].copy(), o.S_f,
-                      o.e_P[:m].copy(), o.e_f, o.P_d_dot)
-
     @staticmethod
-    def _check_finite(x, f, fd):
+    def check_finite(x, f, fd):
         if not (np.all(np.isfinite(x)) and math.isfinite(f) and math.isfinite(fd)):
             raise ControllerError(f"controller input is not finite: x = {x.tolist()}, "
                                   f"f = {f}, f' = {fd}")
 
 
-def _singular(x: np.ndarray, c: float) -> ControllerError:
+def singular_error(x: np.ndarray, c: float) -> ControllerError:
     return ControllerError(f"Jacobian is singular at q = {x[0].tolist()} rad "
                            f"(cond(J) = {c:.3g} > {COND_MAX:g}): the arm is "
                            f"stretched or folded, the end effector cannot be steered")

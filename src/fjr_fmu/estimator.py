@@ -38,9 +38,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import layout, native
+from . import layout, model, native
 from .parameters import Estimation, Robot, Wall
-from .scalar import ArmJets, solve_D
 from .sensors import Measurement
 
 
@@ -143,14 +142,11 @@ class ChainKF:
             ws.L[:] = 0.0
             self.started = True
             return ws.x
-        lib = native.kernels()
-        if lib is not None:
-            ws.y[:] = y
-            ws.u[:] = u
-            at = ws.at
-            lib.fjr_kf_update(ws.x.shape[0], p, ws.x.shape[1], at["A"], at["B"], at["Qd"], at["R"],
-                              at["y"], at["u"], at["x"], at["P"], at["L"])
-            return ws.x
+        return self._step(y, u)
+
+    @native.twin("kf_step")
+    def _step(self, y: np.ndarray, u: np.ndarray) -> np.ndarray:
+        ws, p = self.ws, len(y)
         x = ws.A @ ws.x + ws.B * u
         P = ws.A @ ws.P @ ws.A.T + ws.Qd
         L = P[:, :, :p] @ _inverse(P[:, :p, :p] + ws.R)       # P C^T S^-1 (S symmetric)
@@ -192,9 +188,8 @@ class LQE:
 
 
 class Transform:
-    """Experiment 1: x from the full measured state through the inverse of T
-    (kernels.c's ``fjr_transform`` where the compiled kernels are, else
-    :func:`transform`)."""
+    """Experiment 1: x from the full measured state through the inverse of T,
+    :func:`transform` (kernels.c's ``fjr_transform`` with the compiled kernels)."""
 
     def __init__(self, robot: Robot, wall: Wall):
         self.robot, self.wall = robot, wall
@@ -203,19 +198,9 @@ class Transform:
                                                    qm=[0, 0], qmd=[0, 0], f=0),
                                      out=layout.pack("fjr_estimate_t", x=np.zeros(8), fd=0))
 
+    @native.twin("transform")
     def update(self, y: Measurement, v_prev=None) -> Estimate:
-        lib = native.kernels()
-        if lib is None:
-            return transform(self.robot, self.wall, y)
-        b = self.kernel
-        for name, at in _MEASUREMENT.items():
-            b.y[at] = getattr(y, name)
-        lib.fjr_transform(b.at["params"], b.at["y"], b.at["out"])
-        return Estimate(b.out[_X].reshape(4, 2).copy(), float(y.f), float(b.out[_FD][0]))
-
-
-_MEASUREMENT = {name: layout.field("fjr_measurement_t", name) for name in Measurement._fields}
-_X, _FD = layout.field("fjr_estimate_t", "x"), layout.field("fjr_estimate_t", "fd")
+        return transform(self.robot, self.wall, y)
 
 
 def transform(robot: Robot, wall: Wall, y: Measurement) -> Estimate:
@@ -227,28 +212,20 @@ def transform(robot: Robot, wall: Wall, y: Measurement) -> Estimate:
     The bracket is W' with q''' = 0. Pressing a rigid wall, f' is what keeps
     n.X''' = n.(J q''' + a_3) = 0, a_3 = X''' at q''' = 0:
     f' = (n J D^-1 r + n.a_3) / (n J D^-1 J^T n), r = K (qm' - q') - W'|_(q'''=0, F'=0).
-    Off the wall (f <= 0) or without one, f' = 0. In floats
-    (:class:`~fjr_fmu.scalar.ArmJets`); tests hold it to the jet model."""
-    (n1, n2), f = wall.n.tolist(), float(y.f)
-    zero = (0.0, 0.0)
-    F = ((n1 * f, n2 * f), zero, zero)
-    q, qd, qm, qmd = y.q.tolist(), y.qd.tolist(), y.qm.tolist(), y.qmd.tolist()
-    arm = ArmJets(robot, (q, qd, zero, zero))
-    D = arm.D()
-    W0 = arm.W(F, order=0)[0]                               # W at q'' = 0
-    qdd = solve_D(D, (robot.k1 * (qm[0] - q[0]) - W0[0], robot.k2 * (qm[1] - q[1]) - W0[1]))
-    arm = ArmJets(robot, (q, qd, qdd, zero))
-    W1 = arm.W(F, order=1)[1]                               # W' at q''' = 0, F' = 0
-    r = (robot.k1 * (qmd[0] - qd[0]) - W1[0], robot.k2 * (qmd[1] - qd[1]) - W1[1])
-    J11, J12, J21, J22 = arm.J()
-    JTn = (J11 * n1 + J21 * n2, J12 * n1 + J22 * n2)
+    Off the wall (f <= 0) or without one, f' = 0."""
+    n, f = wall.n, float(y.f)
+    F = np.stack([n * f, np.zeros(2)])                          # F, F' = 0
+    q = np.stack([y.q, y.qd, model.link_acceleration(robot, y.q, y.qd, y.qm, F[0]),
+                  np.zeros(2)])                                 # q''' = 0 in W' below
+    r = robot.K @ (y.qmd - y.qd) - model.W(robot, q, F)[1]
+    D = model.D(robot, q[:1])[0]
+    JTn = model.J(robot, q[:1])[0].T @ n
     fd = 0.0
     if wall.model != "none" and f > 0:
-        DJ = solve_D(D, JTn)
-        a3 = arm.X[3][0] * n1 + arm.X[3][1] * n2
-        fd = (DJ[0] * r[0] + DJ[1] * r[1] + a3) / (JTn[0] * DJ[0] + JTn[1] * DJ[1])
-    qddd = solve_D(D, (r[0] - JTn[0] * fd, r[1] - JTn[1] * fd))
-    return Estimate(np.array([q, qd, qdd, qddd]), f, fd)
+        DJ = np.linalg.solve(D, JTn)
+        fd = float((DJ @ r + model.X(robot, q)[3] @ n) / (JTn @ DJ))
+    q[3] = np.linalg.solve(D, r - JTn * fd)
+    return Estimate(q, f, fd)
 
 
 def make_estimator(est: Estimation, robot: Robot, wall: Wall, h: float):

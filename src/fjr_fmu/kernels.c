@@ -1,21 +1,28 @@
-/* The per-step kernels in C: the plant's RK4 step (and contact force), the
- * Kalman step of the integrator chains, the transform estimator, the
- * controller's sample.
+/* The per-step kernels in C: the plant's RK4 step, contact force and end
+ * effector, the Kalman step of the integrator chains, the transform
+ * estimator, the controller's sample.
  *
- * The Python in plant.py, estimator.py and controller.py (with scalar.py
- * and trajectory.py) is the reference: this file spells the same formulas
- * out in the same order of operations, and tests/test_kernels.py holds the
- * two together. No state lives here: every array belongs to the caller.
- * Every struct they read or write is named in kernels.h and filled by name
- * by native.Layout.
+ * The Python is the reference: model.py's jets (X, J, D, C, W,
+ * inverse_dynamics, link_acceleration) and, on top of them, plant.py,
+ * estimator.py, controller.py and trajectory.py; each function it stands
+ * in for carries @native.twin, and compiled.py calls it. This file spells
+ * the same formulas out in floats for speed: the plant's (plant.py has no
+ * jets there) in the same order of operations, the arm's jets (Leibniz
+ * sums of sin/cos jets, as jets.py) in an association order of their own,
+ * so the two agree to rounding; tests/test_kernels.py holds them together.
+ * No state lives here: every array belongs to the caller. Every struct
+ * they read or write is named in kernels.h and filled by name by
+ * fjr_fmu.layout.
  *
  * fjr_fast_step is a whole FMU step (fast.h): what the FMU scripts in
- * fmus/ do in Python, made of the kernels above. fjr_format_rows writes
- * results as CSV text.
+ * fmus/ do in Python, made of the kernels above; a step that Python takes
+ * instead (the first, a contact event, a new block of noise) calls the
+ * same kernels, so the results are the same bit for bit. fjr_format_rows
+ * writes results as CSV text.
  *
  * Compiled by fjr_fmu.native (on first use) and fjr_fmu.build (into each
  * FMU) with -O2 -ffp-contract=off: no fused multiply-adds, so the sums
- * round as Python's do.
+ * round as written.
  */
 #include <math.h>
 #include <stdio.h>
@@ -28,6 +35,7 @@ typedef fjr_robot_t robot_t;
 
 /* --- small maths ------------------------------------------------------------ */
 
+/* D^-1 b for the symmetric 2x2 D = (D11, D12, D22) (plant._solve_D) */
 static void solve_D(double D11, double D12, double D22, double b0, double b1, double out[2])
 {
     double det = D11 * D22 - D12 * D12;
@@ -108,6 +116,19 @@ double fjr_plant_force(const fjr_plant_t *p, const double *Y, int contact)
     terms_t t;
     terms(p, Y, &t);
     return force(p, &t, contact);
+}
+
+/* [[x, y], [x', y']] of the end effector in state Y (Plant.end_effector:
+ * model.X to order 1, X' = J q'), row-major into X. */
+void fjr_plant_end_effector(const fjr_plant_t *p, const double *Y, double *X)
+{
+    const robot_t *r = &p->robot;
+    double q1 = Y[0], q12 = Y[0] + Y[1], w1 = Y[4], w12 = Y[4] + Y[5];
+    double s1 = sin(q1), c1 = cos(q1), s12 = sin(q12), c12 = cos(q12), l1 = r->l1, l2 = r->l2;
+    X[0] = l1 * c1 + l2 * c12;
+    X[1] = l1 * s1 + l2 * s12;
+    X[2] = -l1 * s1 * w1 - l2 * s12 * w12;
+    X[3] = l1 * c1 * w1 + l2 * c12 * w12;
 }
 
 /* One classical RK4 step of length h in a fixed contact mode (plant.rk4);
@@ -205,7 +226,7 @@ void fjr_kf_update(int n, int p, int m, const double *A, const double *B, const 
     }
 }
 
-/* --- controller sample (controller.Controller.update, scalar.ArmJets) ------- */
+/* --- controller sample (controller.Controller.update, on model.py) --------- */
 
 static double horner(const double *a, double u)
 {
@@ -284,7 +305,9 @@ static double cond_2x2(const double J[4])
     return 0.5 * (T + sqrt(disc > 0.0 ? disc : 0.0)) / det;
 }
 
-/* ArmJets._W: the k-th derivative (k <= 2) of W = D q'' + C + Bl q' + J^T F */
+/* model.W: its k-th derivative (k <= 2), W = D q'' + C + Bl q' + J^T F, each
+ * product by Leibniz, (ab)^(k) = sum_j C(k, j) a^(j) b^(k-j), with
+ * D = D0 + d2 c2 E, E = [[2, 1], [1, 0]], C = d2 s2 w; J, w: their jets */
 static void arm_W(const robot_t *r, const arm_t *a, int k, double J[3][4], double w[3][2],
                   double F[3][2], double out[2])
 {
@@ -313,7 +336,7 @@ static void arm_W(const robot_t *r, const arm_t *a, int k, double J[3][4], doubl
     out[1] = W2;
 }
 
-/* ArmJets._w: the jet (order 2) of w = [-(2 q1' q2' + q2'^2), q1'^2] */
+/* the jet (order 2) of w = [-(2 q1' q2' + q2'^2), q1'^2] (model.C = d2 s2 w) */
 static void arm_w(const arm_t *a, double w[3][2])
 {
     double a1 = a->q[1][0], b1 = a->q[1][1], a2 = a->q[2][0], b2 = a->q[2][1];
@@ -326,7 +349,7 @@ static void arm_w(const arm_t *a, double w[3][2])
     w[2][1] = 2.0 * (a2 * a2 + a1 * a3);
 }
 
-/* ArmJets.W: W .. W^(order) (order <= 2) for the force jet F */
+/* W .. W^(order) (order <= 2) for the force jet F (model.W) */
 static void arm_Ws(const robot_t *r, const arm_t *a, int order, double F[3][2], double W[3][2])
 {
     double J[3][4], w[3][2];
@@ -336,7 +359,8 @@ static void arm_Ws(const robot_t *r, const arm_t *a, int order, double F[3][2], 
     for (k = 0; k <= order; k++) arm_W(r, a, k, J, w, F, W[k]);
 }
 
-/* ArmJets.torque: eq 20 at q'''' = a->q[4] for the force jet F */
+/* model.inverse_dynamics: eq 20 at q'''' = a->q[4] for the force jet F,
+ * tau = Im (q'' + K^-1 W'') + Bm (q' + K^-1 W') + W */
 static void arm_torque(const robot_t *r, const arm_t *a, double F[3][2], double tau[2])
 {
     double W[3][2];
@@ -414,7 +438,7 @@ int fjr_controller_update(const fjr_controller_t *c, fjr_controller_state_t *s, 
         F[1][0] = n[0] * fd; F[1][1] = n[1] * fd;
         F[2][0] = n[0] * f2; F[2][1] = n[1] * f2;
     }
-    b1 = X4[0] - a.X[4][0];                                       /* ArmJets.q4, eq 27 */
+    b1 = X4[0] - a.X[4][0];                                       /* controller.torque, eq 27 */
     b2 = X4[1] - a.X[4][1];
     det = J[0] * J[3] - J[1] * J[2];
     v[0] = (J[3] * b1 - J[1] * b2) / det;
@@ -449,7 +473,7 @@ void fjr_transform(const fjr_transform_t *p, const fjr_measurement_t *y, fjr_est
     arm_t a;
     int i;
     arm_jets(r, x, &a);
-    e = r->d2 * a.c2[0];                                          /* ArmJets.D */
+    e = r->d2 * a.c2[0];                                          /* model.D */
     D11 = r->d1 + 2.0 * e;
     D12 = r->d3 + e;
     D22 = r->d3;
@@ -496,14 +520,13 @@ typedef union {
 static const int AS_MEASURED[8] = {0, 1, 4, 5, 2, 3, 6, 7};   /* sensors._AS_MEASURED */
 
 /* FjrPlant.advance and _signals: plant.advance without contact events,
- * then Plant.contact_force, Sensors.measure and scalar.end_effector.
+ * then Plant.contact_force, Sensors.measure and Plant.end_effector.
  * Declines an event, a diverged state (Python names it) and an empty
  * noise block (Python draws the next). */
 static int plant_step(fjr_fast_t *f, const fjr_plant_in_t *in, fjr_plant_out_t *o, double h)
 {
     const fjr_plant_args_t *a = f->args;
     const fjr_plant_t *p = a->params;
-    const robot_t *r = &p->robot;
     double Y[8], Y1[8], m[9];
     int contact = a->contact[0] != 0.0, n = (int)p->integration.substeps, i;
     long used = (long)a->cursor[0];
@@ -526,8 +549,8 @@ static int plant_step(fjr_fast_t *f, const fjr_plant_in_t *in, fjr_plant_out_t *
     for (i = 0; i < 8; i++) m[i] += Y[AS_MEASURED[i]];
     m[8] += force;
     a->cursor[0] = (double)(used + 1);
-    double q1 = Y[0], q12 = Y[0] + Y[1], w1 = Y[4], w12 = Y[4] + Y[5];
-    double s1 = sin(q1), c1 = cos(q1), s12 = sin(q12), c12 = cos(q12), l1 = r->l1, l2 = r->l2;
+    double X[4];
+    fjr_plant_end_effector(p, Y, X);
     for (i = 0; i < 2; i++) {
         o->q[i] = Y[i];
         o->qm[i] = Y[2 + i];
@@ -538,10 +561,10 @@ static int plant_step(fjr_fast_t *f, const fjr_plant_in_t *in, fjr_plant_out_t *
         o->qm_meas[i] = m[4 + i];
         o->qmd_meas[i] = m[6 + i];
     }
-    o->x = l1 * c1 + l2 * c12;
-    o->y = l1 * s1 + l2 * s12;
-    o->xd = -l1 * s1 * w1 - l2 * s12 * w12;
-    o->yd = l1 * c1 * w1 + l2 * c12 * w12;
+    o->x = X[0];
+    o->y = X[1];
+    o->xd = X[2];
+    o->yd = X[3];
     o->f = force;
     o->contact = (double)contact;
     o->f_meas = m[8];
@@ -662,7 +685,7 @@ int fjr_fast_step(fjr_fast_t *f, double t, double h)
     return 0;
 }
 
-/* sizeof each struct of kernels.h and fast.h, for native.Layout to check
+/* sizeof each struct of kernels.h and fast.h, for fjr_fmu.layout to check
  * its reading of them against; 0 for a name it does not know. */
 size_t fjr_sizeof(const char *name)
 {

@@ -1,16 +1,21 @@
-"""The compiled kernels of kernels.c, or None: then the Python runs.
+"""The compiled kernels of kernels.c, and the one place that chooses
+between them and the Python reference.
 
 Each step's maths is a few hundred floating-point operations on 2-vectors
 and 4x4 matrices; interpreted, that is ~100 us per part and per step, most
-of a co-simulation step. kernels.c spells out the hot parts (the plant's
-RK4 step, the Kalman step, the transform estimator, the controller's
-sample) in C; the Python in plant.py, estimator.py and controller.py stays
-the reference, runs wherever the library is missing, and
-tests/test_kernels.py holds the two to rounding. The same library holds
-fjr_fast_step, a whole FMU step that an FMU's shim calls without Python
-(fast.h, :data:`FAST_STEPS`), and the CSV formatter (:func:`format_rows`).
-Every struct they share with the Python is named in kernels.h and filled
-by name (:mod:`fjr_fmu.layout`).
+of a co-simulation step. The Python (model.py's jets, and plant.py,
+estimator.py, controller.py on top of them) is the reference, written once
+for reading against the paper, and runs wherever the library is missing;
+kernels.c spells the hot parts (the plant's RK4 step, contact force and
+end effector, the Kalman step, the transform estimator, the controller's
+sample) out in C for speed. Each hot Python function is marked with its
+compiled twin by :func:`twin`, which calls the twin's adapter (compiled.py:
+the code that fills the kernels' buffers and calls the library) while the
+library is in use, else the reference. tests/test_kernels.py holds the two
+to rounding. The same library holds fjr_fast_step, a whole FMU step that
+an FMU's shim calls without Python (fast.h, :data:`FAST_STEPS`), and the
+CSV formatter (:func:`format_rows`). Every struct they share with the
+Python is named in kernels.h and filled by name (:mod:`fjr_fmu.layout`).
 
 Where the library comes from:
 
@@ -20,7 +25,8 @@ Where the library comes from:
   (``$CC``, else ``cc``) into ``$XDG_CACHE_HOME/fjr-cosim`` (default
   ``~/.cache/fjr-cosim``), named by the hash of kernels.c.
 
-``FJR_KERNELS=python`` in the environment runs the Python reference.
+``FJR_KERNELS=python`` in the environment (or :data:`PYTHON_ONLY` set at
+run time) runs the Python reference.
 The library is loaded with ``ctypes.PyDLL``: a call keeps the GIL, so
 kernel calls of FMUs on different host threads never interleave (the
 shim's calls of fjr_fast_step need no GIL: each touches only its own
@@ -30,7 +36,9 @@ instance's arrays).
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
+import importlib
 import os
 import platform
 import shutil
@@ -52,13 +60,14 @@ _p, _i, _d = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
 SIGNATURES = {
     "fjr_plant_rk4": ([_p, _p, _p, _i, _d, _p], _d),
     "fjr_plant_force": ([_p, _p, _i], _d),
+    "fjr_plant_end_effector": ([_p, _p, _p], None),
     "fjr_kf_update": ([_i, _i, _i, _p, _p, _p, _p, _p, _p, _p, _p, _p], None),
     "fjr_controller_update": ([_p, _p, _d, _p, _d, _d, _p], _i),
     "fjr_transform": ([_p, _p, _p], None),
     "fjr_fast_step": ([_p, _d, _d], _i),
 }
 
-_loaded: dict[str, ctypes.PyDLL | None] = {}
+_loaded: dict = {}           # the library, the CSV formatter, the adapters
 PYTHON_ONLY = os.environ.get("FJR_KERNELS", "").lower() == "python"
 
 
@@ -72,6 +81,32 @@ def kernels():
     except KeyError:
         lib = _loaded["lib"] = _load()
         return lib
+
+
+def twin(name: str):
+    """Mark a function as the Python reference of a compiled kernel: a call
+    goes to ``compiled.<name>`` (its adapter, given the library and then the
+    same arguments) while :func:`kernels` has the library, else to the
+    reference. The choice between the two is made here and nowhere else."""
+    def mark(reference):
+        @functools.wraps(reference)
+        def chosen(*args, **kwargs):
+            lib = kernels()
+            if lib is None:
+                return reference(*args, **kwargs)
+            return getattr(_adapters(), name)(lib, *args, **kwargs)
+        chosen.reference, chosen.twin = reference, name
+        return chosen
+    return mark
+
+
+def _adapters():
+    """compiled.py, imported on first use: it builds the references' results."""
+    try:
+        return _loaded["adapters"]
+    except KeyError:
+        module = _loaded["adapters"] = importlib.import_module(".compiled", __package__)
+        return module
 
 
 def _load():

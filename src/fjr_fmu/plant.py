@@ -26,7 +26,6 @@ import numpy as np
 
 from . import layout, model, native
 from .parameters import Integration, Robot, Setup, Wall
-from .scalar import solve_D
 
 MAX_EVENTS_PER_STEP = 20
 
@@ -70,10 +69,11 @@ class Plant:
 
     @cached_property
     def kernel_buffers(self) -> native.Buffers:
-        """fjr_plant_t of kernels.h, and the arrays of its RK4 step."""
+        """fjr_plant_t of kernels.h, and the arrays of its kernels (compiled.py)."""
         params = layout.pack("fjr_plant_t", robot=self.robot, wall=self.wall,
                              integration=self.integration)
-        return native.Buffers(params=params, Y=np.zeros(8), tau=np.zeros(2), out=np.zeros(8))
+        return native.Buffers(params=params, Y=np.zeros(8), tau=np.zeros(2), out=np.zeros(8),
+                              X=np.zeros((2, 2)))
 
     # --- the right-hand side, written out for 2x2 speed ----------------------
     # The integrator calls this 4 times per sub-step; generic jets cost ~100x
@@ -99,7 +99,7 @@ class Plant:
         pen_dd0 = -(nx * (r.l1 * c1 * w1 * w1 + r.l2 * c12 * w12 * w12)
                     + ny * (r.l1 * s1 * w1 * w1 + r.l2 * s12 * w12 * w12))
         D = (D11, D12, D22)
-        return solve_D(D, h1), Jn, solve_D(D, Jn), pen, pen_d, pen_dd0
+        return _solve_D(D, h1), Jn, _solve_D(D, Jn), pen, pen_d, pen_dd0
 
     def penetration(self, Y: np.ndarray) -> tuple[float, float]:
         """pen = n.X - x_w (> 0 inside the wall) and its rate n.J q'."""
@@ -117,14 +117,15 @@ class Plant:
         return ((Jn[0] * Dh1[0] + Jn[1] * Dh1[1] + pen_dd0 + 2 * a * pen_d + b * b * pen)
                 / (Jn[0] * DJn[0] + Jn[1] * DJn[1]))
 
+    @native.twin("contact_force")
     def contact_force(self, Y: np.ndarray, contact: bool) -> float:
         """Normal force f the end effector exerts on the wall in state Y."""
-        lib = native.kernels()
-        if lib is None:
-            return self._force(self._terms(Y), contact)
-        b = self.kernel_buffers
-        b.Y[:] = Y
-        return lib.fjr_plant_force(b.at["params"], b.at["Y"], int(contact))
+        return self._force(self._terms(Y), contact)
+
+    @native.twin("end_effector")
+    def end_effector(self, Y: np.ndarray) -> np.ndarray:
+        """[[x, y], [x', y']] of the end effector in state Y (model.X to order 1)."""
+        return model.X(self.robot, np.stack([Y[0:2], Y[4:6]]))
 
     def rhs(self, Y: np.ndarray, tau, contact: bool) -> np.ndarray:
         """Y' from eqs 1-2: q'' = D^-1 (h1 - J^T n f), Im qm'' = tau - Bm qm'
@@ -171,6 +172,13 @@ class Plant:
         return Y
 
 
+def _solve_D(D: tuple[float, float, float], b) -> tuple[float, float]:
+    """D^-1 b for the symmetric 2x2 D = (D11, D12, D22)."""
+    D11, D12, D22 = D
+    det = D11 * D22 - D12 * D12
+    return ((D22 * b[0] - D12 * b[1]) / det, (D11 * b[1] - D12 * b[0]) / det)
+
+
 # --- integration ---------------------------------------------------------------
 
 def rk4(plant: Plant, Y: np.ndarray, tau: np.ndarray, contact: bool, h: float) -> np.ndarray:
@@ -182,19 +190,12 @@ def rk4(plant: Plant, Y: np.ndarray, tau: np.ndarray, contact: bool, h: float) -
     return Y + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
 
 
+@native.twin("rk4_guard")
 def rk4_guard(plant: Plant, Y: np.ndarray, tau: np.ndarray, contact: bool,
               h: float) -> tuple[np.ndarray, float]:
-    """The RK4 step and the guard at its end: kernels.c's, or :func:`rk4`
-    and :meth:`Plant.guard` without the compiled kernels."""
-    lib = native.kernels()
-    if lib is None:
-        Y1 = rk4(plant, Y, tau, contact, h)
-        return Y1, plant.guard(Y1, contact)
-    b = plant.kernel_buffers
-    b.Y[:] = Y
-    b.tau[:] = tau
-    g = lib.fjr_plant_rk4(b.at["params"], b.at["Y"], b.at["tau"], int(contact), h, b.at["out"])
-    return b.out.copy(), g
+    """The RK4 step and the guard at its end."""
+    Y1 = rk4(plant, Y, tau, contact, h)
+    return Y1, plant.guard(Y1, contact)
 
 
 class Event(NamedTuple):

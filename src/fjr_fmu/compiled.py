@@ -1,0 +1,90 @@
+"""The C adapters: each fills a kernel's buffers (kernels.h, by name), calls
+kernels.c and gives back what its Python reference returns.
+
+Only :func:`fjr_fmu.native.twin` calls them, with the loaded library
+first and then the reference's own arguments; the reference each one
+stands in for carries ``@native.twin("<its name>")``. The buffers belong
+to the objects (``Plant.kernel_buffers``, ``ChainKF.ws``,
+``Transform.kernel``, ``Controller.kernel``): they are their state too, and
+the shim's fast path works on the same arrays.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import layout
+from .controller import Output, singular_error
+from .estimator import Estimate
+from .sensors import Measurement
+
+
+# --- plant.py ---------------------------------------------------------------------
+
+def contact_force(lib, plant, Y, contact) -> float:
+    """Plant.contact_force: fjr_plant_force."""
+    b = plant.kernel_buffers
+    b.Y[:] = Y
+    return lib.fjr_plant_force(b.at["params"], b.at["Y"], int(contact))
+
+
+def end_effector(lib, plant, Y) -> np.ndarray:
+    """Plant.end_effector: fjr_plant_end_effector (the plant FMU's compiled step uses it too)."""
+    b = plant.kernel_buffers
+    b.Y[:] = Y
+    lib.fjr_plant_end_effector(b.at["params"], b.at["Y"], b.at["X"])
+    return b.X.copy()
+
+
+def rk4_guard(lib, plant, Y, tau, contact, h) -> tuple[np.ndarray, float]:
+    """plant.rk4_guard: fjr_plant_rk4."""
+    b = plant.kernel_buffers
+    b.Y[:] = Y
+    b.tau[:] = tau
+    g = lib.fjr_plant_rk4(b.at["params"], b.at["Y"], b.at["tau"], int(contact), h, b.at["out"])
+    return b.out.copy(), g
+
+
+# --- estimator.py -------------------------------------------------------------------
+
+def kf_step(lib, kf, y, u) -> np.ndarray:
+    """ChainKF._step: fjr_kf_update, on the filter's own arrays."""
+    ws, at = kf.ws, kf.ws.at
+    ws.y[:] = y
+    ws.u[:] = u
+    lib.fjr_kf_update(ws.x.shape[0], len(y), ws.x.shape[1], at["A"], at["B"], at["Qd"], at["R"],
+                      at["y"], at["u"], at["x"], at["P"], at["L"])
+    return ws.x
+
+
+_MEASUREMENT = {name: layout.field("fjr_measurement_t", name) for name in Measurement._fields}
+_X, _FD = layout.field("fjr_estimate_t", "x"), layout.field("fjr_estimate_t", "fd")
+
+
+def transform(lib, estimator, y, v_prev=None) -> Estimate:
+    """Transform.update: fjr_transform."""
+    b = estimator.kernel
+    for name, at in _MEASUREMENT.items():
+        b.y[at] = getattr(y, name)
+    lib.fjr_transform(b.at["params"], b.at["y"], b.at["out"])
+    return Estimate(b.out[_X].reshape(4, 2).copy(), float(y.f), float(b.out[_FD][0]))
+
+
+# --- controller.py ------------------------------------------------------------------
+
+def controller_update(lib, controller, t, x, f, fd) -> Output:
+    """Controller.update: fjr_controller_update, the gains packed anew
+    when they changed (the FMU's gains are tunable)."""
+    b = controller.kernel
+    if controller.packed_gains is not controller.gains:
+        b.params[:] = controller.params()
+        controller.packed_gains = controller.gains
+    b.x[:] = x
+    refused = lib.fjr_controller_update(b.at["params"], b.at["state"], t, b.at["x"], f, fd,
+                                        b.at["out"])
+    if refused:
+        controller.check_finite(x, f, fd)
+        raise singular_error(x, layout.View("fjr_sample_t", b.out).cond)
+    o, m = layout.View("fjr_sample_t", b.out), controller.E.shape[1]
+    return Output(o.tau.copy(), o.v.copy(), o.P_d, o.f_d, o.S_p[:m].copy(), o.S_f,
+                  o.e_P[:m].copy(), o.e_f, o.P_d_dot)
