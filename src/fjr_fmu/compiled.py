@@ -13,10 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import layout
-from .controller import Output, singular_error
-from .estimator import Estimate
-from .sensors import Measurement
+# modules, not names: native.py imports this module while controller.py or
+# estimator.py may still be importing native.py (inside an FMU, see there)
+from . import controller as _controller, estimator as _estimator, layout, sensors
 
 
 # --- plant.py ---------------------------------------------------------------------
@@ -57,22 +56,22 @@ def kf_step(lib, kf, y, u) -> np.ndarray:
     return ws.x
 
 
-_MEASUREMENT = {name: layout.field("fjr_measurement_t", name) for name in Measurement._fields}
+_MEASUREMENT = {name: layout.field("fjr_measurement_t", name) for name in sensors.Measurement._fields}
 _X, _FD = layout.field("fjr_estimate_t", "x"), layout.field("fjr_estimate_t", "fd")
 
 
-def transform(lib, estimator, y, v_prev=None) -> Estimate:
+def transform(lib, estimator, y, v_prev=None):
     """Transform.update: fjr_transform."""
     b = estimator.kernel
     for name, at in _MEASUREMENT.items():
         b.y[at] = getattr(y, name)
     lib.fjr_transform(b.at["params"], b.at["y"], b.at["out"])
-    return Estimate(b.out[_X].reshape(4, 2).copy(), float(y.f), float(b.out[_FD][0]))
+    return _estimator.Estimate(b.out[_X].reshape(4, 2).copy(), float(y.f), float(b.out[_FD][0]))
 
 
 # --- controller.py ------------------------------------------------------------------
 
-def controller_update(lib, controller, t, x, f, fd) -> Output:
+def controller_update(lib, controller, t, x, f, fd):
     """Controller.update: fjr_controller_update, the gains packed anew
     when they changed (the FMU's gains are tunable)."""
     b = controller.kernel
@@ -84,7 +83,7 @@ def controller_update(lib, controller, t, x, f, fd) -> Output:
                                         b.at["out"])
     if refused:
         controller.check_finite(x, f, fd)
-        raise singular_error(x, layout.View("fjr_sample_t", b.out).cond)
+        raise _controller.singular_error(x, layout.View("fjr_sample_t", b.out).cond)
     o, m = layout.View("fjr_sample_t", b.out), controller.E.shape[1]
-    return Output(o.tau.copy(), o.v.copy(), o.P_d, o.f_d, o.S_p[:m].copy(), o.S_f,
-                  o.e_P[:m].copy(), o.e_f, o.P_d_dot)
+    return _controller.Output(o.tau.copy(), o.v.copy(), o.P_d, o.f_d, o.S_p[:m].copy(), o.S_f,
+                              o.e_P[:m].copy(), o.e_f, o.P_d_dot)

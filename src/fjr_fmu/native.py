@@ -101,7 +101,8 @@ def twin(name: str):
 
 
 def _adapters():
-    """compiled.py, imported on first use: it builds the references' results."""
+    """compiled.py: imported on first use (inside an FMU at once, see the
+    end of this module), since it uses the modules whose functions it serves."""
     try:
         return _loaded["adapters"]
     except KeyError:
@@ -240,6 +241,8 @@ FAST_STEPS = {
 
 
 if SHIPPED.is_file():
-    # Inside an FMU, load now: pythonfmu keeps this module for the whole
-    # process while the host may delete the folder it was extracted to.
+    # Inside an FMU, load now, the library and the adapters: pythonfmu keeps
+    # this module for the whole process while the host may delete the folder
+    # it was extracted to (where a later import would look).
     _loaded["lib"] = _load()
+    _adapters()
