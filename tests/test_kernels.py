@@ -11,6 +11,7 @@ import os
 import subprocess
 import sys
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -199,7 +200,11 @@ def test_every_reference_has_its_adapter_and_every_adapter_a_reference():
                  if callable(value) and not name.startswith("_")
                  and getattr(value, "__module__", None) == adapters.__name__}
     assert set(_twins()) == made_here
-    assert len(made_here) == 6      # rk4_guard, contact_force, end_effector, kf_step, transform, controller
+    assert made_here == {"rk4_guard", "contact_force", "end_effector", "kf_step", "transform",
+                         "controller_update"}
+    for name in ("plant", "estimator", "controller", "closedloop", "sensors", "model"):
+        source = Path(importlib.import_module(f"fjr_fmu.{name}").__file__).read_text()
+        assert "kernels()" not in source, f"{name}.py chooses between C and Python itself"
 
 
 def test_the_switch_is_read_at_every_call(python_only, monkeypatch):

@@ -11,11 +11,20 @@ the shim's fast path works on the same arrays.
 
 from __future__ import annotations
 
+import functools
+import importlib
+
 import numpy as np
 
-# modules, not names: native.py imports this module while controller.py or
-# estimator.py may still be importing native.py (inside an FMU, see there)
-from . import controller as _controller, estimator as _estimator, layout, sensors
+from . import layout
+
+
+@functools.cache
+def _reference(module: str):
+    """The module of a reference (for its result types), looked up at the
+    first call: inside an FMU native.py imports this module at once,
+    possibly while that module is still importing native.py."""
+    return importlib.import_module(f".{module}", __package__)
 
 
 # --- plant.py ---------------------------------------------------------------------
@@ -56,7 +65,8 @@ def kf_step(lib, kf, y, u) -> np.ndarray:
     return ws.x
 
 
-_MEASUREMENT = {name: layout.field("fjr_measurement_t", name) for name in sensors.Measurement._fields}
+_MEASUREMENT = {name: layout.field("fjr_measurement_t", name)      # sensors.Measurement's fields
+                for name, _ in layout.struct("fjr_measurement_t")._fields_}
 _X, _FD = layout.field("fjr_estimate_t", "x"), layout.field("fjr_estimate_t", "fd")
 
 
@@ -66,7 +76,8 @@ def transform(lib, estimator, y, v_prev=None):
     for name, at in _MEASUREMENT.items():
         b.y[at] = getattr(y, name)
     lib.fjr_transform(b.at["params"], b.at["y"], b.at["out"])
-    return _estimator.Estimate(b.out[_X].reshape(4, 2).copy(), float(y.f), float(b.out[_FD][0]))
+    return _reference("estimator").Estimate(b.out[_X].reshape(4, 2).copy(), float(y.f),
+                                            float(b.out[_FD][0]))
 
 
 # --- controller.py ------------------------------------------------------------------
@@ -74,7 +85,7 @@ def transform(lib, estimator, y, v_prev=None):
 def controller_update(lib, controller, t, x, f, fd):
     """Controller.update: fjr_controller_update, the gains packed anew
     when they changed (the FMU's gains are tunable)."""
-    b = controller.kernel
+    b, reference = controller.kernel, _reference("controller")
     if controller.packed_gains is not controller.gains:
         b.params[:] = controller.params()
         controller.packed_gains = controller.gains
@@ -83,7 +94,7 @@ def controller_update(lib, controller, t, x, f, fd):
                                         b.at["out"])
     if refused:
         controller.check_finite(x, f, fd)
-        raise _controller.singular_error(x, layout.View("fjr_sample_t", b.out).cond)
+        raise reference.singular_error(x, layout.View("fjr_sample_t", b.out).cond)
     o, m = layout.View("fjr_sample_t", b.out), controller.E.shape[1]
-    return _controller.Output(o.tau.copy(), o.v.copy(), o.P_d, o.f_d, o.S_p[:m].copy(), o.S_f,
-                              o.e_P[:m].copy(), o.e_f, o.P_d_dot)
+    return reference.Output(o.tau.copy(), o.v.copy(), o.P_d, o.f_d, o.S_p[:m].copy(), o.S_f,
+                            o.e_P[:m].copy(), o.e_f, o.P_d_dot)

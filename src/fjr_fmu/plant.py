@@ -77,7 +77,10 @@ class Plant:
 
     # --- the right-hand side, written out for 2x2 speed ----------------------
     # The integrator calls this 4 times per sub-step; generic jets cost ~100x
-    # more. tests/test_plant.py pins every term to fjr_fmu.model.
+    # more. Its only Python spelling (kernels.c follows it operation by
+    # operation): tests/test_model.py holds its free motion to an independent
+    # Lagrangian, tests/test_plant.py's inverse-dynamics round trip its
+    # contact force to fjr_fmu.model.
 
     def _terms(self, Y):
         """Everything eqs 1-2 and the contact need at state Y, as floats:
