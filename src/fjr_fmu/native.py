@@ -101,8 +101,8 @@ def twin(name: str):
 
 
 def _adapters():
-    """compiled.py: imported on first use (inside an FMU at once, see the
-    end of this module), since it uses the modules whose functions it serves."""
+    """compiled.py, imported on first use (inside an FMU at once: see the
+    end of this module)."""
     try:
         return _loaded["adapters"]
     except KeyError:
