@@ -7,8 +7,8 @@ Run: python bench/closed_loop.py [SCENARIO ...]"""
 import sys
 import time
 
-from fjr_fmu.closedloop import simulate, tracking_errors
-from fjr_fmu.scenarios import SCENARIOS
+from fjr_fmu.model.closedloop import simulate, tracking_errors
+from fjr_fmu.model.scenarios import SCENARIOS
 
 
 def estimator(sc) -> str:

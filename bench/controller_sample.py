@@ -8,8 +8,8 @@ import time
 import numpy as np
 
 from fjr_fmu import native
-from fjr_fmu.controller import Controller, desired_jets
-from fjr_fmu.parameters import Gains, Setup
+from fjr_fmu.model.controller import Controller, desired_jets
+from fjr_fmu.model.parameters import Gains, Setup
 
 
 def per_sample(n=2000) -> float:

@@ -20,14 +20,14 @@ import time
 from pathlib import Path
 
 from fjr_fmu import native
-from fjr_fmu.build import build_system
-from fjr_fmu.components import DIAGNOSTICS
-from fjr_fmu.closedloop import Loop, record
-from fjr_fmu.master import Execution
-from fjr_fmu.results import CSVObserver, Fanout
-from fjr_fmu.scenarios import DEFAULT, SCENARIOS
-from fjr_fmu.ssp_read import load
-from fjr_fmu.summary import RobotSummary
+from fjr_fmu.fmu.build import build_system
+from fjr_fmu.fmu.components import DIAGNOSTICS
+from fjr_fmu.model.closedloop import Loop, record
+from fjr_fmu.cosim.master import Execution
+from fjr_fmu.cosim.results import CSVObserver, Fanout
+from fjr_fmu.model.scenarios import DEFAULT, SCENARIOS
+from fjr_fmu.cosim.ssp_read import load
+from fjr_fmu.app.summary import RobotSummary
 
 T_TASK = 3.0
 
@@ -148,8 +148,8 @@ def libcosim(ssp: Path, columns: list[str]) -> tuple[float, float, float]:
 FRESH_SETUP = """
 import sys, time
 t0 = time.perf_counter()
-from fjr_fmu.master import Execution
-from fjr_fmu.ssp_read import load
+from fjr_fmu.cosim.master import Execution
+from fjr_fmu.cosim.ssp_read import load
 t1 = time.perf_counter()
 execution = Execution(load(sys.argv[1]))
 t2 = time.perf_counter()

@@ -12,13 +12,13 @@ from pathlib import Path
 
 import numpy as np
 
-from fjr_fmu.build import build_system
-from fjr_fmu.components import DIAGNOSTICS
-from fjr_fmu.master import Execution
-from fjr_fmu.results import CSVObserver
-from fjr_fmu.scenarios import SCENARIOS
-from fjr_fmu.ssp_read import load
-from fjr_fmu.summary import robot_summary
+from fjr_fmu.fmu.build import build_system
+from fjr_fmu.fmu.components import DIAGNOSTICS
+from fjr_fmu.cosim.master import Execution
+from fjr_fmu.cosim.results import CSVObserver
+from fjr_fmu.model.scenarios import SCENARIOS
+from fjr_fmu.cosim.ssp_read import load
+from fjr_fmu.app.summary import robot_summary
 
 
 def run(ssp: Path, scenario: str, algorithm: str, out: Path) -> tuple[list[str], np.ndarray]:

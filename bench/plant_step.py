@@ -1,6 +1,6 @@
 """Plant cost per 1 ms communication step, and what it is spent on.
 
-Prints wall time per step of fjr_fmu.plant.advance over the 3 s task (task
+Prints wall time per step of fjr_fmu.model.plant.advance over the 3 s task (task
 torques, rigid contact), per right-hand-side evaluation, and the ratio of
 the generic jet model to the plant's hand-written kernel, all measured in
 this one run. Run: python bench/plant_step.py
@@ -14,8 +14,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from open_loop import task_torque  # noqa: E402
 
 from fjr_fmu import model  # noqa: E402
-from fjr_fmu.parameters import Integration, Setup  # noqa: E402
-from fjr_fmu.plant import Plant, advance, initial_state  # noqa: E402
+from fjr_fmu.model.parameters import Integration, Setup  # noqa: E402
+from fjr_fmu.model.plant import Plant, advance, initial_state  # noqa: E402
 
 H, STEPS = 1e-3, 3000
 

@@ -32,9 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-from fjr_fmu import sweep as sw
-from fjr_fmu.build import build_system
-from fjr_fmu.cli import main
+from fjr_fmu.app import sweep as sw
+from fjr_fmu.fmu.build import build_system
+from fjr_fmu.app.cli import main
 
 K1, K2 = 125.56, 31.27       # Table I (sine sweep), the plant's and the controller's default
 SCALES = (0.5, 0.75, 1.0, 1.25, 1.5)

@@ -2,8 +2,8 @@
 
 A chain of n trivial gains (TrivialGain from tests/trivial, direct
 feedthrough: gain_i.y -> gain_i+1.u), listed in the SSD in reverse so the
-Gauss-Seidel order has to be found, loaded with fjr_fmu.ssp_read and set
-up by fjr_fmu.master.Execution: the connection rules, the order, the
+Gauss-Seidel order has to be found, loaded with fjr_fmu.cosim.ssp_read and set
+up by fjr_fmu.cosim.master.Execution: the connection rules, the order, the
 recorded variables and the transfer plan. What is not measured: the FMUs
 are not unpacked or instantiated (10 000 copies of a pythonfmu FMU are 6.5
 GB unpacked); every component shares one model description and a stub
@@ -27,8 +27,8 @@ from pathlib import Path
 
 from fmpy import read_model_description
 
-from fjr_fmu import master
-from fjr_fmu.ssp_read import NS, load
+from fjr_fmu.cosim import master
+from fjr_fmu.cosim.ssp_read import NS, load
 
 HERE = Path(__file__).resolve().parent
 

@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from fjr_fmu import master
-from fjr_fmu.build import build_system
-from fjr_fmu.components import DIAGNOSTICS
-from fjr_fmu.ssp_read import load
+from fjr_fmu.cosim import master
+from fjr_fmu.fmu.build import build_system
+from fjr_fmu.fmu.components import DIAGNOSTICS
+from fjr_fmu.cosim.ssp_read import load
 from set_up import master_at
 
 

@@ -2,7 +2,7 @@
 
 Measured in one run so the ratios hold on a noisy machine:
 
-- one run on a worker's system (``fjr_fmu.sweep.run_point``, in this
+- one run on a worker's system (``fjr_fmu.app.sweep.run_point``, in this
   process): its stepping time, and the per-run overhead around it (reset,
   parameters and initialisation, summary, the row) as a fraction of it;
 - the LocalCluster the sweep starts: its start-up (cluster, workers,
@@ -34,8 +34,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from fjr_fmu.build import build_system
-from fjr_fmu import sweep as sw
+from fjr_fmu.fmu.build import build_system
+from fjr_fmu.app import sweep as sw
 
 
 def arguments(ssp: Path, out: Path, runs: int) -> argparse.Namespace:
@@ -134,7 +134,7 @@ def separate_processes(ssp: Path, settings, runs: int, workers: int, folder: Pat
 def client_memory(ssp: Path, runs: int, folder: Path) -> tuple[float, float]:
     """(wall time, the client's own peak RSS in MiB) of ``fjr-cosim sweep``
     of ``runs`` 10 ms runs in a fresh process (its workers not counted)."""
-    code = ("import resource, sys; from fjr_fmu.cli import main; code = main(sys.argv[1:]); "
+    code = ("import resource, sys; from fjr_fmu.app.cli import main; code = main(sys.argv[1:]); "
             "print('peak', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); sys.exit(code)")
     out = folder / f"memory-{runs}.csv"
     t0 = time.perf_counter()

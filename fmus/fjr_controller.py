@@ -8,13 +8,13 @@ import copy
 
 import numpy as np
 
-from fjr_fmu.closedloop import controller_signals
-from fjr_fmu.components import CONTROLLER
-from fjr_fmu.controller import Controller
-from fjr_fmu.fmi import Component, flatten, stretched
-from fjr_fmu.parameters import Setup
-from fjr_fmu.plant import initial_state
-from fjr_fmu.trajectory import X_d, f_d
+from fjr_fmu.model.closedloop import controller_signals
+from fjr_fmu.fmu.components import CONTROLLER
+from fjr_fmu.model.controller import Controller
+from fjr_fmu.fmu.fmi import Component, flatten, stretched
+from fjr_fmu.model.parameters import Setup
+from fjr_fmu.model.plant import initial_state
+from fjr_fmu.model.trajectory import X_d, f_d
 
 
 class FjrController(Component, declaration=CONTROLLER):

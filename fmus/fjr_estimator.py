@@ -8,13 +8,13 @@ import copy
 
 import numpy as np
 
-from fjr_fmu.closedloop import estimate_signals
-from fjr_fmu.components import ESTIMATOR
-from fjr_fmu.estimator import LQE, make_estimator
-from fjr_fmu.fmi import Component, flatten, stretched
-from fjr_fmu.parameters import Setup
-from fjr_fmu.plant import initial_state
-from fjr_fmu.sensors import Measurement
+from fjr_fmu.model.closedloop import estimate_signals
+from fjr_fmu.fmu.components import ESTIMATOR
+from fjr_fmu.model.estimator import LQE, make_estimator
+from fjr_fmu.fmu.fmi import Component, flatten, stretched
+from fjr_fmu.model.parameters import Setup
+from fjr_fmu.model.plant import initial_state
+from fjr_fmu.model.sensors import Measurement
 
 
 class FjrEstimator(Component, declaration=ESTIMATOR):

@@ -6,12 +6,12 @@ the contact force and the noisy sensor readings at the end of the step.
 
 import numpy as np
 
-from fjr_fmu.closedloop import plant_signals
-from fjr_fmu.components import PLANT
-from fjr_fmu.fmi import Component, flatten
-from fjr_fmu.parameters import Setup
-from fjr_fmu.plant import Plant, PlantState, advance, initial_state
-from fjr_fmu.sensors import Sensors
+from fjr_fmu.model.closedloop import plant_signals
+from fjr_fmu.fmu.components import PLANT
+from fjr_fmu.fmu.fmi import Component, flatten
+from fjr_fmu.model.parameters import Setup
+from fjr_fmu.model.plant import Plant, PlantState, advance, initial_state
+from fjr_fmu.model.sensors import Sensors
 
 
 class FjrPlant(Component, declaration=PLANT):

@@ -3,9 +3,9 @@ follow the task exactly (inverse dynamics of the desired motion and force)."""
 
 import numpy as np
 
-from fjr_fmu import model
-from fjr_fmu.controller import desired_jets
-from fjr_fmu.parameters import Setup
+from fjr_fmu.model import arm as model
+from fjr_fmu.model.controller import desired_jets
+from fjr_fmu.model.parameters import Setup
 
 
 def task_jets(setup: Setup, t: float):

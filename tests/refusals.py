@@ -1,7 +1,7 @@
 """What the test_bad_* tests check of a refusal: one line on stderr, never
 a traceback, the fragment that names the problem, no results left."""
 
-from fjr_fmu.cli import main
+from fjr_fmu.app.cli import main
 
 
 def one_line(capsys) -> str:

@@ -4,10 +4,10 @@ and a co-simulation run of a system as the tests make it."""
 import shutil
 from pathlib import Path
 
-from fjr_fmu.components import DIAGNOSTICS
-from fjr_fmu.master import Execution
-from fjr_fmu.results import CSVObserver
-from fjr_fmu.ssp_read import NS, load
+from fjr_fmu.fmu.components import DIAGNOSTICS
+from fjr_fmu.cosim.master import Execution
+from fjr_fmu.cosim.results import CSVObserver
+from fjr_fmu.cosim.ssp_read import NS, load
 
 # component -> (model identifier, [(connector, kind, type)])
 _GAIN = [("u", "input", "Real"), ("y", "output", "Real"), ("n", "output", "Integer"),

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from fjr_fmu.cli import main
+from fjr_fmu.app.cli import main
 
 
 def one_line(capsys) -> str:

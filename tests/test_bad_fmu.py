@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from fjr_fmu.cli import main
+from fjr_fmu.app.cli import main
 from systems import trivial_ssd
 
 

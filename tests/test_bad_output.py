@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fjr_fmu.cli import main
-from fjr_fmu.results import MATObserver, load_csv
+from fjr_fmu.app.cli import main
+from fjr_fmu.cosim.results import MATObserver, load_csv
 from refusals import one_line
 from systems import trivial_ssd
 
@@ -162,7 +162,7 @@ def test_plot_with_a_mat_output_is_refused_before_the_run(trivial_fmus, tmp_path
 @pytest.mark.parametrize("when", ["set-up", "initialisation"])
 def test_a_stop_before_the_first_step_leaves_an_existing_file_untouched(
         trivial_fmus, tmp_path, scratch, capsys, monkeypatch, when):
-    from fjr_fmu import master
+    from fjr_fmu.cosim import master
     out = tmp_path / "r.csv"
     out.write_text("previous complete results\n")
     if when == "set-up":

@@ -5,7 +5,7 @@ module's own checks are in test_parameters.py."""
 
 import pytest
 
-from fjr_fmu.cli import main
+from fjr_fmu.app.cli import main
 
 
 def refused(system, tmp_path, capsys, *options) -> str:

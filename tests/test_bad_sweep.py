@@ -3,7 +3,7 @@ code 2, no output file (issue 14, item 3)."""
 
 import pytest
 
-from fjr_fmu.cli import main
+from fjr_fmu.app.cli import main
 
 
 @pytest.mark.parametrize("options, fragment", [

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from fjr_fmu.cli import main
-from fjr_fmu.results import load_csv
-from fjr_fmu.ssp_read import SSD_NAME, load
+from fjr_fmu.app.cli import main
+from fjr_fmu.cosim.results import load_csv
+from fjr_fmu.cosim.ssp_read import SSD_NAME, load
 from refusals import one_line, refused
 from systems import trivial_ssd
 

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fjr_fmu.cli import main
-from fjr_fmu.results import load_csv
+from fjr_fmu.app.cli import main
+from fjr_fmu.cosim.results import load_csv
 from refusals import refused
 from systems import trivial_ssd
 

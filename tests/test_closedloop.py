@@ -6,10 +6,10 @@ from functools import lru_cache
 import numpy as np
 import pytest
 
-from fjr_fmu import model
-from fjr_fmu.closedloop import simulate, tracking_errors
-from fjr_fmu.parameters import Noise, Task
-from fjr_fmu.scenarios import SCENARIOS, scenario
+from fjr_fmu.model import arm as model
+from fjr_fmu.model.closedloop import simulate, tracking_errors
+from fjr_fmu.model.parameters import Noise, Task
+from fjr_fmu.model.scenarios import SCENARIOS, scenario
 
 # The paper's simulation figures (Figs 6-8) and experimental bounds (6.2).
 SIM_P, SIM_V, SIM_F = 0.25e-3, 1.25e-3, 0.006

@@ -4,10 +4,10 @@ switching term, the Kd default, bad input."""
 import numpy as np
 import pytest
 
-from fjr_fmu import model
-from fjr_fmu.controller import (Controller, ControllerError, desired_jets, sat,
+from fjr_fmu.model import arm as model
+from fjr_fmu.model.controller import (Controller, ControllerError, desired_jets, sat,
                                 switching_gains)
-from fjr_fmu.parameters import Gains, Payload, Robot, Setup, Wall
+from fjr_fmu.model.parameters import Gains, Payload, Robot, Setup, Wall
 
 
 def _controller(setup, gains=Gains()):
@@ -42,7 +42,7 @@ def test_switching_term_drives_S_towards_zero():
     out = _controller(setup, g).update(t, x, f, fd)
     kp, kf = g.kp, g.kf
     X = model.X(robot, np.concatenate([x, out.v[None]]))
-    from fjr_fmu.trajectory import P_d, f_d
+    from fjr_fmu.model.trajectory import P_d, f_d
     z = P_d(setup.task, t) - X[:, 1]
     S_p_rate = z[4] + 4 * kp * z[3] + 6 * kp ** 2 * z[2] + 4 * kp ** 3 * z[1] + kp ** 4 * z[0]
     assert abs(out.S_p[0]) > g.phi_p                       # outside the layer: full switch
@@ -51,7 +51,7 @@ def test_switching_term_drives_S_towards_zero():
     fdj = f_d(setup.task, t)
     z_f, z_fd = fdj[0] - f, fdj[1] - fd
     # recover the commanded f'' from tau: tau = H [P'''', f''] + g
-    from fjr_fmu.controller import directions, linear_terms
+    from fjr_fmu.model.controller import directions, linear_terms
     H, g0 = linear_terms(robot, x, np.stack([setup.wall.n * f, setup.wall.n * fd]),
                          directions(setup.wall), setup.wall.n, True)
     f2 = np.linalg.solve(H, out.tau - g0)[1]

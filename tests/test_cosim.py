@@ -7,12 +7,12 @@ from functools import lru_cache
 import numpy as np
 import pytest
 
-from fjr_fmu.cli import main
-from fjr_fmu.closedloop import simulate
-from fjr_fmu.master import Execution, MasterError
-from fjr_fmu.results import CSVObserver, load_csv
-from fjr_fmu.scenarios import DEFAULT, SCENARIOS
-from fjr_fmu.ssp_read import NS, load, parse
+from fjr_fmu.app.cli import main
+from fjr_fmu.model.closedloop import simulate
+from fjr_fmu.cosim.master import Execution, MasterError
+from fjr_fmu.cosim.results import CSVObserver, load_csv
+from fjr_fmu.model.scenarios import DEFAULT, SCENARIOS
+from fjr_fmu.cosim.ssp_read import NS, load, parse
 from systems import cosim, trivial_ssd
 
 H = 1e-3
@@ -105,7 +105,7 @@ def test_jacobi_stays_stable(system, name, tmp_path):
     # Jacobi delays every transfer by a step: the torque of t_k reaches the
     # plant at t_k+1, so the arm lags by about max|P_d'| h. Stable means no
     # more than that: the Gauss-Seidel error plus 2 h max|P_d'|.
-    from fjr_fmu.summary import robot_summary
+    from fjr_fmu.app.summary import robot_summary
     columns, data = cosim(system, name, tmp_path, algorithm="jacobi")
     assert np.all(np.isfinite(data))
     jacobi = robot_summary(columns, data)
@@ -290,8 +290,8 @@ def test_the_run_summary_equals_the_in_process_figures(system, name, tmp_path, c
     # trajectory; the run must print the same figures (P_d' from the
     # controller's P_d_dot, not a difference quotient), to 1e-9 in value
     # and digit for digit as printed.
-    from fjr_fmu.closedloop import tracking_errors
-    from fjr_fmu.summary import RobotSummary
+    from fjr_fmu.model.closedloop import tracking_errors
+    from fjr_fmu.app.summary import RobotSummary
     printed, columns, data = _run_cli(system, name, tmp_path / "r.csv", capsys)
     ref = reference(name)
     e = tracking_errors(SCENARIOS[name], ref)

@@ -5,12 +5,12 @@ import pytest
 import scipy.linalg as sl
 from scipy.integrate import quad_vec
 
-from fjr_fmu import model
-from fjr_fmu.controller import desired_jets
-from fjr_fmu.estimator import LQE, ChainKF, chain_matrices, transform
-from fjr_fmu.parameters import Estimation, Noise, Robot, Setup, Task, Wall
-from fjr_fmu.sensors import Measurement, Sensors
-from fjr_fmu.trajectory import f_d
+from fjr_fmu.model import arm as model
+from fjr_fmu.model.controller import desired_jets
+from fjr_fmu.model.estimator import LQE, ChainKF, chain_matrices, transform
+from fjr_fmu.model.parameters import Estimation, Noise, Robot, Setup, Task, Wall
+from fjr_fmu.model.sensors import Measurement, Sensors
+from fjr_fmu.model.trajectory import f_d
 
 
 def test_chain_discretisation_is_exact():
@@ -134,7 +134,7 @@ def test_filter_defaults_assume_the_default_noise():
 def test_lqe_crossover_is_below_the_position_bandwidth():
     # Criterion b of section 5.3: the return ratio crosses over below the
     # bandwidth w_b; the position loop's (d/dt + kp)^4 puts it at kp = 25 rad/s.
-    from fjr_fmu.parameters import Gains
+    from fjr_fmu.model.parameters import Gains
     arm = LQE(Estimation(), 1e-3).arm
     for joint in (0, 1):
         w_c = arm.crossover_frequency(joint)

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from fmu_host import Instance
-from fjr_fmu.build import source_hash
-from fjr_fmu.sensors import BLOCK
+from fjr_fmu.fmu.build import source_hash
+from fjr_fmu.model.sensors import BLOCK
 from systems import cosim
 
 H = 1e-3

@@ -17,11 +17,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fjr_fmu.cli import main
-from fjr_fmu.closedloop import Loop
-from fjr_fmu.plant import PlantError
-from fjr_fmu.results import load_csv
-from fjr_fmu.scenarios import DEFAULT, SCENARIOS
+from fjr_fmu.app.cli import main
+from fjr_fmu.model.closedloop import Loop
+from fjr_fmu.model.plant import PlantError
+from fjr_fmu.cosim.results import load_csv
+from fjr_fmu.model.scenarios import DEFAULT, SCENARIOS
 from systems import parameter_set, trivial_ssd
 
 # gain: y = k u = 1.5; integrator: u = 2 y + 1 = 4, x = 4 t exactly (Euler,
@@ -72,7 +72,7 @@ def test_any_failure_inside_the_run_marks_the_results_incomplete(trivial_fmus, t
                                                                  capsys, monkeypatch):
     # Not an FMU's error but a bug of ours (here: step 30 raises): the rows
     # so far are kept and the file says the run did not finish.
-    from fjr_fmu.master import Execution
+    from fjr_fmu.cosim.master import Execution
     step = Execution.step
 
     def failing(self, k):
@@ -215,7 +215,7 @@ def test_an_interrupted_run_keeps_valid_results_and_cleans_up(unpacked, tmp_path
 def test_a_results_write_that_fails_is_an_error_not_a_silent_gap(tmp_path, monkeypatch):
     # /dev/full fails every write with ENOSPC, as a full disk does; the
     # writer thread's failure must reach the run.
-    from fjr_fmu import results
+    from fjr_fmu.cosim import results
     observer = results.CSVObserver("/dev/full", ["time", "x"])     # written through
     observer.rows(np.zeros((3, 2)))
     with pytest.raises(OSError, match="cannot write results to .*No space left"):

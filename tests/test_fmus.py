@@ -14,16 +14,16 @@ from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
 from fmu_host import Instance
-from fjr_fmu.build import build_all, source_hash
-from fjr_fmu.closedloop import simulate
-from fjr_fmu.controller import Controller
-from fjr_fmu.estimator import make_estimator
-from fjr_fmu.components import BY_NAME, LOOP
-from fjr_fmu.fmi import ComponentError, check_own_code
-from fjr_fmu.scenarios import SCENARIOS
-from fjr_fmu.ssp_write import parameter_values
-from fjr_fmu.sensors import Measurement
-from fjr_fmu.ssp_read import load
+from fjr_fmu.fmu.build import build_all, source_hash
+from fjr_fmu.model.closedloop import simulate
+from fjr_fmu.model.controller import Controller
+from fjr_fmu.model.estimator import make_estimator
+from fjr_fmu.fmu.components import BY_NAME, LOOP
+from fjr_fmu.fmu.fmi import ComponentError, check_own_code
+from fjr_fmu.model.scenarios import SCENARIOS
+from fjr_fmu.app.system import parameter_values
+from fjr_fmu.model.sensors import Measurement
+from fjr_fmu.cosim.ssp_read import load
 
 NAMES = ["FjrPlant", "FjrEstimator", "FjrController"]
 COMPONENT = {d.identifier: d.name for d in LOOP}
@@ -353,12 +353,12 @@ def test_libcosim_steps_each_fmu(fmus, name):
 
 
 def test_readme_interface_table_is_generated_from_the_slaves():
-    from fjr_fmu.build import interface_table
+    from fjr_fmu.fmu.build import interface_table
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    assert interface_table() in readme, "README FMU table is stale: paste fjr_fmu.build.interface_table()"
+    assert interface_table() in readme, "README FMU table is stale: paste fjr_fmu.fmu.build.interface_table()"
 
 
-# --- each component declared once (fjr_fmu.components) -------------------------------
+# --- each component declared once (fjr_fmu.fmu.components) -------------------------------
 
 @pytest.mark.parametrize("name", NAMES)
 def test_each_fmu_carries_exactly_its_declaration(fmus, name):

@@ -16,14 +16,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fjr_fmu import compiled as adapters, model, native
-from fjr_fmu.closedloop import Loop, simulate, tracking_errors
-from fjr_fmu.controller import Controller, ControllerError, desired_jets
-from fjr_fmu.estimator import ChainKF, Transform
-from fjr_fmu.parameters import Gains, Payload, Robot, Setup, Wall
-from fjr_fmu.plant import Plant, initial_state, rk4, rk4_guard
-from fjr_fmu.scenarios import SCENARIOS
-from fjr_fmu.sensors import Measurement
+from fjr_fmu import native
+from fjr_fmu.native import compiled as adapters
+from fjr_fmu.model import arm as model
+from fjr_fmu.model.closedloop import Loop, simulate, tracking_errors
+from fjr_fmu.model.controller import Controller, ControllerError, desired_jets
+from fjr_fmu.model.estimator import ChainKF, Transform
+from fjr_fmu.model.parameters import Gains, Payload, Robot, Setup, Wall
+from fjr_fmu.model.plant import Plant, initial_state, rk4, rk4_guard
+from fjr_fmu.model.scenarios import SCENARIOS
+from fjr_fmu.model.sensors import Measurement
 
 pytestmark = pytest.mark.skipif(native.kernels() is None, reason="no C compiler here")
 
@@ -244,9 +246,9 @@ def test_gains_changed_while_running_reach_the_compiled_controller():
 
 
 def test_the_fmus_carry_the_kernels_and_run_them(system, tmp_path):
-    from fjr_fmu.build import source_hash
-    from fjr_fmu.master import Execution
-    from fjr_fmu.ssp_read import load
+    from fjr_fmu.fmu.build import source_hash
+    from fjr_fmu.cosim.master import Execution
+    from fjr_fmu.cosim.ssp_read import load
     package = f"fjr_fmu_{source_hash()}"
     with zipfile.ZipFile(system) as ssp:
         for name in ssp.namelist():

@@ -9,10 +9,11 @@ import subprocess
 import numpy as np
 import pytest
 
-from fjr_fmu import layout, native
-from fjr_fmu.components import BY_NAME
-from fjr_fmu.parameters import Integration, Payload, Robot, Setup, Wall
-from fjr_fmu.plant import Plant, initial_state, rk4_guard
+from fjr_fmu import native
+from fjr_fmu.native import layout
+from fjr_fmu.fmu.components import BY_NAME
+from fjr_fmu.model.parameters import Integration, Payload, Robot, Setup, Wall
+from fjr_fmu.model.plant import Plant, initial_state, rk4_guard
 
 pytestmark = pytest.mark.skipif(native.kernels() is None, reason="no C compiler here")
 

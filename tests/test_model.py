@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 import lagrangian
-from fjr_fmu import model
-from fjr_fmu.jets import leibniz, sin_cos
-from fjr_fmu.parameters import Payload, Robot, Wall
-from fjr_fmu.plant import Plant
+from fjr_fmu.model import arm as model
+from fjr_fmu.model.jets import leibniz, sin_cos
+from fjr_fmu.model.parameters import Payload, Robot, Wall
+from fjr_fmu.model.plant import Plant
 
 ROBOTS = [Robot.sine_sweep(), Robot.ideas(), Robot().with_payload(Payload())]
 RNG = np.random.default_rng(20261212)

@@ -19,14 +19,14 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
 from fmu_host import Instance
-from fjr_fmu import model
-from fjr_fmu.master import callbacks_logging_to
-from fjr_fmu.parameters import Robot, Sampling, Task, Wall
-from fjr_fmu.scenarios import SCENARIOS
-from fjr_fmu.ssp_write import parameter_values
-from fjr_fmu.components import LOOP
-from fjr_fmu.declaration import connections
-from fjr_fmu.summary import robot_summary
+from fjr_fmu.model import arm as model
+from fjr_fmu.cosim.master import callbacks_logging_to
+from fjr_fmu.model.parameters import Robot, Sampling, Task, Wall
+from fjr_fmu.model.scenarios import SCENARIOS
+from fjr_fmu.app.system import parameter_values
+from fjr_fmu.fmu.components import LOOP
+from fjr_fmu.fmu.declaration import connections
+from fjr_fmu.app.summary import robot_summary
 from systems import cosim
 
 H = Sampling().h
@@ -388,7 +388,8 @@ def test_a_freed_state_or_another_fmus_is_refused_and_the_instance_goes_on(fmus)
 def test_the_state_format_refuses_well_formed_states_that_do_not_fit():
     # A re-signed state (the checksum recomputed) gets past the checksum:
     # the fields themselves are checked against the instance.
-    from fjr_fmu import build, state
+    from fjr_fmu.fmu import build
+    from fjr_fmu.fmu import state
     cls = build.slave_classes()["FjrController"]
     inst = cls(instance_name="fit", resources=None)
     inst.setup_experiment(0.0)

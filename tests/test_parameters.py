@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import scipy.linalg as sl
 
-from fjr_fmu import model
-from fjr_fmu.parameters import (Gains, Integration, Noise, ParameterError, Payload,
+from fjr_fmu.model import arm as model
+from fjr_fmu.model.parameters import (Gains, Integration, Noise, ParameterError, Payload,
                                 Range, Robot, Setup, Task, Wall, describe)
 
 ALL = (Robot, Payload, Wall, Task, Gains, Noise, Integration)
@@ -109,7 +109,7 @@ def test_parameters_are_frozen():
 def test_readme_parameter_table_is_generated_from_the_code():
     from pathlib import Path
 
-    from fjr_fmu.parameters import DOCUMENTED, markdown_table
+    from fjr_fmu.model.parameters import DOCUMENTED, markdown_table
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     assert markdown_table(DOCUMENTED) in readme, \
-        "README parameter table is stale: paste `python -m fjr_fmu.parameters`"
+        "README parameter table is stale: paste `python -m fjr_fmu.model.parameters`"

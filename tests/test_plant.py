@@ -5,9 +5,9 @@ import pytest
 from scipy.integrate import simpson, solve_ivp
 
 from open_loop import task_jets, task_torque
-from fjr_fmu import model
-from fjr_fmu.parameters import Integration, Robot, Setup, Task, Wall
-from fjr_fmu.plant import Plant, PlantError, PlantState, advance, initial_state
+from fjr_fmu.model import arm as model
+from fjr_fmu.model.parameters import Integration, Robot, Setup, Task, Wall
+from fjr_fmu.model.plant import Plant, PlantError, PlantState, advance, initial_state
 
 H = 1e-3                                   # communication step
 UNDAMPED = Robot(bl1=0.0, bl2=0.0, bm1=0.0, bm2=0.0)
@@ -325,6 +325,6 @@ def test_event_root_finder_equals_scipys_brentq_bit_for_bit(f, a, b):
     # The FMUs' run time has no scipy: plant.brentq is its algorithm in
     # Python; the same iterates give the same root, not just a close one.
     from scipy.optimize import brentq as scipy_brentq
-    from fjr_fmu.plant import brentq
+    from fjr_fmu.model.plant import brentq
     for xtol, rtol in ((1e-14, 4 * np.finfo(float).eps), (1e-6, 1e-10)):
         assert brentq(f, a, b, xtol, rtol) == scipy_brentq(f, a, b, xtol=xtol, rtol=rtol)

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from fjr_fmu.parameters import Task
-from fjr_fmu.trajectory import P_d, X_d, f_d, s9
+from fjr_fmu.model.parameters import Task
+from fjr_fmu.model.trajectory import P_d, X_d, f_d, s9
 
 TASK = Task()
 

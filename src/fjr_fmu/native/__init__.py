@@ -15,7 +15,7 @@ library is in use, else the reference. tests/test_kernels.py holds the two
 to rounding. The same library holds fjr_fast_step, a whole FMU step that
 an FMU's shim calls without Python (fast.h, :data:`FAST_STEPS`), and the
 CSV formatter (:func:`format_rows`). Every struct they share with the
-Python is named in kernels.h and filled by name (:mod:`fjr_fmu.layout`).
+Python is named in kernels.h and filled by name (:mod:`fjr_fmu.native.layout`).
 
 Where the library comes from:
 

@@ -2,7 +2,7 @@
 
 Every sample takes the next nine standard normals (q, q', qm, qm', f) of the
 seeded stream, scaled by the standard deviations of
-:class:`~fjr_fmu.parameters.Noise`, so the sequence depends on the seed
+:class:`~fjr_fmu.model.parameters.Noise`, so the sequence depends on the seed
 only, not on which sigmas are zero. They are drawn ``BLOCK`` samples at a
 time (the same numbers as one sample at a time), so that the plant FMU's
 compiled step can take them too (kernels.h: fjr_plant_args_t).
@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import native
+from .. import native
 from .parameters import Noise
 
 BLOCK = 1000                  # samples of noise drawn at once

@@ -1,10 +1,10 @@
 """The co-simulation master: any SSP 1.0 system of FMI 2.0 co-simulation FMUs,
 driven through fmpy's FMU2Slave at fixed communication steps.
 
-Roles, after libcosim: :mod:`fjr_fmu.ssp_read` turns the SSP into a plain
+Roles, after libcosim: :mod:`fjr_fmu.cosim.ssp_read` turns the SSP into a plain
 configuration; :class:`Execution` owns the instances, the integer step
 counter and the run; the algorithm decides the order (Gauss-Seidel or
-Jacobi); an observer records (:mod:`fjr_fmu.results`).
+Jacobi); an observer records (:mod:`fjr_fmu.cosim.results`).
 
 - Initialisation: every FMU gets setupExperiment, enters initialisation
   mode, gets the chosen parameter set, then values are passed along the
@@ -307,7 +307,7 @@ class Execution:
     # --- set-up ---------------------------------------------------------------
 
     def _links(self) -> list[Link]:
-        """The connections, checked by the rules (fjr_fmu.rules)."""
+        """The connections, checked by the rules (fjr_fmu.cosim.rules)."""
         resolved, problems = check_connections(
             self.config, {s.name: s.variables for s in self.slaves},
             {s.name: s.feedthrough() for s in self.slaves})

@@ -1,9 +1,9 @@
 """What a component of a co-simulated system is, declared once: its
 variables, parameter groups, sampling role and place in the loop.
 
-Generic (it knows nothing of the robot): :mod:`fjr_fmu.components`
+Generic (it knows nothing of the robot): :mod:`fjr_fmu.fmu.components`
 declares the robot's three. From a declaration come the FMU slave's
-registrations (:class:`fjr_fmu.fmi.Component`), the SSP connectors and
+registrations (:class:`fjr_fmu.fmu.fmi.Component`), the SSP connectors and
 connections of the system file, the README's interface table and the
 variables a compiled step reads and writes (kernels.h, by name).
 """

@@ -35,8 +35,8 @@ import struct
 
 import numpy as np
 
-from . import native
-from .parameters import Validated
+from .. import native
+from ..model.parameters import Validated
 
 MAGIC = b"FJRSTATE"
 FORMAT_VERSION = 1

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import native
+from .. import native
 
 FORMATS = (".csv", ".mat")
 HEADER_LIMIT = 1 << 20        # bytes: the longest header line load_csv reads

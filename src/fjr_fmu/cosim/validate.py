@@ -47,7 +47,7 @@ def fmu_problems(path: Path, limit: float) -> list[str]:
 
 
 def ssp_problems(path: Path, limit: float) -> list[str]:
-    """Schema, components, connections (fjr_fmu.rules) and parameter sets
+    """Schema, components, connections (fjr_fmu.cosim.rules) and parameter sets
     of a system."""
     from fmpy import read_model_description
 

@@ -1,6 +1,6 @@
 """Kinematics and dynamics of the two-link flexible-joint arm (eqs 1-8, 20).
 
-Every function takes the link angles as a jet ``q`` (see :mod:`fjr_fmu.jets`):
+Every function takes the link angles as a jet ``q`` (see :mod:`fjr_fmu.model.jets`):
 ``q[0] = q``, ``q[1] = q'``, ``q[2] = q''`` ... of shape (n+1, 2), and returns
 the jet of its quantity, so one formula gives the quantity and all the time
 derivatives the controller needs.

@@ -24,7 +24,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import layout, model, native
+from ..native import layout
+from . import arm as model
+from .. import native
 from .parameters import Integration, Robot, Setup, Wall
 
 MAX_EVENTS_PER_STEP = 20
@@ -80,7 +82,7 @@ class Plant:
     # more. Its only Python spelling (kernels.c follows it operation by
     # operation): tests/test_model.py holds its free motion to an independent
     # Lagrangian, tests/test_plant.py's inverse-dynamics round trip its
-    # contact force to fjr_fmu.model.
+    # contact force to fjr_fmu.model.arm.
 
     def _terms(self, Y):
         """Everything eqs 1-2 and the contact need at state Y, as floats:

@@ -1,8 +1,8 @@
 """The generic FMI 2.0 co-simulation layer shared by the three slaves.
 
 It knows nothing of the robot: a slave names its component's declaration
-(:class:`fjr_fmu.declaration.Declaration`: parameter groups, dataclasses
-of :mod:`fjr_fmu.parameters` whose fields become the FMU parameters
+(:class:`fjr_fmu.fmu.declaration.Declaration`: parameter groups, dataclasses
+of :mod:`fjr_fmu.model.parameters` whose fields become the FMU parameters
 ``group.field`` with the field's default as start value, inputs, outputs,
 sampling role) and implements three hooks (``build``, ``outputs_at_start``,
 ``advance``). This layer registers the variables, checks the communication
@@ -42,9 +42,11 @@ from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Integer, Real, String
 
-from . import layout, native, state
+from ..native import layout
+from .. import native
+from . import state
 from .declaration import Declaration, Var
-from .parameters import ParameterError
+from ..model.parameters import ParameterError
 
 STATUS = "status"      # local Integer: the fmi2Status of the last call (see shim)
 

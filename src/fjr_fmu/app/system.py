@@ -6,7 +6,7 @@ one parameter set per scenario and component under
 scenario's set (a named ``ssv:ParameterSet``); the default scenario is
 listed first, because libcosim applies each component's first binding.
 The components, their connectors and connections come from their
-declarations (:mod:`fjr_fmu.components`), listed in the Gauss-Seidel order
+declarations (:mod:`fjr_fmu.fmu.components`), listed in the Gauss-Seidel order
 of the notes (estimator, controller, plant). The step size stands both in
 our own reading of ``DefaultExperiment`` and in the OSP annotation libcosim
 reads.
@@ -19,10 +19,10 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from .components import LOOP
-from .declaration import connections
-from .scenarios import DEFAULT, SCENARIOS, Scenario
-from .ssp_read import NS
+from ..fmu.components import LOOP
+from ..fmu.declaration import connections
+from ..model.scenarios import DEFAULT, SCENARIOS, Scenario
+from ..cosim.ssp_read import NS
 
 for _prefix, _uri in NS.items():
     ET.register_namespace(_prefix, _uri)

@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .components import SAMPLERS
-from .results import Aligned, load_csv
+from ..fmu.components import SAMPLERS
+from ..cosim.results import Aligned, load_csv
 
 def plot_results(csv: str | Path, outdir: str | Path) -> list[Path]:
     import matplotlib
@@ -91,7 +91,7 @@ def plot_results(csv: str | Path, outdir: str | Path) -> list[Path]:
     figure("torques", [(f"tau{i} (N m)", [("torque", s[f"controller.tau[{i}]"], "-")]
                         if s.has(f"controller.tau[{i}]") else []) for i in (1, 2)], "Motor torques")
     if not written:
-        from .components import DIAGNOSTICS
+        from ..fmu.components import DIAGNOSTICS
         missing = [n for n in DIAGNOSTICS if n not in columns]
         raise ValueError(f"{csv}: nothing to plot: none of the robot's signals is in it "
                          f"(missing: {', '.join(missing[:5])}, ... {len(missing)} in all)")
@@ -102,8 +102,8 @@ def _motor_panels(s: Aligned):
     names = [f"estimator.{n}[{i}]" for n in ("q_hat", "qd_hat", "qdd_hat", "qddd_hat") for i in (1, 2)]
     if not s.has(*names, "plant.qm[1]", "plant.qmd[1]", "plant.f_meas", "estimator.fd_hat"):
         return []
-    from . import model
-    from .parameters import Robot, Wall
+    from ..model import arm as model
+    from ..model.parameters import Robot, Wall
     robot, n = Robot(), Wall.n
     x = np.stack([np.stack([s[f"estimator.{q}[1]"], s[f"estimator.{q}[2]"]], axis=1)
                   for q in ("q_hat", "qd_hat", "qdd_hat", "qddd_hat")], axis=1)

@@ -1,8 +1,8 @@
 """fjr-cosim sweep: many runs of one SSP system, a row per run.
 
-Each run is a run of :class:`fjr_fmu.master.Execution`, as ``fjr-cosim
+Each run is a run of :class:`fjr_fmu.cosim.master.Execution`, as ``fjr-cosim
 run`` does it (the same parameter set, overrides, recorded signals and
-:class:`~fjr_fmu.summary.RobotSummary`): no second simulation path.
+:class:`~fjr_fmu.app.summary.RobotSummary`): no second simulation path.
 
 - The points: ``--vary C.V=SPEC`` (a list ``0,0.5,0.98``, an integer
   range ``1:100``, a float range ``start:stop:count``, or a distribution
@@ -14,7 +14,7 @@ run`` does it (the same parameter set, overrides, recorded signals and
   processes or an existing scheduler. The SSP reaches the workers as the
   archive's bytes (in a worker plugin); each worker thread extracts and
   instantiates the system once and runs every later point after
-  :meth:`~fjr_fmu.master.Execution.reset` (fmi2Reset).
+  :meth:`~fjr_fmu.cosim.master.Execution.reset` (fmi2Reset).
 - The output: one CSV line per finished run, appended in one write and
   fsync'ed as the run finishes, so the file holds every finished row at any
   moment; a reader (and ``--resume``) drops a last line cut short by a
@@ -218,7 +218,7 @@ class WorkerSystem:
     reset for every further run."""
 
     def __init__(self, ssp: bytes, settings: Settings):
-        from .ssp_read import load
+        from ..cosim.ssp_read import load
         self.settings, self.execution = settings, None
         self.folder = tempfile.mkdtemp(prefix="fjr_sweep_")
         try:
@@ -230,8 +230,8 @@ class WorkerSystem:
             raise
 
     def run(self, overrides: dict[str, str], keep: Path | None) -> dict[str, object]:
-        from .master import Execution
-        from .results import CSVObserver, Fanout
+        from ..cosim.master import Execution
+        from ..cosim.results import CSVObserver, Fanout
         from .summary import RobotSummary
         s = self.settings
         if self.execution is None:
@@ -290,7 +290,7 @@ def run_point(ssp: bytes, settings: Settings, index: int, names: tuple[str, ...]
     """One run (on a worker): the row's figures, status and wall time. A
     failed run is a row with the error's line; the instances it leaves are
     dropped (the next run makes fresh ones)."""
-    from .results import one_line
+    from ..cosim.results import one_line
     start = time.perf_counter()
     overrides = {**dict(settings.fixed), **dict(zip(names, values))}
     keep = Path(settings.keep_runs) / f"run-{index:05d}.csv" if settings.keep_runs else None
@@ -389,9 +389,9 @@ def _prepare(args, varies: list[Vary]) -> tuple[Settings, list[str]]:
     a run reports. Errors of the system itself are raised as `run` raises
     them; a bad --vary is a SpecError."""
     from .cli import _overrides
-    from .components import DIAGNOSTICS
-    from .master import Execution
-    from .ssp_read import load
+    from ..fmu.components import DIAGNOSTICS
+    from ..cosim.master import Execution
+    from ..cosim.ssp_read import load
     from .summary import RobotSummary
     try:
         fixed = _overrides(args.set)
@@ -485,7 +485,7 @@ def execute(client, ssp: bytes, settings: Settings, names: tuple[str, ...],
             todo: Iterator[tuple[int, tuple[str, ...]]], writer: RowWriter,
             progress: Progress) -> None:
     """Run ``todo`` on the client's cluster, the SSP's bytes given to its
-    workers in a worker plugin (see :mod:`fjr_fmu.sweep_worker`)."""
+    workers in a worker plugin (see :mod:`fjr_fmu.app.sweep_worker`)."""
     from .sweep_worker import SystemBytes
     plugin = SystemBytes(ssp)
     client.register_plugin(plugin)
@@ -503,7 +503,7 @@ def _stream(client, plugin: str, settings: Settings, names: tuple[str, ...],
     finishes (in the order they finish), forget it."""
     from distributed import KilledWorker, as_completed
 
-    from .results import one_line
+    from ..cosim.results import one_line
     from .sweep_worker import run_on_worker
     limit = IN_FLIGHT_PER_WORKER * max(1, len(client.scheduler_info().get("workers", {})))
     flying: dict[str, tuple[int, tuple[str, ...]]] = {}

@@ -6,7 +6,7 @@ columns allow. P error = controller.P_d - plant.y, velocity error =
 controller.P_d_dot - plant.yd (the trajectory's analytic P_d'), force error
 = controller.f_d - plant.f, each sampler value on the time it was computed
 at (a sampler's value recorded at t_k+1 belongs to t_k, as in
-:class:`~fjr_fmu.results.Aligned`).
+:class:`~fjr_fmu.cosim.results.Aligned`).
 """
 
 from __future__ import annotations

@@ -287,7 +287,7 @@ class Gains(Validated):
     """Sliding-mode controller gains (section 5, paper values for kp, kf,
     phi_p, phi_f). The switching gains Kd_p, Kd_f default to the bound of
     eq 52 for the paper's uncertainty, the 0.98 kg block
-    (:func:`fjr_fmu.controller.switching_gains`; a test keeps them there)."""
+    (:func:`fjr_fmu.model.controller.switching_gains`; a test keeps them there)."""
 
     # The sliding surfaces use kp^4 and kf^2 (eqs 33, 34): bounded so they stay finite.
     kp: float = parameter(25.0, "kappa_p", "1/s", "position sliding-surface gain",

@@ -23,7 +23,7 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from . import native
+from .. import native
 from .components import LOOP
 from .declaration import interface_table as _interface_table
 
@@ -59,7 +59,7 @@ def build_all(dest: str | Path = "build") -> list[Path]:
 
 def build_system(dest: str | Path = "build") -> Path:
     """The three FMUs and system.ssp (with every scenario) into ``dest``."""
-    from .ssp_write import write_ssp
+    from ..app.system import write_ssp
     fmus = {p.stem: p for p in build_all(dest)}
     return write_ssp(fmus, Path(dest) / "system.ssp")
 
@@ -162,7 +162,7 @@ def _add_default_experiment(root) -> None:
     """The default scenario's task length and sample time (as in
     system.ssp), so a host that honours DefaultExperiment runs the task
     at the step the samplers accept."""
-    from .scenarios import DEFAULT, SCENARIOS
+    from ..model.scenarios import DEFAULT, SCENARIOS
     default = SCENARIOS[DEFAULT]
     experiment = ET.Element("DefaultExperiment", startTime="0",
                             stopTime=_number(default.setup.task.duration),

@@ -38,7 +38,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import layout, model, native
+from ..native import layout
+from . import arm as model
+from .. import native
 from .parameters import Estimation, Robot, Wall
 from .sensors import Measurement
 

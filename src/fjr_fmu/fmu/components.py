@@ -1,5 +1,5 @@
 """The robot system's three components, each declared once
-(:class:`~fjr_fmu.declaration.Declaration`): the estimator, the controller
+(:class:`~fjr_fmu.fmu.declaration.Declaration`): the estimator, the controller
 and the plant, in their Gauss-Seidel order (:data:`LOOP`, notes 6).
 
 Every input's start value is the rest state at A of the default task; an
@@ -12,9 +12,9 @@ from __future__ import annotations
 import numpy as np
 
 from .declaration import Declaration, Var, unconnected_outputs, vector
-from .parameters import (Estimation, Gains, Integration, Noise, Payload, Robot, Sampling, Setup,
+from ..model.parameters import (Estimation, Gains, Integration, Noise, Payload, Robot, Sampling, Setup,
                          Task, Wall)
-from .plant import initial_state
+from ..model.plant import initial_state
 
 _AT_A = initial_state(Setup())
 _HOLD = Robot().K @ (_AT_A.qm - _AT_A.q)          # the torque that holds it at A

@@ -52,7 +52,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _extract_limit_option(command) -> None:
-    from .ssp_read import EXTRACT_LIMIT
+    from ..cosim.ssp_read import EXTRACT_LIMIT
     command.add_argument("--max-extract-mb", type=float, default=EXTRACT_LIMIT / 1e6, metavar="MB",
                          help="most an archive (.ssp, .fmu) may unpack to, "
                               f"declared and actual (default: {EXTRACT_LIMIT / 1e6:g})")
@@ -69,13 +69,13 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as e:
         if args.debug:
             raise
-        from .results import one_line
+        from ..cosim.results import one_line
         print(f"fjr-cosim {args.command}: error: {one_line(str(e))}", file=sys.stderr)
         return 1
 
 
 def _build(args) -> int:
-    from .build import build_system
+    from ..fmu.build import build_system
     ssp = build_system(args.dest)
     for path in sorted(ssp.parent.glob("*.fmu")) + [ssp]:
         print(path)
@@ -83,7 +83,7 @@ def _build(args) -> int:
 
 
 def _validate(args) -> int:
-    from .validate import problems
+    from ..cosim.validate import problems
     found = problems(args.file, args.max_extract_mb * 1e6)
     for p in found:
         print(p)
@@ -128,10 +128,10 @@ class _StopRequests:
 
 
 def _run(args) -> int:
-    from .components import DIAGNOSTICS
-    from .master import Execution
-    from .results import Fanout, check_output, observer_for, results_format
-    from .ssp_read import load
+    from ..fmu.components import DIAGNOSTICS
+    from ..cosim.master import Execution
+    from ..cosim.results import Fanout, check_output, observer_for, results_format
+    from ..cosim.ssp_read import load
     from .summary import RobotSummary
 
     overrides = _overrides(args.set)
@@ -198,7 +198,7 @@ def _in_fmu(config, name: str) -> bool:
     comp, _, var = name.partition(".")
     if comp not in config.components or not config.components[comp].source.is_file():
         return False
-    from .ssp_read import fmu_variable_names
+    from ..cosim.ssp_read import fmu_variable_names
     return var in fmu_variable_names(config.components[comp].source)
 
 

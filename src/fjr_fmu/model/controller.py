@@ -30,7 +30,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import layout, model, native
+from ..native import layout
+from . import arm as model
+from .. import native
 from .parameters import Gains, Robot, Setup, Task, Wall
 from .trajectory import S9_DERIVATIVES, X_d, f_d
 

@@ -1,0 +1,1 @@
+"""The command line, the run summary, the figures, the system file and studies."""

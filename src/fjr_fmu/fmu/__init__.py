@@ -1,0 +1,1 @@
+"""The FMI layer: the generic slave, the component declarations, the serialised state, the shim and the build."""
