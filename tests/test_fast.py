@@ -25,7 +25,7 @@ def _fmu_module(name: str):
 def python_steps(system, monkeypatch):
     """Counts, per FMU class, the steps Python takes (Component._step)."""
     _run(system, "exp1", 0.002)                  # loads the FMUs' package
-    component = _fmu_module("fmi").Component
+    component = _fmu_module("fmu.fmi").Component
     counts = {}
     step = component._step
 
@@ -57,7 +57,7 @@ def test_the_fast_path_gives_the_python_steps_bit_for_bit(system, scenario, monk
     # and spells out the rest (sensors, end effector) in the same order of
     # operations: nothing may differ, not even in the last bit.
     fast = _run(system, scenario, 0.6)
-    monkeypatch.setattr(_fmu_module("fmi").Component, "_arm", lambda self: None)
+    monkeypatch.setattr(_fmu_module("fmu.fmi").Component, "_arm", lambda self: None)
     np.testing.assert_array_equal(_run(system, scenario, 0.6), fast)
 
 
@@ -85,7 +85,7 @@ def test_contact_events_go_to_python_and_agree_bit_for_bit(fmus, python_steps, m
     # Python's first step, and each step with a contact event in it (the
     # 601 noise samples fit in the first block)
     assert python_steps["FjrPlant"] == 1 + changes
-    monkeypatch.setattr(_fmu_module("fmi").Component, "_arm", lambda self: None)
+    monkeypatch.setattr(_fmu_module("fmu.fmi").Component, "_arm", lambda self: None)
     np.testing.assert_array_equal(_lift_off_and_back(fmus), fast)
 
 
@@ -117,7 +117,7 @@ def test_a_gain_set_between_fast_steps_reaches_the_controller(fmus, system, monk
     unchanged = _controller_run(fmus)
     np.testing.assert_array_equal(changed[:20], unchanged[:20])
     assert np.abs(changed[21:] - unchanged[21:]).max() > 1e-3       # the new gains act
-    monkeypatch.setattr(_fmu_module("fmi").Component, "_arm", lambda self: None)
+    monkeypatch.setattr(_fmu_module("fmu.fmi").Component, "_arm", lambda self: None)
     np.testing.assert_array_equal(_controller_run(fmus, change_at=20), changed)
 
 

@@ -118,7 +118,8 @@ def test_each_fmu_carries_the_code_it_runs(fmus, name, tmp_path):
     with zipfile.ZipFile(fmus[name]) as z:
         names = z.namelist()
     vendored = f"resources/fjr_fmu_{source_hash()}/"
-    assert any(n.startswith(vendored + "plant.py") for n in names)
+    assert vendored + "model/plant.py" in names and vendored + "fmu/fmi.py" in names
+    assert not any(n.startswith((vendored + "app/", vendored + "cosim/")) for n in names)
     assert f"binaries/linux64/{name}.so" in names and f"binaries/linux64/{name}_pythonfmu.so" in names
     with zipfile.ZipFile(fmus[name]) as z:
         z.extractall(tmp_path)

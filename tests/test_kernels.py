@@ -255,7 +255,7 @@ def test_the_fmus_carry_the_kernels_and_run_them(system, tmp_path):
             if name.endswith(".fmu"):
                 (tmp_path / "f.fmu").write_bytes(ssp.read(name))
                 with zipfile.ZipFile(tmp_path / "f.fmu") as fmu:
-                    assert f"resources/{package}/{native.SHIPPED.name}" in fmu.namelist(), name
+                    assert f"resources/{package}/native/{native.SHIPPED.name}" in fmu.namelist(), name
     config = load(system)
     execution = Execution(config, stop_time=0.002)
     try:

@@ -27,12 +27,14 @@ from .. import native
 from .components import LOOP
 from .declaration import interface_table as _interface_table
 
-PACKAGE = Path(__file__).resolve().parent
+PACKAGE = Path(__file__).resolve().parents[1]                # fjr_fmu
 SLAVES_DIR = PACKAGE.parents[1] / "fmus"
 SLAVES = {d.identifier: d.script for d in LOOP}         # FMU -> its script in fmus/
 ZIP_DATE = (1980, 1, 1, 0, 0, 0)
-SHIM = PACKAGE / "shim" / "fjr_shim.c"
-KERNELS = PACKAGE / "kernels.c"
+SHIM = Path(__file__).resolve().with_name("shim") / "fjr_shim.c"
+# what an FMU runs: the maths, the compiled maths and the FMI layer (not
+# the co-simulation master nor the command line)
+CARRIED = ("__init__.py", "model", "native", "fmu")
 
 
 class BuildError(RuntimeError):
@@ -40,10 +42,15 @@ class BuildError(RuntimeError):
 
 
 def source_hash() -> str:
-    """Hash of everything an FMU runs: the package and the slave scripts."""
+    """Hash of everything an FMU runs: the package parts it carries, the
+    shim and the slave scripts."""
     digest = hashlib.sha256()
-    for path in sorted(PACKAGE.glob("*.py")) + [KERNELS, *native.HEADERS, SHIM] + sorted(SLAVES_DIR.glob("*.py")):
-        digest.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    carried = sorted(p for name in CARRIED for p in ([PACKAGE / name] if name.endswith(".py")
+                                                    else (PACKAGE / name).rglob("*"))
+                     if p.suffix in (".py", ".c", ".h") and "__pycache__" not in p.parts)
+    for path in carried + sorted(SLAVES_DIR.glob("*.py")):
+        name = path.relative_to(PACKAGE if path.is_relative_to(PACKAGE) else SLAVES_DIR)
+        digest.update(str(name).encode() + b"\0" + path.read_bytes() + b"\0")
     return digest.hexdigest()[:12]
 
 
@@ -71,7 +78,7 @@ def build_one(identifier: str, dest: Path) -> Path:
     vendored = f"fjr_fmu_{digest}"
     with tempfile.TemporaryDirectory(prefix="fjr_build_") as tmp:
         tmp = Path(tmp)
-        shutil.copytree(PACKAGE, tmp / vendored, ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "shim"))
+        _copy_carried(tmp / vendored)
         script = tmp / f"{SLAVES[identifier]}_{digest}.py"
         source = (SLAVES_DIR / f"{SLAVES[identifier]}.py").read_text()
         script.write_text(re.sub(r"^(from|import) fjr_fmu\b", rf"\1 {vendored}", source, flags=re.M))
@@ -83,6 +90,17 @@ def build_one(identifier: str, dest: Path) -> Path:
         target = dest / f"{identifier}.fmu"
         _repack(raw / f"{identifier}.fmu", target, component, digest)
     return target
+
+
+def _copy_carried(folder: Path) -> None:
+    """The package parts an FMU runs, into ``folder`` (its vendored copy)."""
+    folder.mkdir()
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "shim", "*.so")
+    for name in CARRIED:
+        if name.endswith(".py"):
+            shutil.copy(PACKAGE / name, folder / name)
+        else:
+            shutil.copytree(PACKAGE / name, folder / name, ignore=ignore)
 
 
 def _slave_class(tmp: Path, script: Path, identifier: str):
@@ -114,7 +132,8 @@ def _repack(raw: Path, target: Path, component, digest: str) -> None:
     linux = f"binaries/linux64/{identifier}.so"
     entries[f"binaries/linux64/{identifier}_pythonfmu.so"] = entries.pop(linux)
     entries[linux] = compile_shim(identifier, _status_vr(entries["modelDescription.xml"]))
-    entries[f"resources/fjr_fmu_{digest}/{native.SHIPPED.name}"] = compile_kernels()
+    shipped = native.SHIPPED.relative_to(PACKAGE).as_posix()
+    entries[f"resources/fjr_fmu_{digest}/{shipped}"] = compile_kernels()
     tmp_target = target.with_suffix(".fmu.part")
     with zipfile.ZipFile(tmp_target, "w", zipfile.ZIP_DEFLATED) as zout:
         for name in sorted(entries):
@@ -211,7 +230,7 @@ def compile_shim(identifier: str, status_vr: int) -> bytes:
     headers = Path(fmpy.__file__).parent / "c-code"
     with tempfile.TemporaryDirectory(prefix="fjr_shim_") as tmp:
         out = Path(tmp) / f"{identifier}.so"
-        cmd = [cc, "-shared", "-fPIC", "-O2", "-Wall", "-Werror", f"-I{headers}", f"-I{PACKAGE}",
+        cmd = [cc, "-shared", "-fPIC", "-O2", "-Wall", "-Werror", f"-I{headers}", f"-I{PACKAGE / 'native'}",
                f'-DLIBPYTHON="{libpython}"', f'-DREAL_LIB="{identifier}_pythonfmu.so"',
                f"-DSTATUS_VR={status_vr}", str(SHIM), "-o", str(out), "-ldl"]
         done = subprocess.run(cmd, capture_output=True, text=True)

@@ -48,6 +48,7 @@ from . import state
 from .declaration import Declaration, Var
 from ..model.parameters import ParameterError
 
+TOP = __package__.partition(".")[0]      # fjr_fmu, or fjr_fmu_<hash> inside an FMU
 STATUS = "status"      # local Integer: the fmi2Status of the last call (see shim)
 
 
@@ -75,7 +76,7 @@ def guid(identifier: str, digest: str) -> str:
 def own_guid(identifier: str) -> str:
     """The GUID of the FMU this code runs in: its package copy is named
     fjr_fmu_<source hash>; from a source checkout, the hash of the sources."""
-    digest = __package__.rpartition("_")[2] if __package__ != "fjr_fmu" else None
+    digest = TOP.rpartition("_")[2] if TOP != "fjr_fmu" else None
     if digest is None:
         from .build import source_hash
         digest = source_hash()
@@ -286,7 +287,7 @@ class Component(Fmi2Slave):
         self._guard("initialisation", self._initialise)
 
     def _initialise(self):
-        check_own_code(__package__, self.resources)
+        check_own_code(TOP, self.resources)
         self.model = self.build({g: self.group(g) for g, _ in self.groups})
         self.values.update(self.outputs_held() if self.impossible_inputs() else self.outputs_at_start())
 

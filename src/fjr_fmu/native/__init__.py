@@ -115,7 +115,7 @@ def _load():
         linux64 = sys.platform.startswith("linux") and platform.machine() == "x86_64"
         path = SHIPPED if linux64 else None
     else:
-        path = _compiled() if __package__ == "fjr_fmu" and os.name == "posix" else None
+        path = _compiled() if __package__ == "fjr_fmu.native" and os.name == "posix" else None
     if path is None:
         return None
     try:
