@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 from fjr_fmu import native
-from fjr_fmu.fmu.build import build_system
+from fjr_fmu.app.system import build_system
 from fjr_fmu.fmu.components import DIAGNOSTICS
 from fjr_fmu.model.closedloop import Loop, record
 from fjr_fmu.cosim.master import Execution

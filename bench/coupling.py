@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fjr_fmu.fmu.build import build_system
+from fjr_fmu.app.system import build_system
 from fjr_fmu.fmu.components import DIAGNOSTICS
 from fjr_fmu.cosim.master import Execution
 from fjr_fmu.cosim.results import CSVObserver

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from fjr_fmu.fmu.build import build_system
+from fjr_fmu.app.system import build_system
 
 
 @pytest.fixture(scope="session")

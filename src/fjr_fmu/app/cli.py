@@ -75,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _build(args) -> int:
-    from ..fmu.build import build_system
+    from .system import build_system
     ssp = build_system(args.dest)
     for path in sorted(ssp.parent.glob("*.fmu")) + [ssp]:
         print(path)

@@ -85,6 +85,13 @@ def ssd(stop_time: float, step_size: float) -> bytes:
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
 
+def build_system(dest: str | Path = "build") -> Path:
+    """The three FMUs and system.ssp (with every scenario) into ``dest``."""
+    from ..fmu.build import build_all
+    fmus = {p.stem: p for p in build_all(dest)}
+    return write_ssp(fmus, Path(dest) / "system.ssp")
+
+
 def write_ssp(fmus: dict[str, Path], target: Path) -> Path:
     """system.ssp from the built FMUs; parameter values from the scenarios."""
     default = SCENARIOS[DEFAULT]

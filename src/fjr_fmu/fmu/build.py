@@ -64,11 +64,6 @@ def build_all(dest: str | Path = "build") -> list[Path]:
     return [build_one(identifier, dest) for identifier in SLAVES]
 
 
-def build_system(dest: str | Path = "build") -> Path:
-    """The three FMUs and system.ssp (with every scenario) into ``dest``."""
-    from ..app.system import write_ssp
-    fmus = {p.stem: p for p in build_all(dest)}
-    return write_ssp(fmus, Path(dest) / "system.ssp")
 
 
 def build_one(identifier: str, dest: Path) -> Path:

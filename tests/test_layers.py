@@ -1,0 +1,76 @@
+"""The layers of src/fjr_fmu: imports only point down, and the generic
+co-simulation layer knows nothing of the robot."""
+
+import ast
+import re
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "src" / "fjr_fmu"
+# bottom to top: a module may import its own layer and the ones below it
+LAYERS = ("native", "model", "fmu", "cosim", "app")
+RANK = {layer: rank for rank, layer in enumerate(LAYERS)}
+COSIM_MAY_USE = {"native", "cosim"}        # the generic master: no robot, no FMU of ours
+
+
+def _modules():
+    return sorted(p for p in PACKAGE.rglob("*.py") if "__pycache__" not in p.parts)
+
+
+def _layer(path: Path) -> str | None:
+    parts = path.relative_to(PACKAGE).parts
+    return parts[0] if len(parts) > 1 else None
+
+
+def _imported_layers(path: Path) -> set[str]:
+    """The layers of fjr_fmu that ``path`` imports (relative or absolute)."""
+    here = list(path.relative_to(PACKAGE).parts[:-1])
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = here[:len(here) - node.level + 1] if node.level > 1 else here
+                target = base + (node.module.split(".") if node.module else [])
+                names = [target + [a.name] for a in node.names] if not target else [target]
+            elif node.module and node.module.startswith("fjr_fmu"):
+                target = node.module.split(".")[1:]
+                names = [target] if target else [[a.name] for a in node.names]
+            else:
+                continue
+            found |= {n[0] for n in names if n and n[0] in RANK}
+        elif isinstance(node, ast.Import):
+            found |= {a.name.split(".")[1] for a in node.names
+                      if a.name.startswith("fjr_fmu.") and a.name.split(".")[1] in RANK}
+    return found
+
+
+def test_every_module_lives_in_a_layer():
+    loose = [p.name for p in PACKAGE.glob("*.py") if p.name not in ("__init__.py", "__main__.py")]
+    assert not loose
+    assert {p.name for p in PACKAGE.iterdir() if p.is_dir() and p.name != "__pycache__"} == set(LAYERS)
+
+
+@pytest.mark.parametrize("path", [p for p in _modules() if _layer(p)],
+                         ids=lambda p: str(p.relative_to(PACKAGE)))
+def test_imports_only_point_down(path):
+    layer = _layer(path)
+    above = {l for l in _imported_layers(path) if RANK[l] > RANK[layer]}
+    assert not above, f"{path.relative_to(PACKAGE)} ({layer}) imports {sorted(above)}"
+    if layer == "cosim":
+        assert _imported_layers(path) <= COSIM_MAY_USE, path
+
+
+@pytest.mark.parametrize("path", sorted((PACKAGE / "cosim").glob("*.py")),
+                         ids=lambda p: p.name)
+def test_the_cosim_layer_names_no_part_of_the_robot(path):
+    # code, not docs: strings and names outside docstrings and comments
+    tree = ast.parse(path.read_text())
+    docstrings = {id(n.body[0].value) for n in ast.walk(tree)
+                  if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef)) and n.body
+                  and isinstance(n.body[0], ast.Expr) and isinstance(n.body[0].value, ast.Constant)}
+    robot = re.compile(r"\b(plant|estimator|controller|robot|tau|P_d)\b")
+    hits = [n.value for n in ast.walk(tree) if isinstance(n, ast.Constant)
+            and isinstance(n.value, str) and id(n) not in docstrings and robot.search(n.value)]
+    hits += [n.id for n in ast.walk(tree) if isinstance(n, ast.Name) and robot.search(n.id)]
+    assert not hits, hits
