@@ -23,7 +23,7 @@ from fjr_fmu import native
 from fjr_fmu.app.system import build_system
 from fjr_fmu.fmu.components import DIAGNOSTICS
 from fjr_fmu.model.closedloop import Loop, record
-from fjr_fmu.cosim.master import Execution
+from fjr_fmu.cosim.execution import Execution
 from fjr_fmu.cosim.results import CSVObserver, Fanout
 from fjr_fmu.model.scenarios import DEFAULT, SCENARIOS
 from fjr_fmu.cosim.ssp_read import load
@@ -148,7 +148,7 @@ def libcosim(ssp: Path, columns: list[str]) -> tuple[float, float, float]:
 FRESH_SETUP = """
 import sys, time
 t0 = time.perf_counter()
-from fjr_fmu.cosim.master import Execution
+from fjr_fmu.cosim.execution import Execution
 from fjr_fmu.cosim.ssp_read import load
 t1 = time.perf_counter()
 execution = Execution(load(sys.argv[1]))

@@ -14,7 +14,7 @@ import numpy as np
 
 from fjr_fmu.app.system import build_system
 from fjr_fmu.fmu.components import DIAGNOSTICS
-from fjr_fmu.cosim.master import Execution
+from fjr_fmu.cosim.execution import Execution
 from fjr_fmu.cosim.results import CSVObserver
 from fjr_fmu.model.scenarios import SCENARIOS
 from fjr_fmu.cosim.ssp_read import load

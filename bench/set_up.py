@@ -3,7 +3,7 @@
 A chain of n trivial gains (TrivialGain from tests/trivial, direct
 feedthrough: gain_i.y -> gain_i+1.u), listed in the SSD in reverse so the
 Gauss-Seidel order has to be found, loaded with fjr_fmu.cosim.ssp_read and set
-up by fjr_fmu.cosim.master.Execution: the connection rules, the order, the
+up by fjr_fmu.cosim.execution.Execution: the connection rules, the order, the
 recorded variables and the transfer plan. What is not measured: the FMUs
 are not unpacked or instantiated (10 000 copies of a pythonfmu FMU are 6.5
 GB unpacked); every component shares one model description and a stub
@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import argparse
 import ctypes
-import importlib.util
+import importlib
 import subprocess
 import sys
 import tempfile
@@ -27,7 +27,7 @@ from pathlib import Path
 
 from fmpy import read_model_description
 
-from fjr_fmu.cosim import master
+from fjr_fmu.cosim import execution as master
 from fjr_fmu.cosim.ssp_read import NS, load
 
 HERE = Path(__file__).resolve().parent
@@ -70,7 +70,7 @@ def setup_time(module, folder: Path, md) -> tuple[float, float]:
         if hasattr(slave, "by_vr"):
             slave.by_vr = {(v.type, v.valueReference): v for v in md.modelVariables}
         return slave
-    module._instantiate = instantiate
+    setattr(module, "instantiate" if hasattr(module, "instantiate") else "_instantiate", instantiate)
     module.Slave.close = lambda self: None
     t0 = time.perf_counter()
     config = load(folder)
@@ -83,15 +83,22 @@ def setup_time(module, folder: Path, md) -> tuple[float, float]:
 
 
 def master_at(ref: str):
-    source = subprocess.run(["git", "show", f"{ref}:src/fjr_fmu/master.py"], cwd=HERE.parent,
-                            capture_output=True, text=True, check=True).stdout
-    path = Path(tempfile.mkdtemp()) / "master_ref.py"
-    path.write_text(source)
-    spec = importlib.util.spec_from_file_location("fjr_fmu.master_ref", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module               # dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
+    """The module of Execution at git revision ``ref``: its src/fjr_fmu as a
+    package of another name (its own imports are relative), in the layout
+    of that revision (fjr_fmu.master before the layers, cosim.execution
+    after)."""
+    folder = Path(tempfile.mkdtemp())
+    tar = subprocess.run(["git", "archive", ref, "src/fjr_fmu"], cwd=HERE.parent,
+                         capture_output=True, check=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(folder)], input=tar, check=True)
+    (folder / "src" / "fjr_fmu").rename(folder / "fjr_fmu_ref")
+    sys.path.insert(0, str(folder))
+    for name in ("fjr_fmu_ref.cosim.execution", "fjr_fmu_ref.master"):
+        try:
+            return importlib.import_module(name)
+        except ModuleNotFoundError:
+            continue
+    raise SystemExit(f"{ref}: no master found")
 
 
 def main() -> None:

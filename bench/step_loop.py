@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fjr_fmu.cosim import master
+from fjr_fmu.cosim import execution as master
 from fjr_fmu.app.system import build_system
 from fjr_fmu.fmu.components import DIAGNOSTICS
 from fjr_fmu.cosim.ssp_read import load

@@ -5,7 +5,7 @@ import shutil
 from pathlib import Path
 
 from fjr_fmu.fmu.components import DIAGNOSTICS
-from fjr_fmu.cosim.master import Execution
+from fjr_fmu.cosim.execution import Execution
 from fjr_fmu.cosim.results import CSVObserver
 from fjr_fmu.cosim.ssp_read import NS, load
 

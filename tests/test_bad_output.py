@@ -162,16 +162,16 @@ def test_plot_with_a_mat_output_is_refused_before_the_run(trivial_fmus, tmp_path
 @pytest.mark.parametrize("when", ["set-up", "initialisation"])
 def test_a_stop_before_the_first_step_leaves_an_existing_file_untouched(
         trivial_fmus, tmp_path, scratch, capsys, monkeypatch, when):
-    from fjr_fmu.cosim import master
+    from fjr_fmu.cosim import execution as master
     out = tmp_path / "r.csv"
     out.write_text("previous complete results\n")
     if when == "set-up":
-        real = master._instantiate
+        real = master.instantiate
 
         def instantiate(*args):                   # SIGTERM while the FMUs load
             os.kill(os.getpid(), signal.SIGTERM)
             return real(*args)
-        monkeypatch.setattr(master, "_instantiate", instantiate)
+        monkeypatch.setattr(master, "instantiate", instantiate)
     else:
         real = master.Execution.initialise
 

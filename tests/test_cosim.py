@@ -9,7 +9,7 @@ import pytest
 
 from fjr_fmu.app.cli import main
 from fjr_fmu.model.closedloop import simulate
-from fjr_fmu.cosim.master import Execution, MasterError
+from fjr_fmu.cosim.execution import Execution, MasterError
 from fjr_fmu.cosim.results import CSVObserver, load_csv
 from fjr_fmu.model.scenarios import DEFAULT, SCENARIOS
 from fjr_fmu.cosim.ssp_read import NS, load, parse

@@ -72,7 +72,7 @@ def test_any_failure_inside_the_run_marks_the_results_incomplete(trivial_fmus, t
                                                                  capsys, monkeypatch):
     # Not an FMU's error but a bug of ours (here: step 30 raises): the rows
     # so far are kept and the file says the run did not finish.
-    from fjr_fmu.cosim.master import Execution
+    from fjr_fmu.cosim.execution import Execution
     step = Execution.step
 
     def failing(self, k):

@@ -189,7 +189,7 @@ def _twins() -> dict:
     """Every function marked @native.twin in the maths modules, by its twin's name."""
     found = {}
     for name in ("plant", "estimator", "controller"):
-        module = importlib.import_module(f"fjr_fmu.{name}")
+        module = importlib.import_module(f"fjr_fmu.model.{name}")
         for owner in [module] + [v for v in vars(module).values() if isinstance(v, type)]:
             for value in vars(owner).values():
                 if getattr(value, "__module__", None) == module.__name__ and hasattr(value, "twin"):
@@ -204,8 +204,8 @@ def test_every_reference_has_its_adapter_and_every_adapter_a_reference():
     assert set(_twins()) == made_here
     assert made_here == {"rk4_guard", "contact_force", "end_effector", "kf_step", "transform",
                          "controller_update"}
-    for name in ("plant", "estimator", "controller", "closedloop", "sensors", "model"):
-        source = Path(importlib.import_module(f"fjr_fmu.{name}").__file__).read_text()
+    for name in ("plant", "estimator", "controller", "closedloop", "sensors", "arm"):
+        source = Path(importlib.import_module(f"fjr_fmu.model.{name}").__file__).read_text()
         assert "kernels()" not in source, f"{name}.py chooses between C and Python itself"
 
 
@@ -247,7 +247,7 @@ def test_gains_changed_while_running_reach_the_compiled_controller():
 
 def test_the_fmus_carry_the_kernels_and_run_them(system, tmp_path):
     from fjr_fmu.fmu.build import source_hash
-    from fjr_fmu.cosim.master import Execution
+    from fjr_fmu.cosim.execution import Execution
     from fjr_fmu.cosim.ssp_read import load
     package = f"fjr_fmu_{source_hash()}"
     with zipfile.ZipFile(system) as ssp:

@@ -129,7 +129,7 @@ class _StopRequests:
 
 def _run(args) -> int:
     from ..fmu.components import DIAGNOSTICS
-    from ..cosim.master import Execution
+    from ..cosim.execution import Execution
     from ..cosim.results import Fanout, check_output, observer_for, results_format
     from ..cosim.ssp_read import load
     from .summary import RobotSummary

@@ -1,6 +1,6 @@
 """fjr-cosim sweep: many runs of one SSP system, a row per run.
 
-Each run is a run of :class:`fjr_fmu.cosim.master.Execution`, as ``fjr-cosim
+Each run is a run of :class:`fjr_fmu.cosim.execution.Execution`, as ``fjr-cosim
 run`` does it (the same parameter set, overrides, recorded signals and
 :class:`~fjr_fmu.app.summary.RobotSummary`): no second simulation path.
 
@@ -14,7 +14,7 @@ run`` does it (the same parameter set, overrides, recorded signals and
   processes or an existing scheduler. The SSP reaches the workers as the
   archive's bytes (in a worker plugin); each worker thread extracts and
   instantiates the system once and runs every later point after
-  :meth:`~fjr_fmu.cosim.master.Execution.reset` (fmi2Reset).
+  :meth:`~fjr_fmu.cosim.execution.Execution.reset` (fmi2Reset).
 - The output: one CSV line per finished run, appended in one write and
   fsync'ed as the run finishes, so the file holds every finished row at any
   moment; a reader (and ``--resume``) drops a last line cut short by a
@@ -230,7 +230,7 @@ class WorkerSystem:
             raise
 
     def run(self, overrides: dict[str, str], keep: Path | None) -> dict[str, object]:
-        from ..cosim.master import Execution
+        from ..cosim.execution import Execution
         from ..cosim.results import CSVObserver, Fanout
         from .summary import RobotSummary
         s = self.settings
@@ -390,7 +390,7 @@ def _prepare(args, varies: list[Vary]) -> tuple[Settings, list[str]]:
     them; a bad --vary is a SpecError."""
     from .cli import _overrides
     from ..fmu.components import DIAGNOSTICS
-    from ..cosim.master import Execution
+    from ..cosim.execution import Execution
     from ..cosim.ssp_read import load
     from .summary import RobotSummary
     try:

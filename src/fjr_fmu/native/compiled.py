@@ -11,20 +11,18 @@ the shim's fast path works on the same arrays.
 
 from __future__ import annotations
 
-import functools
-import importlib
+import sys
 
 import numpy as np
 
 from . import layout
 
 
-@functools.cache
-def _reference(module: str):
-    """The module of a reference (for its result types), looked up at the
-    first call: inside an FMU native.py imports this module at once,
-    possibly while that module is still importing native.py."""
-    return importlib.import_module(f".{module}", __package__)
+def _module_of(obj):
+    """The module of ``obj``'s class, where the reference's result types
+    live: the maths calls down into these adapters, which import none of it
+    (native is the layer below the maths)."""
+    return sys.modules[type(obj).__module__]
 
 
 # --- plant.py ---------------------------------------------------------------------
@@ -76,7 +74,7 @@ def transform(lib, estimator, y, v_prev=None):
     for name, at in _MEASUREMENT.items():
         b.y[at] = getattr(y, name)
     lib.fjr_transform(b.at["params"], b.at["y"], b.at["out"])
-    return _reference("estimator").Estimate(b.out[_X].reshape(4, 2).copy(), float(y.f),
+    return _module_of(estimator).Estimate(b.out[_X].reshape(4, 2).copy(), float(y.f),
                                             float(b.out[_FD][0]))
 
 
@@ -85,7 +83,7 @@ def transform(lib, estimator, y, v_prev=None):
 def controller_update(lib, controller, t, x, f, fd):
     """Controller.update: fjr_controller_update, the gains packed anew
     when they changed (the FMU's gains are tunable)."""
-    b, reference = controller.kernel, _reference("controller")
+    b, reference = controller.kernel, _module_of(controller)
     if controller.packed_gains is not controller.gains:
         b.params[:] = controller.params()
         controller.packed_gains = controller.gains

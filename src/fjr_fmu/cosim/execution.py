@@ -1,0 +1,337 @@
+"""The execution of an SSP 1.0 system of FMI 2.0 co-simulation FMUs at
+fixed communication steps (libcosim's execution role): it owns the
+instances, the parameters, the integer step counter and the run.
+
+Roles, after libcosim: :mod:`fjr_fmu.cosim.ssp_read` turns the SSP into a
+plain configuration; :mod:`fjr_fmu.cosim.rules` checks its connections;
+:mod:`fjr_fmu.cosim.slave` loads each FMU; :mod:`fjr_fmu.cosim.transfer`
+plans how values move; :mod:`fjr_fmu.cosim.algorithm` steps them
+(Gauss-Seidel or Jacobi); an observer records (:mod:`fjr_fmu.cosim.results`).
+
+- Initialisation: every FMU gets setupExperiment, enters initialisation
+  mode, gets the chosen parameter set, then values are passed along the
+  connections (value = factor * source + offset) until no input changes.
+- Time t_k = t0 + k h from the integer k, never by addition. With
+  ``time_base="nanoseconds"`` it is computed as libcosim does: integer
+  nanoseconds converted to seconds, t_k = (t0_ns + k h_ns) / 1e9, and each
+  doStep gets h_k = t_k+1 - t_k (equal to h within a few ulps). Jacobi on
+  that time base reproduces libcosim's runs of the same SSP.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+from typing import Callable
+
+import numpy as np
+
+from .algorithm import ALGORITHMS
+from .errors import MasterError
+from .rules import check_connections
+from .slave import Slave, instantiate
+from .ssp_read import EXTRACT_LIMIT, SSPError, SystemConfig
+from .transfer import Link, plan
+from .values import checked, step_count, typed
+
+TIME_BASES = ("float", "nanoseconds")
+DEFAULT_STEP = 1e-3
+SETTLE_ROUNDS = 50
+ROWS_PER_BLOCK = 500      # rows recorded between two hand-overs to the observer
+
+
+class Execution:
+    """One run of a system: build with the configuration, then :meth:`run`."""
+
+    def __init__(self, config: SystemConfig, parameter_set: str | None = None,
+                 step_size: float | None = None, stop_time: float | None = None,
+                 algorithm: str = "gauss-seidel", record: tuple[str, ...] = (),
+                 warn: Callable[[str], None] = lambda message: None, time_base: str = "float",
+                 overrides: dict[str, str] | None = None, extract_limit: float = EXTRACT_LIMIT):
+        if algorithm not in ALGORITHMS:
+            raise MasterError(f"unknown algorithm {algorithm!r}; choose {', '.join(ALGORITHMS)}")
+        if time_base not in TIME_BASES:
+            raise MasterError(f"unknown time base {time_base!r}; choose {', '.join(TIME_BASES)}")
+        self.config, self.algorithm, self.time_base = config, algorithm, time_base
+        self.h = step_size if step_size is not None else config.step_size
+        if self.h is None:
+            warn(f"the system gives no step size; using {DEFAULT_STEP:g} s")
+            self.h = DEFAULT_STEP
+        stop = stop_time if stop_time is not None else config.stop_time
+        if stop is None:
+            raise MasterError("the system gives no stop time: pass --stop-time")
+        self.t0 = config.start_time
+        self.steps = step_count(self.t0, stop, self.h)
+        self.stop = stop
+        self.parameter_set = parameter_set
+        self.slaves: list[Slave] = []
+        try:
+            if not config.components:
+                raise SSPError("the system has no components: nothing to run")
+            for name, comp in config.components.items():
+                self.slaves.append(instantiate(name, comp.source, extract_limit))
+            self.index = {s.name: i for i, s in enumerate(self.slaves)}
+            self.links = self._links()
+            self.parameters = self._parameters(parameter_set)
+            self._override(overrides or {})
+            self.recorded = self._recorded(record)
+            self.coupling = ALGORITHMS[algorithm](self.slaves, self.links)
+            self.transfers = plan(self.slaves, self.links, self.recorded)
+            (self.values, self.record_index, self.ports, self.other_reads,
+             self.other_links) = self.transfers
+        except BaseException:
+            self.close()
+            raise
+
+    # --- set-up ---------------------------------------------------------------
+
+    def _links(self) -> list[Link]:
+        """The connections, checked by the rules (fjr_fmu.cosim.rules)."""
+        resolved, problems = check_connections(
+            self.config, {s.name: s.variables for s in self.slaves},
+            {s.name: s.feedthrough() for s in self.slaves})
+        if problems:
+            raise SSPError(problems[0])
+        return [Link(self.index[c.start_element], src.valueReference, self.index[c.end_element],
+                     dst.valueReference, src.type, c.factor, c.offset, src.name, dst.name)
+                for c, src, dst in resolved]
+
+    def _parameters(self, name: str | None) -> list[dict[str, tuple[str, object]]]:
+        """For each slave: the values of the chosen parameter set."""
+        known = self.config.parameter_set_names()
+        if name is not None and name not in known:
+            raise SSPError(f"unknown parameter set {name!r}; the system has "
+                           f"{', '.join(known) or 'none'}")
+        chosen = []
+        for slave in self.slaves:
+            sets = self.config.components[slave.name].parameter_sets
+            if name is None:
+                values = sets[0].values if sets else {}
+            else:
+                values = next((s.values for s in sets if s.name == name), {})
+            for var, (kind, value) in values.items():
+                if var not in slave.variables:
+                    raise SSPError(f"parameter set {name or 'default'}: component {slave.name!r} "
+                                   f"has no variable {var!r}")
+                checked(kind, value, f"parameter set {name or 'default'}: {slave.name}.{var} = {value}")
+            chosen.append(dict(values))
+        return chosen
+
+    def _override(self, overrides: dict[str, str]) -> None:
+        """``component.variable`` = text, on top of the parameter set: the
+        text is read as the FMU variable's type."""
+        for item, text in overrides.items():
+            comp, _, name = item.partition(".")
+            if comp not in self.index or name not in self.slaves[self.index[comp]].variables:
+                raise SSPError(f"cannot set {item!r}: no such component.variable")
+            var = self.slaves[self.index[comp]].variables[name]
+            if var.causality not in ("parameter", "input"):
+                raise SSPError(f"cannot set {item!r}: it is an {var.causality}, not a parameter or input")
+            self.parameters[self.index[comp]][name] = (var.type, typed(var.type, text, item))
+
+    def _recorded(self, extra) -> list[list[str]]:
+        """Per slave, the variables to record: every connected output plus ``extra``."""
+        names = [{} for _ in self.slaves]                # dicts: ordered sets
+        for link in self.links:
+            if link.type != "String":                  # the results hold numbers
+                names[link.source][link.source_name] = None
+        for item in extra:
+            comp, _, var = item.partition(".")
+            if comp not in self.index or var not in self.slaves[self.index[comp]].variables:
+                raise SSPError(f"cannot record {item!r}: no such component.variable")
+            if self.slaves[self.index[comp]].variables[var].type == "String":
+                raise SSPError(f"cannot record {item!r}: a String, and the results hold numbers")
+            names[self.index[comp]][var] = None
+        return [list(n) for n in names]
+
+    @property
+    def order(self) -> list[int]:
+        """The order the slaves step in."""
+        return self.coupling.order
+
+    def read(self, i: int, t: float) -> None:
+        """Read slave i's values at communication point t into the buffer."""
+        port = self.ports[i]
+        try:
+            port.read()
+            if self.other_reads[i] is not None:
+                self.other_reads[i].read()
+        except Exception as e:
+            self._failed(self.slaves[i], "reading outputs", t, e)
+        if not port.finite():
+            self._not_finite(i, t)
+
+    def _not_finite(self, i: int, t: float) -> None:
+        """A NaN or infinity from an FMU that did not report it: the run
+        stops at the first step that produced one."""
+        slave, port = self.slaves[i], self.ports[i]
+        bad = [f"{slave.by_vr['Real', vr].name} = {v}" for vr, v in zip(port.read_vrs, port.view)
+               if not math.isfinite(v)]
+        raise MasterError(f"{slave.name}: {', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''} "
+                          f"at t = {t:.9g} s is not finite: the system diverged", slave.name, t)
+
+    def feed(self, i: int, t: float) -> None:
+        """Set slave i's inputs for the step from t."""
+        try:
+            self.ports[i].feed()
+            for link in self.other_links[i]:
+                self._set(link, self._get(link.source, [link.source_vr], link.type)[0])
+        except Exception as e:
+            self._failed(self.slaves[i], "setting inputs", t, e)
+
+    # --- the run ------------------------------------------------------------------
+
+    def time(self, k: int) -> float:
+        if self.time_base == "nanoseconds":
+            return (round(self.t0 * 1e9) + k * round(self.h * 1e9)) / 1e9
+        return self.t0 + k * self.h
+
+    def columns(self) -> list[str]:
+        return ["time"] + [f"{s.name}.{v}" for s, names in zip(self.slaves, self.recorded) for v in names]
+
+    def _call(self, slave: Slave, what: str, t: float, fn, *args):
+        """``fn(*args)``, its failure a MasterError. The per-step calls
+        (feed, do_step, read) spell the try out themselves: at nine calls
+        a step this extra layer cost about a tenth of a step."""
+        try:
+            return fn(*args)
+        except Exception as e:
+            self._failed(slave, what, t, e)
+
+    def _failed(self, slave: Slave, what: str, t: float, e: Exception):
+        """Raise the MasterError for an FMU call that failed with ``e``."""
+        if isinstance(e, MasterError):
+            raise e
+        slave.fatal = slave.fatal or getattr(e, "status", None) == 4
+        raise MasterError(f"{slave.name}: {what} failed at t = {t:.9g} s: {slave.last_error()} "
+                          f"({e})", slave.name, t) from None
+
+    def _get(self, slave_index: int, vrs, kind="Real"):
+        fmu = self.slaves[slave_index].fmu
+        if kind == "String":
+            return [v.decode(errors="replace") for v in fmu.getString(vrs)]
+        return {"Real": fmu.getReal, "Integer": fmu.getInteger, "Boolean": fmu.getBoolean}[kind](vrs)
+
+    def _transfer(self, links: list[Link], t: float) -> bool:
+        """Pass values along ``links``; whether any target changed (a NaN
+        that stays NaN is no change: the FMU's own checks report it)."""
+        changed = False
+        for link in links:
+            value = self._get(link.source, [link.source_vr], link.type)[0]
+            if link.type == "Real":
+                value = link.factor * value + link.offset
+            old = self._get(link.target, [link.target_vr], link.type)[0]
+            if old != value and not (link.type == "Real" and math.isnan(old) and math.isnan(value)):
+                changed = True
+            self._set(link, value, transformed=True)
+        return changed
+
+    def initialise(self) -> None:
+        t = self.t0
+        for slave, values in zip(self.slaves, self.parameters):
+            self._call(slave, "setupExperiment", t, slave.fmu.setupExperiment, None, t, self.stop)
+            self._call(slave, "enterInitializationMode", t, slave.fmu.enterInitializationMode)
+            for name, (_, value) in values.items():
+                var = slave.variables[name]
+                setter = {"Real": slave.fmu.setReal, "Integer": slave.fmu.setInteger,
+                          "Boolean": slave.fmu.setBoolean, "String": slave.fmu.setString}[var.type]
+                self._call(slave, f"setting {name}", t, setter, [var.valueReference], [value])
+        for _ in range(SETTLE_ROUNDS):
+            if not self._call(self.slaves[0], "initial value transfer", t, self._transfer, self.links, t):
+                break
+        else:
+            raise MasterError(f"initial values did not settle in {SETTLE_ROUNDS} rounds")
+        # Every slave gets to finish: one with bad parameters may feed the
+        # others junk start values, and they fail too; all are reported.
+        failures = []
+        for slave in self.slaves:
+            try:
+                self._call(slave, "exitInitializationMode", t, slave.fmu.exitInitializationMode)
+            except MasterError as e:
+                failures.append(e)
+        if failures:
+            raise MasterError("; ".join(map(str, failures)), failures[0].component, t)
+        for i in range(len(self.slaves)):
+            self.read(i, t)
+
+    def step(self, k: int) -> None:
+        """One communication step from t_k."""
+        t, t1 = self.time(k), self.time(k + 1)
+        self.coupling.step(self, t, t1, self.h if self.time_base == "float" else t1 - t)
+
+    def _record(self, row: np.ndarray, k: int) -> None:
+        """time, then the recorded variables, at communication point k."""
+        row[0] = self.time(k)
+        np.take(self.values, self.record_index, out=row[1:])
+
+    def _set(self, link: Link, value, transformed: bool = False) -> None:
+        fmu = self.slaves[link.target].fmu
+        if link.type == "Real":
+            fmu.setReal([link.target_vr], [value if transformed else link.factor * value + link.offset])
+        else:
+            {"Integer": fmu.setInteger, "Boolean": fmu.setBoolean,
+             "String": fmu.setString}[link.type]([link.target_vr], [value])
+
+    def do_step(self, i: int, t: float, h: float) -> None:
+        try:
+            self.ports[i].do_step(t, h)
+        except Exception as e:
+            self._failed(self.slaves[i], "doStep", t, e)
+
+    def run(self, observer, progress: Callable[[int, int], None] | None = None,
+            stop_requested: Callable[[], bool] = lambda: False) -> None:
+        """Initialise, then step to the stop time. The communication points
+        go to ``observer.rows`` as blocks (arrays of rows, ROWS_PER_BLOCK
+        at most, reused: an observer copies what it keeps); on failure the
+        rows so far are handed over before the error goes on.
+        ``stop_requested`` is asked between steps (never inside an FMU call,
+        where an exception would reach the FMU's own Python code): when it
+        says yes, the run ends with KeyboardInterrupt."""
+        self.initialise()
+        block = np.empty((ROWS_PER_BLOCK, 1 + len(self.record_index)))
+        self._record(block[0], 0)
+        n = k = 1
+        try:
+            for k in range(self.steps):
+                if stop_requested():
+                    raise KeyboardInterrupt
+                self.step(k)
+                if n == ROWS_PER_BLOCK:
+                    observer.rows(block)
+                    n = 0
+                self._record(block[n], k + 1)
+                n += 1
+                if progress:
+                    progress(k + 1, self.steps)
+        except KeyboardInterrupt:
+            if k == 0:           # stopped before the first step: no rows, no results file
+                n = 0
+            raise
+        finally:
+            observer.rows(block[:n])
+
+    def reset(self, overrides: dict[str, str] | None = None) -> None:
+        """Make the system fresh for another :meth:`run` with other
+        ``overrides`` on the same parameter set: fmi2Reset of every
+        instance, nothing extracted or instantiated again."""
+        for slave in self.slaves:
+            slave.logs.clear()
+            self._call(slave, "reset", self.t0, slave.fmu.reset)
+        self.parameters = self._parameters(self.parameter_set)
+        self._override(overrides or {})
+
+    def close(self) -> None:
+        for slave in self.slaves:
+            if slave.fatal:           # may not be called again; its folder can go
+                shutil.rmtree(slave.folder, ignore_errors=True)
+                continue
+            try:
+                slave.fmu.terminate()
+            except Exception:
+                pass
+            try:
+                slave.fmu.freeInstance()
+            except Exception:
+                pass
+            shutil.rmtree(slave.folder, ignore_errors=True)
+        self.slaves = []
