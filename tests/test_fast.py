@@ -134,3 +134,54 @@ def test_an_output_read_between_fast_steps_is_the_step_just_taken(fmus):
     p.free()
     assert [s[0] for s in seen] == [0.0, 2.0, 4.0, 6.0, 8.0]
     assert len({s[1] for s in seen}) == 5                 # the motor answers every new torque
+
+
+def _apart(system, tmp_path, identifier="FjrPlant", logs=None):
+    """FjrPlant instantiated by fmpy through the binary ``identifier`` with
+    the resources in a folder of their own: the resource location is no
+    way to the binary."""
+    import zipfile
+    from ctypes import byref
+
+    from fmpy import read_model_description
+    from fmpy.fmi2 import FMU2Slave, fmi2CoSimulation
+
+    from fjr_fmu.cosim.slave import callbacks_logging_to
+    fmu_path = tmp_path / "FjrPlant.fmu"
+    with zipfile.ZipFile(system) as z:
+        fmu_path.write_bytes(z.read("resources/FjrPlant.fmu"))
+    with zipfile.ZipFile(fmu_path) as z:
+        z.extractall(tmp_path / "unzip")
+    (tmp_path / "apart").mkdir()
+    (tmp_path / "unzip" / "resources").rename(tmp_path / "apart" / "resources")
+    md = read_model_description(str(fmu_path))
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(tmp_path / "unzip"),
+                    modelIdentifier=identifier, instanceName="apart")
+    fmu.callbacks = callbacks_logging_to(logs if logs is not None else [])
+    fmu.component = fmu.fmi2Instantiate(b"apart", fmi2CoSimulation, md.guid.encode(),
+                                        (tmp_path / "apart" / "resources").as_uri().encode(),
+                                        byref(fmu.callbacks), False, True)
+    assert fmu.component is not None
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    for k in range(50):
+        fmu.doStep(currentCommunicationPoint=k * H, communicationStepSize=H)
+    fmu.terminate()
+    fmu.freeInstance()
+
+
+def test_the_instantiating_shim_takes_the_fast_path_wherever_its_binary_is(system, python_steps,
+                                                                           tmp_path):
+    # The shim takes its instance's fjr_fast_t by thread, not by a path
+    # derived from the resource location: Python takes only the first step.
+    _apart(system, tmp_path)
+    assert python_steps == {"FjrPlant": 1}
+
+
+def test_a_host_that_bypasses_the_shim_is_told_every_step_runs_in_python(system, python_steps,
+                                                                         tmp_path):
+    logs = []
+    _apart(system, tmp_path, "FjrPlant_pythonfmu", logs)
+    assert python_steps == {"FjrPlant": 50}
+    assert [m for s, m in logs if s == 1 and "every step runs in Python" in m], logs

@@ -141,7 +141,7 @@ def _repack(raw: Path, target: Path, component, digest: str) -> None:
 
 def model_description(xml: bytes, component, digest: str) -> bytes:
     """pythonfmu's modelDescription.xml, completed (see module doc)."""
-    from .fmi import guid
+    from .snapshot import guid
     root = ET.fromstring(xml)
     identifier = root.get("modelName")
     root.set("guid", guid(identifier, digest))

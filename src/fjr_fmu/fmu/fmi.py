@@ -8,15 +8,9 @@ sampling role) and implements three hooks (``build``, ``outputs_at_start``,
 ``advance``). This layer registers the variables, checks the communication
 points (t = t0 + k h from an integer counter) and the inputs, turns every
 failure into a logged error and ``status = 3`` (fmi2Error) instead of an
-exception, and saves and restores the complete state.
-
-The fast path (fast.h): the Real values live in one array by value
-reference (:class:`Values`). A component that names the arrays of its
-maths (``fast_arrays``) hands them and that array to the FMU's C shim
-after every step Python takes (``_arm``); the shim then serves fmi2GetReal,
-fmi2SetReal of inputs and fmi2DoStep from kernels.c's fjr_fast_step until
-it forwards any other call, or the C declines a step. Python stays the
-authority: it takes every step the C cannot take exactly as it would.
+exception. Two parts live in modules of their own: the fast path, where
+the FMU's C shim takes the steps (:mod:`fjr_fmu.fmu.fast`), and the saved
+and serialised state (:mod:`fjr_fmu.fmu.snapshot`).
 
 Timing (engineering notes section 6): a sampled component (estimator,
 controller) computes, in the step from t_k, from its inputs at t_k, and
@@ -27,13 +21,9 @@ no algebraic loop.
 
 from __future__ import annotations
 
-import copy
-import ctypes
 import dataclasses
-import functools
 import math
 import re
-import uuid
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -42,13 +32,12 @@ from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Integer, Real, String
 
-from ..native import layout
-from .. import native
 from . import state
+from .fast import FastPath
+from .snapshot import TOP, Snapshots
 from .declaration import Declaration, Var
 from ..model.parameters import ParameterError
 
-TOP = __package__.partition(".")[0]      # fjr_fmu, or fjr_fmu_<hash> inside an FMU
 STATUS = "status"      # local Integer: the fmi2Status of the last call (see shim)
 
 
@@ -66,33 +55,6 @@ def stretched(name: str, q) -> str | None:
             f"(J(q) singular): is {name} unconnected, or wrong?")
 
 
-def guid(identifier: str, digest: str) -> str:
-    """The modelDescription GUID of FMU ``identifier`` built from sources
-    with hash ``digest`` (build.source_hash)."""
-    return "{%s}" % uuid.uuid5(uuid.NAMESPACE_URL, f"fjr-cosim/{identifier}/{digest}")
-
-
-@functools.lru_cache(maxsize=None)
-def own_guid(identifier: str) -> str:
-    """The GUID of the FMU this code runs in: its package copy is named
-    fjr_fmu_<source hash>; from a source checkout, the hash of the sources."""
-    digest = TOP.rpartition("_")[2] if TOP != "fjr_fmu" else None
-    if digest is None:
-        from .build import source_hash
-        digest = source_hash()
-    return guid(identifier, digest)
-
-
-class Serialized:
-    """What fmi2DeSerializeFMUstate gives the host: the bytes, checked by
-    the instance (``snapshot`` then holds the state) before the shim hands
-    the handle out. pythonfmu calls the class, not the instance, to make
-    it, so making it cannot fail."""
-
-    def __init__(self, data: bytes):
-        self.data, self.snapshot = bytes(data), None
-
-
 def check_own_code(package: str, resources: str | None) -> None:
     """An FMU must run the package copy it carries, not one installed on the
     host. The copy's name holds the hash of its sources, and all pythonfmu
@@ -107,7 +69,7 @@ def check_own_code(package: str, resources: str | None) -> None:
                              f"{', '.join(carried) or 'no fjr_fmu package'} in {home}")
 
 
-class Component(Fmi2Slave):
+class Component(FastPath, Snapshots, Fmi2Slave):
     """Base of the slaves: ``class FjrPlant(Component, declaration=PLANT)``
     takes its variables and roles from the declaration; the subclass
     implements the hooks."""
@@ -376,126 +338,6 @@ class Component(Fmi2Slave):
         for group, cls in self.groups:
             message = re.sub(rf"\b{cls.__name__}\.(?=\w)", f"{group}.", message)
         return message
-
-    # --- the shim's fast path (fast.h, native.FAST_STEPS) -----------------------
-
-    def fast_arrays(self) -> tuple[str, dict] | None:
-        """(fast.h's component constant, the arrays of its _args_t by name)
-        for fjr_fast_step, or None: every step then runs in Python."""
-        return None
-
-    k = property(lambda self: self.fast.k, lambda self, k: setattr(self.fast, "k", k),
-                 doc="steps done (shared with the compiled step)")
-
-    def _fast_init(self, kinds: list[int]) -> None:
-        self.fast = layout.struct("fjr_fast_t")(n_vars=len(kinds))
-        self._fast_keep = {"kind": np.array(kinds, dtype=np.int8)}
-        self.fast.kind = self._fast_keep["kind"].ctypes.data
-        self._attached = native.attach_shim(self.resources, type(self).__name__, self.fast)
-
-    def _arm(self) -> None:
-        """After a step Python took: let the shim take the next ones in C,
-        where it carries this FMU and the compiled kernels are in use."""
-        lib = native.kernels() if self._attached else None
-        plan = self.fast_arrays() if lib is not None else None
-        if plan is None:
-            return
-        component, arrays = plan
-        args, inputs, outputs = native.FAST_STEPS[component]
-        f, keep = self.fast, self._fast_keep
-        if keep.get("component") != component:     # the step's variables, by name (kernels.h)
-            for end, struct, declared in (("in", inputs, self.inputs), ("out", outputs, self.outputs)):
-                names = list(layout.slots(struct))
-                if sorted(names) != sorted(v.name for v in declared):
-                    raise ComponentError(f"{struct} of kernels.h does not name this FMU's "
-                                         f"{end}puts: {', '.join(names)}")
-                keep[end] = np.array([self.values.vr[n] for n in names], dtype=np.intc)
-            f.in_vr, f.out_vr = keep["in"].ctypes.data, keep["out"].ctypes.data
-            f.n_in, f.n_out, keep["component"] = len(keep["in"]), len(keep["out"]), component
-        keep["args"] = layout.pointers(args, arrays)
-        keep["arrays"] = arrays, self.values.reals        # alive while the C holds them
-        f.args = ctypes.addressof(keep["args"])
-        f.reals = self.values.reals.ctypes.data
-        f.component, f.t0, f.h = layout.header().enums[component], self.t0, self.h
-        f.step = ctypes.cast(lib.fjr_fast_step, ctypes.c_void_p).value
-        f.ready = 1
-
-    # --- state ------------------------------------------------------------------
-
-    def _get_fmu_state(self):
-        return copy.deepcopy({"fmu": type(self).__name__, "guid": own_guid(type(self).__name__),
-                              "values": self.values, "t0": self.t0, "k": self.k, "h": self.h,
-                              "held": self.held, "model": self.model})
-
-    def _set_fmu_state(self, snapshot):
-        """Restore a state; a Serialized one not yet checked is only checked
-        (the shim asks right after fmi2DeSerializeFMUstate)."""
-        if isinstance(snapshot, Serialized) and snapshot.snapshot is None:
-            self._guard("reading a serialised FMU state", self._check_serialized, snapshot)
-        else:
-            self._guard("restoring an FMU state", self._restore, snapshot)
-
-    def _restore(self, snapshot):
-        if isinstance(snapshot, Serialized):
-            snapshot = snapshot.snapshot
-        if not isinstance(snapshot, dict) or snapshot.get("fmu") != type(self).__name__:
-            raise ComponentError("not a state of this FMU")
-        self.fast.ready = 0
-        snapshot = copy.deepcopy(snapshot)
-        self.values, self.t0, self.k = snapshot["values"], snapshot["t0"], snapshot["k"]
-        self.h, self.held, self.model = snapshot["h"], snapshot["held"], snapshot["model"]
-
-    @staticmethod
-    def _fmu_state_to_bytes(snapshot) -> bytes:
-        if isinstance(snapshot, Serialized):
-            return snapshot.data
-        values = snapshot["values"]
-        items = {"t0": snapshot["t0"], "k": snapshot["k"], "h": snapshot["h"],
-                 "held": snapshot["held"], "values.reals": values.reals}
-        items.update({f"values.{name}": v for name, v in values.other.items()})
-        items["initialised"] = snapshot["model"] is not None
-        if snapshot["model"] is not None:
-            items.update({name: leaf[0] for name, leaf in
-                          state.leaves(snapshot["model"], "model", {}).items()})
-        return state.encode(snapshot["fmu"], snapshot["guid"], items)
-
-    @staticmethod
-    def _fmu_state_from_bytes(data: bytes):
-        return Serialized(data)
-
-    def _check_serialized(self, serialized: Serialized) -> None:
-        """Decode and check every field against this instance; the state
-        it describes goes into ``serialized.snapshot``."""
-        identifier = type(self).__name__
-        fields = state.decode(serialized.data, identifier, own_guid(identifier))
-        values = copy.deepcopy(self.values)
-        expect = {"t0": (float,), "k": (int,), "h": (float, type(None)), "held": (int,),
-                  "initialised": (bool,), "values.reals": (np.ndarray,)}
-        expect.update({f"values.{n}": (type(v),) for n, v in values.other.items()})
-        for name, types in expect.items():
-            if name not in fields:
-                raise state.StateError(f"field {name} is missing")
-            value = fields[name][1]
-            if type(value) not in types:
-                raise state.StateError(f"field {name} is a {type(value).__name__}, "
-                                       f"expected {' or '.join(t.__name__ for t in types)}")
-        reals = fields["values.reals"][1]
-        if reals.shape != values.reals.shape:
-            raise state.StateError(f"field values.reals has shape {reals.shape}, "
-                                   f"expected {values.reals.shape}")
-        values.reals[:] = reals
-        values.other.update({n: fields[f"values.{n}"][1] for n in values.other})
-        unknown = [n for n in fields if n not in expect and not n.startswith("model.")]
-        if unknown:
-            raise state.StateError(f"unexpected fields {unknown[:3]}")
-        model = None
-        if fields["initialised"][1]:
-            model = self.build({g: cls(**{n: values[q] for n, q in zip(names, qualified)})
-                                for g, (cls, names, qualified) in self._fields.items()})
-        state.apply(model, fields)
-        serialized.snapshot = {"fmu": identifier, "guid": own_guid(identifier), "values": values,
-                               "t0": fields["t0"][1], "k": fields["k"][1], "h": fields["h"][1],
-                               "held": fields["held"][1], "model": model}
 
     # --- what the build needs -----------------------------------------------
 

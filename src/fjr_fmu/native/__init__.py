@@ -13,7 +13,7 @@ compiled twin by :func:`twin`, which calls the twin's adapter (compiled.py:
 the code that fills the kernels' buffers and calls the library) while the
 library is in use, else the reference. tests/test_kernels.py holds the two
 to rounding. The same library holds fjr_fast_step, a whole FMU step that
-an FMU's shim calls without Python (fast.h, :data:`FAST_STEPS`), and the
+an FMU's shim calls without Python (fast.c, fast.h; :mod:`fjr_fmu.fmu.fast`), and the
 CSV formatter (:func:`format_rows`). Every struct they share with the
 Python is named in kernels.h and filled by name (:mod:`fjr_fmu.native.layout`).
 
@@ -51,7 +51,8 @@ import numpy as np
 
 from . import layout
 
-SOURCE = Path(__file__).with_name("kernels.c")
+SOURCES = tuple(Path(__file__).with_name(n) for n in ("kernels.c", "fast.c"))
+SOURCE = SOURCES[0]
 HEADERS = layout.HEADERS                            # fast.h is shared with the FMU shim
 SHIPPED = Path(__file__).with_name("fjr_kernels.so")     # where the FMU build puts it
 CFLAGS = ["-shared", "-fPIC", "-O2", "-ffp-contract=off", "-Wall", "-Werror"]
@@ -135,16 +136,17 @@ def compile_to(out: Path) -> None:
     cc = os.environ.get("CC", "cc")
     if shutil.which(cc) is None:
         raise RuntimeError(f"no C compiler ({cc}) found")
-    done = subprocess.run([cc, *CFLAGS, f"-I{SOURCE.parent}", str(SOURCE), "-o", str(out), "-lm"],
+    done = subprocess.run([cc, *CFLAGS, f"-I{SOURCE.parent}", *map(str, SOURCES), "-o", str(out), "-lm"],
                           capture_output=True, text=True)
     if done.returncode:
-        raise RuntimeError(f"compiling {SOURCE.name} failed: {done.stderr.strip()}")
+        raise RuntimeError(f"compiling {', '.join(p.name for p in SOURCES)} failed: "
+                           f"{done.stderr.strip()}")
 
 
 def _compiled() -> Path | None:
     """The cached library for this kernels.c, compiled if need be; None if
     that fails (the Python reference then runs)."""
-    digest = hashlib.sha256(SOURCE.read_bytes() + b"".join(h.read_bytes() for h in HEADERS)
+    digest = hashlib.sha256(b"".join(p.read_bytes() for p in SOURCES + HEADERS)
                             + " ".join(CFLAGS).encode()).hexdigest()[:16]
     cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "fjr-cosim"
     path = cache / f"kernels-{digest}.so"
@@ -204,40 +206,6 @@ class Buffers:
         self.arrays = arrays
         self.at = {name: a.ctypes.data for name, a in arrays.items()}
         self.__dict__.update(arrays)
-
-
-def attach_shim(resources: str | None, identifier: str, fast) -> bool:
-    """Hand ``fast`` to the FMU's C shim, which is instantiating us: the
-    binary beside ``resources`` (binaries/linux64/<identifier>.so), if the
-    host has loaded it. False where there is none (another platform,
-    another host, an older shim): every call then goes to Python."""
-    if resources is None or not (sys.platform.startswith("linux") and platform.machine() == "x86_64"):
-        return False
-    binary = Path(resources).parent / "binaries" / "linux64" / f"{identifier}.so"
-    try:
-        shim = ctypes.CDLL(str(binary), mode=os.RTLD_NOLOAD | os.RTLD_NOW)
-    except OSError:
-        return False
-    try:
-        attach = getattr(shim, "fjr_shim_attach", None)
-        if attach is None:
-            return False
-        attach.argtypes, attach.restype = [ctypes.c_void_p], None
-        attach(ctypes.addressof(fast))
-        return True
-    finally:
-        import _ctypes
-        _ctypes.dlclose(shim._handle)        # the host's own reference keeps it loaded
-
-
-# fast.h's components: the _args_t of the arrays each one's step works on,
-# and the _in_t, _out_t of its FMU variables (kernels.h)
-FAST_STEPS = {
-    "FJR_PLANT": ("fjr_plant_args_t", "fjr_plant_in_t", "fjr_plant_out_t"),
-    "FJR_LQE": ("fjr_lqe_args_t", "fjr_estimator_in_t", "fjr_estimator_out_t"),
-    "FJR_TRANSFORM": ("fjr_transform_args_t", "fjr_estimator_in_t", "fjr_estimator_out_t"),
-    "FJR_CONTROLLER": ("fjr_controller_args_t", "fjr_controller_in_t", "fjr_controller_out_t"),
-}
 
 
 if SHIPPED.is_file():

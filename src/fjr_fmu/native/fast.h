@@ -25,7 +25,7 @@ struct fjr_fast {
     double *reals;                 /* every Real variable, by value reference */
     const signed char *kind;       /* per reference: 1 Real input, 2 other Real, 0 not Real */
     int (*step)(fjr_fast_t *f, double t, double h);   /* 0: done; else Python's to take */
-    /* what the step needs (set by Python, fjr_fmu.native.Layout) */
+    /* what the step needs (set by Python, fjr_fmu.fmu.fast) */
     int component;                 /* FJR_PLANT ... */
     int n_in, n_out;
     const int *in_vr, *out_vr;     /* the Reals of the component's _in_t and _out_t (kernels.h) */

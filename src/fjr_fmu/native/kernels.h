@@ -2,7 +2,7 @@
  * and step (fjr_fast_step, fast.h).
  *
  * Python fills every struct here by field name, never by position
- * (fjr_fmu.native.Layout reads this file):
+ * (fjr_fmu.native.layout reads this file):
  * - a parameter group's struct carries every field of the dataclass of the
  *   same name (fjr_robot_t: parameters.Robot, ...); a choice is its index
  *   (the enums below);
@@ -81,5 +81,18 @@ typedef struct {
     double *x;                 /* [q, q', q'', q'''] (4, 2) */
     fjr_sample_t *out;
 } fjr_controller_args_t;
+
+/* --- the kernels (kernels.c), as fast.c and fjr_fmu.native call them --------- */
+
+double fjr_plant_force(const fjr_plant_t *p, const double *Y, int contact);
+void fjr_plant_end_effector(const fjr_plant_t *p, const double *Y, double *X);
+double fjr_plant_rk4(const fjr_plant_t *p, const double *Y, const double *tau, int contact,
+                     double h, double *out);
+void fjr_kf_update(int n, int p, int m, const double *A, const double *B, const double *Qd,
+                   const double *R, const double *y, const double *u, double *x, double *P,
+                   double *L);
+int fjr_controller_update(const fjr_controller_t *c, fjr_controller_state_t *s, double t,
+                          const double *x, double f, double fd, fjr_sample_t *out);
+void fjr_transform(const fjr_transform_t *p, const fjr_measurement_t *y, fjr_estimate_t *out);
 
 #endif

@@ -68,11 +68,47 @@ typedef struct {
     state_t *states;
 } instance_t;
 
-/* The instance's Python hands its fjr_fast_t over while fmi2Instantiate
- * runs it, on the instantiating thread (native.attach_shim). */
-static __thread fjr_fast_t *attaching = NULL;
-
-FMI2_Export void fjr_shim_attach(fjr_fast_t *fast) { attaching = fast; }
+/* The fjr_fast_t the instance's Python made while pythonfmu ran its
+ * constructor on this thread, or NULL (fjr_fmu.fmu.fast.hand_over): it is
+ * left in the dict sys._fjr_fast under this thread's id, and taken from
+ * there. The shim that instantiates is the one that takes it, wherever the
+ * host loaded the binary from. */
+static fjr_fast_t *take_fast(void)
+{
+    typedef int (*ensure_t)(void);
+    typedef void (*release_t)(int);
+    typedef void *(*sys_t)(const char *);
+    typedef void *(*long_t)(long);
+    typedef void *(*get_t)(void *, void *);
+    typedef int (*del_t)(void *, void *);
+    typedef void *(*ptr_t)(void *);
+    typedef void (*decref_t)(void *);
+    typedef void (*clear_t)(void);
+    ensure_t ensure = (ensure_t)dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
+    release_t release = (release_t)dlsym(RTLD_DEFAULT, "PyGILState_Release");
+    sys_t sys_get = (sys_t)dlsym(RTLD_DEFAULT, "PySys_GetObject");
+    long_t from_long = (long_t)dlsym(RTLD_DEFAULT, "PyLong_FromLong");
+    get_t get = (get_t)dlsym(RTLD_DEFAULT, "PyDict_GetItem");
+    del_t del = (del_t)dlsym(RTLD_DEFAULT, "PyDict_DelItem");
+    ptr_t as_ptr = (ptr_t)dlsym(RTLD_DEFAULT, "PyLong_AsVoidPtr");
+    decref_t decref = (decref_t)dlsym(RTLD_DEFAULT, "Py_DecRef");
+    clear_t clear = (clear_t)dlsym(RTLD_DEFAULT, "PyErr_Clear");
+    if (!ensure || !release || !sys_get || !from_long || !get || !del || !as_ptr || !decref || !clear)
+        return NULL;
+    int gil = ensure();
+    fjr_fast_t *fast = NULL;
+    void *handed = sys_get("_fjr_fast");                      /* borrowed */
+    void *key = from_long((long)gettid());
+    void *address = handed && key ? get(handed, key) : NULL;  /* borrowed */
+    if (address) {
+        fast = (fjr_fast_t *)as_ptr(address);
+        del(handed, key);
+    }
+    if (key) decref(key);
+    clear();
+    release(gil);
+    return fast;
+}
 
 /* Start the interpreter as a Python host would have: named after the
  * python3 on PATH (so a venv's pyvenv.cfg applies), GIL released between
@@ -402,10 +438,9 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2St
     c->wrapped = c->host;
     c->wrapped.logger = filtered_logger;
     c->wrapped.componentEnvironment = c;
-    attaching = NULL;
+    take_fast();                                              /* nothing stale */
     c->py = fn(name, type, guid, folder, &c->wrapped, visible, fmi2True);
-    c->fast = attaching;
-    attaching = NULL;
+    c->fast = take_fast();
     if (!c->py) {
         free(c);
         return NULL;
@@ -421,10 +456,9 @@ FMI2_Export fmi2Status fmi2Reset(fmi2Component c)
     if (!c) return fmi2Error;
     instance_t *inst = c;
     inst->fast = NULL;
-    attaching = NULL;
+    take_fast();
     fmi2Status s = fn(inst->py);
-    inst->fast = attaching;
-    attaching = NULL;
+    inst->fast = take_fast();
     return s;
 }
 

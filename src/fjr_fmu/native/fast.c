@@ -1,0 +1,222 @@
+/* The FMUs' fast path, the compiled step (fast.h has its rules): one whole
+ * FMU step, what the slaves in fmus/ do in Python, made of the kernels of
+ * kernels.c, with the same checks of the communication point and the
+ * inputs as fjr_fmu.fmu.fmi.Component._step. The FMU variables it reads
+ * and writes are kernels.h's _in_t and _out_t, mapped by name
+ * (fjr_fmu.fmu.fast); its arrays are the _args_t.
+ *
+ * Compiled with kernels.c into one library (fjr_fmu.native).
+ */
+#include <math.h>
+#include <string.h>
+
+#include "fast.h"
+#include "kernels.h"
+
+/* --- a whole FMU step: the C shim's fast path (fast.h) ---------------------- */
+
+/* The step's inputs and outputs as the FMU's variables (kernels.h), read
+ * and written through fjr_fast_t.in_vr, out_vr by fjr_fast_step. */
+typedef union {
+    fjr_plant_in_t plant;
+    fjr_estimator_in_t estimator;
+    fjr_controller_in_t controller;
+    double v[FJR_FAST_MAX];
+} fast_in_t;
+typedef union {
+    fjr_plant_out_t plant;
+    fjr_estimator_out_t estimator;
+    fjr_controller_out_t controller;
+    double v[FJR_FAST_MAX];
+} fast_out_t;
+
+static const int AS_MEASURED[8] = {0, 1, 4, 5, 2, 3, 6, 7};   /* sensors._AS_MEASURED */
+
+/* FjrPlant.advance and _signals: plant.advance without contact events,
+ * then Plant.contact_force, Sensors.measure and Plant.end_effector.
+ * Declines an event, a diverged state (Python names it) and an empty
+ * noise block (Python draws the next). */
+static int plant_step(fjr_fast_t *f, const fjr_plant_in_t *in, fjr_plant_out_t *o, double h)
+{
+    const fjr_plant_args_t *a = f->args;
+    const fjr_plant_t *p = a->params;
+    double Y[8], Y1[8], m[9];
+    int contact = a->contact[0] != 0.0, n = (int)p->integration.substeps, i;
+    long used = (long)a->cursor[0];
+    if (used >= (long)a->cursor[1]) return FJR_FAST_DECLINED;
+    memcpy(Y, a->Y, sizeof Y);
+    for (i = 0; i < n; i++) {                /* plant.advance and substep, no event */
+        double t_i = (double)i * h / (double)n, t_next = (double)(i + 1) * h / (double)n;
+        double h_i = t_next - t_i, left = (t_i + h_i) - t_i;
+        if (!(fjr_plant_rk4(p, Y, in->tau, contact, left, Y1) <= 0.0))
+            return FJR_FAST_DECLINED;
+        memcpy(Y, Y1, sizeof Y);
+    }
+    for (i = 0; i < 8; i++)                  /* plant._check_diverged */
+        if (!isfinite(Y[i]) || (i >= 4 && fabs(Y[i]) > p->integration.omega_max))
+            return FJR_FAST_DECLINED;
+    memcpy(a->Y, Y, sizeof Y);
+    double force = fjr_plant_force(p, Y, contact);
+    const double *z = a->rows + 9 * used;    /* in sensors.Measurement order */
+    for (i = 0; i < 9; i++) m[i] = a->scale[i] * z[i];
+    for (i = 0; i < 8; i++) m[i] += Y[AS_MEASURED[i]];
+    m[8] += force;
+    a->cursor[0] = (double)(used + 1);
+    double X[4];
+    fjr_plant_end_effector(p, Y, X);
+    for (i = 0; i < 2; i++) {
+        o->q[i] = Y[i];
+        o->qm[i] = Y[2 + i];
+        o->qd[i] = Y[4 + i];
+        o->qmd[i] = Y[6 + i];
+        o->q_meas[i] = m[i];
+        o->qd_meas[i] = m[2 + i];
+        o->qm_meas[i] = m[4 + i];
+        o->qmd_meas[i] = m[6 + i];
+    }
+    o->x = X[0];
+    o->y = X[1];
+    o->xd = X[2];
+    o->yd = X[3];
+    o->f = force;
+    o->contact = (double)contact;
+    o->f_meas = m[8];
+    return 0;
+}
+
+/* ChainKF.update after the first call, on the arrays of a->. */
+static void kf_update(const fjr_kf_args_t *kf, int n, int p, int m)
+{
+    fjr_kf_update(n, p, m, kf->A, kf->B, kf->Qd, kf->R, kf->y, kf->u, kf->x, kf->P, kf->L);
+}
+
+/* x_hat of the estimate's (4, 2) row-major jet, as the FMU's outputs */
+static void estimate_out(const double *x, double f, double fd, fjr_estimator_out_t *o)
+{
+    int i;
+    for (i = 0; i < 2; i++) {
+        o->q_hat[i] = x[i];
+        o->qd_hat[i] = x[2 + i];
+        o->qdd_hat[i] = x[4 + i];
+        o->qddd_hat[i] = x[6 + i];
+    }
+    o->f_hat = f;
+    o->fd_hat = fd;
+}
+
+/* LQE.update after the first sample: the arm's filter on y = [q, q'],
+ * u = v, then the force's on y = f, u = 0. */
+static int lqe_step(fjr_fast_t *f, const fjr_estimator_in_t *in, fjr_estimator_out_t *o)
+{
+    const fjr_lqe_args_t *a = f->args;
+    int i;
+    if (f->k == 0) return FJR_FAST_DECLINED;  /* the first sample starts the filters */
+    for (i = 0; i < 2; i++) {                 /* y (2 orders, 2 joints) row-major */
+        a->arm.y[i] = in->q_meas[i];
+        a->arm.y[2 + i] = in->qd_meas[i];
+        a->arm.u[i] = in->v[i];
+    }
+    kf_update(&a->arm, 4, 2, 2);
+    a->force.y[0] = in->f_meas;
+    a->force.u[0] = 0.0;
+    kf_update(&a->force, 2, 1, 1);
+    estimate_out(a->arm.x, a->force.x[0], a->force.x[1], o);
+    return 0;
+}
+
+/* Transform.update on the measured inputs. */
+static int transform_step(fjr_fast_t *f, const fjr_estimator_in_t *in, fjr_estimator_out_t *o)
+{
+    const fjr_transform_args_t *a = f->args;
+    int i;
+    for (i = 0; i < 2; i++) {
+        a->y->q[i] = in->q_meas[i];
+        a->y->qd[i] = in->qd_meas[i];
+        a->y->qm[i] = in->qm_meas[i];
+        a->y->qmd[i] = in->qmd_meas[i];
+    }
+    a->y->f = in->f_meas;
+    fjr_transform(a->params, a->y, a->out);
+    estimate_out(&a->out->x[0][0], in->f_meas, a->out->fd, o);
+    return 0;
+}
+
+/* FjrController.advance with unchanged gains (a new gain reaches Python
+ * first: the shim forwards setting a parameter). Declines a refusal. */
+static int controller_step(fjr_fast_t *f, double t, const fjr_controller_in_t *in,
+                           fjr_controller_out_t *o)
+{
+    const fjr_controller_args_t *a = f->args;
+    const fjr_sample_t *s = a->out;
+    int ndir = a->params->wall.model != FJR_NONE ? 1 : 2, i;
+    for (i = 0; i < 2; i++) {
+        a->x[i] = in->q_hat[i];
+        a->x[2 + i] = in->qd_hat[i];
+        a->x[4 + i] = in->qdd_hat[i];
+        a->x[6 + i] = in->qddd_hat[i];
+    }
+    if (fjr_controller_update(a->params, a->state, t, a->x, in->f_meas, in->fd_hat, a->out))
+        return FJR_FAST_DECLINED;
+    memcpy(o->tau, s->tau, sizeof o->tau);
+    memcpy(o->v, s->v, sizeof o->v);
+    o->P_d = s->P_d;
+    o->f_d = s->f_d;
+    o->S_p = s->S_p[ndir - 1];      /* along the path: the last position direction */
+    o->S_f = s->S_f;
+    o->e_P = s->e_P[ndir - 1];
+    o->e_f = s->e_f;
+    o->P_d_dot = s->P_d_dot;
+    return 0;
+}
+
+/* One communication step from t (fmi.Component._step): the same checks
+ * of the communication point and the inputs, then the component's step.
+ * The outputs are written only when the step is taken. */
+int fjr_fast_step(fjr_fast_t *f, double t, double h)
+{
+    fast_in_t in;
+    fast_out_t out;
+    double expected = f->t0 + (double)f->k * f->h;
+    int i, declined;
+    if (f->n_in > FJR_FAST_MAX || f->n_out > FJR_FAST_MAX) return FJR_FAST_DECLINED;
+    if (fabs(h - f->h) > 1e-9 * f->h || fabs(t - expected) > 1e-9 * fmax(1.0, fabs(expected)))
+        return FJR_FAST_DECLINED;
+    for (i = 0; i < f->n_in; i++) {
+        in.v[i] = f->reals[f->in_vr[i]];
+        if (!isfinite(in.v[i])) return FJR_FAST_DECLINED;
+    }
+    /* the samplers' link angles: a stretched arm (an unconnected q = 0) is
+       Python's to refuse (fmi.stretched) */
+    if ((f->component == FJR_LQE || f->component == FJR_TRANSFORM) && sin(in.estimator.q_meas[1]) == 0.0)
+        return FJR_FAST_DECLINED;
+    if (f->component == FJR_CONTROLLER && sin(in.controller.q_hat[1]) == 0.0) return FJR_FAST_DECLINED;
+    switch (f->component) {
+    case FJR_PLANT: declined = plant_step(f, &in.plant, &out.plant, h); break;
+    case FJR_LQE: declined = lqe_step(f, &in.estimator, &out.estimator); break;
+    case FJR_TRANSFORM: declined = transform_step(f, &in.estimator, &out.estimator); break;
+    case FJR_CONTROLLER: declined = controller_step(f, t, &in.controller, &out.controller); break;
+    default: declined = FJR_FAST_DECLINED;
+    }
+    if (declined) return declined;
+    for (i = 0; i < f->n_out; i++) f->reals[f->out_vr[i]] = out.v[i];
+    f->k++;
+    return 0;
+}
+
+/* sizeof each struct of kernels.h and fast.h, for fjr_fmu.layout to check
+ * its reading of them against; 0 for a name it does not know. */
+size_t fjr_sizeof(const char *name)
+{
+#define SIZE(type) if (!strcmp(name, #type)) return sizeof(type)
+    SIZE(fjr_robot_t); SIZE(fjr_wall_t); SIZE(fjr_task_t); SIZE(fjr_gains_t);
+    SIZE(fjr_sampling_t); SIZE(fjr_integration_t); SIZE(fjr_plant_t); SIZE(fjr_transform_t);
+    SIZE(fjr_measurement_t); SIZE(fjr_estimate_t); SIZE(fjr_controller_t);
+    SIZE(fjr_controller_state_t); SIZE(fjr_sample_t); SIZE(fjr_plant_in_t); SIZE(fjr_plant_out_t);
+    SIZE(fjr_estimator_in_t); SIZE(fjr_estimator_out_t); SIZE(fjr_controller_in_t);
+    SIZE(fjr_controller_out_t); SIZE(fjr_plant_args_t); SIZE(fjr_kf_args_t);
+    SIZE(fjr_lqe_args_t); SIZE(fjr_transform_args_t); SIZE(fjr_controller_args_t);
+    SIZE(fjr_fast_t);
+#undef SIZE
+    return 0;
+}
+
