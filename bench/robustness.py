@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from fjr_fmu.app import sweep as sw
-from fjr_fmu.fmu.build import build_system
+from fjr_fmu.app.system import build_system
 from fjr_fmu.app.cli import main
 
 K1, K2 = 125.56, 31.27       # Table I (sine sweep), the plant's and the controller's default

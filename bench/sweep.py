@@ -2,7 +2,7 @@
 
 Measured in one run so the ratios hold on a noisy machine:
 
-- one run on a worker's system (``fjr_fmu.app.sweep.run_point``, in this
+- one run on a worker's system (``fjr_fmu.app.sweep_run.run_point``, in this
   process): its stepping time, and the per-run overhead around it (reset,
   parameters and initialisation, summary, the row) as a fraction of it;
 - the LocalCluster the sweep starts: its start-up (cluster, workers,
@@ -34,8 +34,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from fjr_fmu.fmu.build import build_system
+from fjr_fmu.app.system import build_system
 from fjr_fmu.app import sweep as sw
+from fjr_fmu.app import sweep_run as worker_run
 
 
 def arguments(ssp: Path, out: Path, runs: int) -> argparse.Namespace:
@@ -48,8 +49,8 @@ def one_run(ssp: Path, settings: sw.Settings, repeat: int = 5) -> tuple[float, f
     """(stepping time, run_point wall time) of one exp2 run, the median of
     ``repeat`` runs on a system made once (as on a worker)."""
     data = ssp.read_bytes()
-    sw.run_point(data, settings, 0, ("plant.noise.seed",), ("1",))      # make the system
-    system = sw._system(data, settings)
+    worker_run.run_point(data, settings, 0, ("plant.noise.seed",), ("1",))      # make the system
+    system = worker_run._system(data, settings)
     spent = {}
     initialise = system.execution.initialise.__func__
 
@@ -68,14 +69,14 @@ def one_run(ssp: Path, settings: sw.Settings, repeat: int = 5) -> tuple[float, f
     stepping, wall = [], []
     try:
         for seed in range(2, 2 + repeat):
-            row = sw.run_point(data, settings, 0, ("plant.noise.seed",), (str(seed),))
+            row = worker_run.run_point(data, settings, 0, ("plant.noise.seed",), (str(seed),))
             assert row[sw.STATUS] == "ok", row
             stepping.append(spent["run"] - spent["init"])
             wall.append(row[sw.WALL])
     finally:
         type(system.execution).initialise = initialise
         type(system.execution).run = run
-        sw._drop_system()
+        worker_run._drop_system()
     return statistics.median(stepping), statistics.median(wall)
 
 

@@ -7,8 +7,8 @@ import pytest
 import scipy.linalg as sl
 
 from fjr_fmu.model import arm as model
-from fjr_fmu.model.parameters import (Gains, Integration, Noise, ParameterError, Payload,
-                                Range, Robot, Setup, Task, Wall, describe)
+from fjr_fmu.model.parameters import Gains, Integration, Noise, Payload, Robot, Setup, Task, Wall
+from fjr_fmu.model.validated import ParameterError, Range, describe
 
 ALL = (Robot, Payload, Wall, Task, Gains, Noise, Integration)
 

@@ -22,7 +22,8 @@ import pytest
 from fjr_fmu.app.cli import main
 from fjr_fmu.cosim.results import load_csv
 from fjr_fmu.app.summary import robot_summary
-from fjr_fmu.app.sweep import ContactWatch, Vary, parse_vary, points
+from fjr_fmu.app.sweep_run import ContactWatch
+from fjr_fmu.app.sweep_spec import Vary, parse_vary, points
 
 STOP = "0.3"
 SEEDS_X_PAYLOADS = ["--vary", "plant.noise.seed=1:4", "--vary", "plant.payload.m=0,0.98"]

@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .sweep import EXPERIMENT_BOUNDS, F_ERR, P_ERR, SIMULATION_BOUNDS, STATUS, V_ERR, read_rows
+from .sweep import EXPERIMENT_BOUNDS, F_ERR, P_ERR, SIMULATION_BOUNDS, STATUS, V_ERR
+from .sweep_rows import read_rows
 
 ERRORS = {P_ERR: ("P err (mm)", 1e3), V_ERR: ("P' err (mm/s)", 1e3), F_ERR: ("f err (N)", 1.0)}
 MAX_GROUPS = 20

@@ -8,7 +8,7 @@ import uuid
 
 from distributed import WorkerPlugin, get_worker
 
-from .sweep import Settings, run_point
+from .sweep_run import Settings, run_point
 
 
 class SystemBytes(WorkerPlugin):
@@ -26,5 +26,5 @@ class SystemBytes(WorkerPlugin):
 
 def run_on_worker(plugin: str, settings: Settings, index: int, names: tuple[str, ...],
                   values: tuple[str, ...]) -> dict[str, object]:
-    """:func:`fjr_fmu.app.sweep.run_point` on the bytes of the plugin ``plugin``."""
+    """:func:`fjr_fmu.app.sweep_run.run_point` on the bytes of the plugin ``plugin``."""
     return run_point(get_worker().plugins[plugin].ssp, settings, index, names, values)

@@ -36,7 +36,7 @@ from . import state
 from .fast import FastPath
 from .snapshot import TOP, Snapshots
 from .declaration import Declaration, Var
-from ..model.parameters import ParameterError
+from ..model.validated import ParameterError
 
 STATUS = "status"      # local Integer: the fmi2Status of the last call (see shim)
 

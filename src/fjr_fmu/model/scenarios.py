@@ -34,8 +34,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
-from .parameters import (NOISE_FREE, Estimation, Gains, Integration, Noise,
-                         ParameterError, Payload, Robot, Sampling, Setup, Wall)
+from .parameters import (NOISE_FREE, Estimation, Gains, Integration, Noise, Payload, Robot, Sampling, Setup, Wall)
+from .validated import ParameterError
 
 TRANSFORM_MODELS = ("plant", "controller")
 

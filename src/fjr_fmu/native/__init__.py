@@ -51,7 +51,7 @@ import numpy as np
 
 from . import layout
 
-SOURCES = tuple(Path(__file__).with_name(n) for n in ("kernels.c", "fast.c"))
+SOURCES = tuple(Path(__file__).with_name(n) for n in ("kernels.c", "arm.c", "fast.c"))
 SOURCE = SOURCES[0]
 HEADERS = layout.HEADERS                            # fast.h is shared with the FMU shim
 SHIPPED = Path(__file__).with_name("fjr_kernels.so")     # where the FMU build puts it
@@ -146,7 +146,7 @@ def compile_to(out: Path) -> None:
 def _compiled() -> Path | None:
     """The cached library for this kernels.c, compiled if need be; None if
     that fails (the Python reference then runs)."""
-    digest = hashlib.sha256(b"".join(p.read_bytes() for p in SOURCES + HEADERS)
+    digest = hashlib.sha256(b"".join(p.read_bytes() for p in sorted(SOURCE.parent.glob("*.[ch]")))
                             + " ".join(CFLAGS).encode()).hexdigest()[:16]
     cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "fjr-cosim"
     path = cache / f"kernels-{digest}.so"
