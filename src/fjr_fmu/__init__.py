@@ -1,9 +1,13 @@
-"""fjr_fmu: a flexible-joint robot under robust hybrid position/force control,
-as reusable maths (this package) and, later, FMI components.
+"""fjr_fmu: the FMI co-simulation of a flexible-joint robot under robust
+hybrid position/force control (after a 1999 J. Intelligent and Robotic
+Systems paper): the maths, three FMI 2.0 co-simulation FMUs made of it, a
+master for SSP systems of any FMUs, and the ``fjr-cosim`` command.
 
-Modules: :mod:`parameters` (every number, one place), :mod:`jets` (time
-derivatives), :mod:`model` (kinematics, dynamics, inverse dynamics),
-:mod:`plant` (the arm against the wall), :mod:`trajectory` (the task).
+Layers, each importing only those below it: :mod:`fjr_fmu.native` (the
+compiled maths and its named interface), :mod:`fjr_fmu.model` (the maths,
+pure), :mod:`fjr_fmu.fmu` (the FMI layer and the component declarations),
+:mod:`fjr_fmu.cosim` (SSP and the master: generic) and :mod:`fjr_fmu.app`
+(the command line, summary, figures, system file and studies).
 """
 
 __version__ = "0.1.0"

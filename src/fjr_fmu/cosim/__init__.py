@@ -1,1 +1,2 @@
-"""Co-simulation of any SSP system of FMI 2.0 FMUs: reading SSP, the connection rules, the execution, the observers. Generic: no robot names."""
+"""Co-simulation of any SSP system of FMI 2.0 FMUs: reading SSP, the connection
+rules, the execution, the observers. Generic: no robot names."""

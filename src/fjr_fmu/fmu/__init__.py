@@ -1,1 +1,2 @@
-"""The FMI layer: the generic slave, the component declarations, the serialised state, the shim and the build."""
+"""The FMI layer: the generic slave, the component declarations, the serialised
+state, the shim and the build."""

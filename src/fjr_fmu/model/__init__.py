@@ -1,1 +1,2 @@
-"""The maths, pure: parameters, the arm, plant, trajectory, sensors, estimator, controller, scenarios, the in-process loop."""
+"""The maths, pure: parameters, the arm, plant, trajectory, sensors, estimator,
+controller, scenarios, the in-process loop."""
