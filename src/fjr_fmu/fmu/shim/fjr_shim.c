@@ -68,6 +68,44 @@ typedef struct {
     state_t *states;
 } instance_t;
 
+/* The Python C API the shim calls, looked up once in the libpython loaded
+ * globally (the shim links against no Python): each entry is a member of
+ * `py` and the symbol it comes from. */
+#define PY_API(X)                                                             \
+    X(int, IsInitialized, (void), "Py_IsInitialized")                         \
+    X(void, InitializeEx, (int), "Py_InitializeEx")                           \
+    X(void *, SaveThread, (void), "PyEval_SaveThread")                        \
+    X(int, Ensure, (void), "PyGILState_Ensure")                               \
+    X(void, Release, (int), "PyGILState_Release")                             \
+    X(void *, Import, (const char *), "PyImport_ImportModule")                \
+    X(void, DecRef, (void *), "Py_DecRef")                                    \
+    X(void, Fetch, (void **, void **, void **), "PyErr_Fetch")                \
+    X(void, Clear, (void), "PyErr_Clear")                                     \
+    X(void *, Str, (void *), "PyObject_Str")                                  \
+    X(const char *, AsUTF8, (void *), "PyUnicode_AsUTF8")                     \
+    X(void *, SysGet, (const char *), "PySys_GetObject")                      \
+    X(const char *, Version, (void), "Py_GetVersion")                         \
+    X(void *, FromLong, (long), "PyLong_FromLong")                            \
+    X(void *, AsVoidPtr, (void *), "PyLong_AsVoidPtr")                        \
+    X(void *, DictGet, (void *, void *), "PyDict_GetItem")                    \
+    X(int, DictDel, (void *, void *), "PyDict_DelItem")
+
+#define PY_MEMBER(ret, name, args, symbol) ret (*name) args;
+static struct { PY_API(PY_MEMBER) } py;
+
+/* 1 once every entry of `py` is found (a CPython we know), else 0. */
+static int python_api(void)
+{
+    static int found = 0;
+    if (found) return 1;
+    found = 1;
+#define PY_RESOLVE(ret, name, args, symbol)                                   \
+    py.name = (ret (*) args)dlsym(RTLD_DEFAULT, symbol);                      \
+    found = found && py.name;
+    PY_API(PY_RESOLVE)
+    return found;
+}
+
 /* The fjr_fast_t the instance's Python made while pythonfmu ran its
  * constructor on this thread, or NULL (fjr_fmu.fmu.fast.hand_over): it is
  * left in the dict sys._fjr_fast under this thread's id, and taken from
@@ -75,38 +113,19 @@ typedef struct {
  * host loaded the binary from. */
 static fjr_fast_t *take_fast(void)
 {
-    typedef int (*ensure_t)(void);
-    typedef void (*release_t)(int);
-    typedef void *(*sys_t)(const char *);
-    typedef void *(*long_t)(long);
-    typedef void *(*get_t)(void *, void *);
-    typedef int (*del_t)(void *, void *);
-    typedef void *(*ptr_t)(void *);
-    typedef void (*decref_t)(void *);
-    typedef void (*clear_t)(void);
-    ensure_t ensure = (ensure_t)dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
-    release_t release = (release_t)dlsym(RTLD_DEFAULT, "PyGILState_Release");
-    sys_t sys_get = (sys_t)dlsym(RTLD_DEFAULT, "PySys_GetObject");
-    long_t from_long = (long_t)dlsym(RTLD_DEFAULT, "PyLong_FromLong");
-    get_t get = (get_t)dlsym(RTLD_DEFAULT, "PyDict_GetItem");
-    del_t del = (del_t)dlsym(RTLD_DEFAULT, "PyDict_DelItem");
-    ptr_t as_ptr = (ptr_t)dlsym(RTLD_DEFAULT, "PyLong_AsVoidPtr");
-    decref_t decref = (decref_t)dlsym(RTLD_DEFAULT, "Py_DecRef");
-    clear_t clear = (clear_t)dlsym(RTLD_DEFAULT, "PyErr_Clear");
-    if (!ensure || !release || !sys_get || !from_long || !get || !del || !as_ptr || !decref || !clear)
-        return NULL;
-    int gil = ensure();
+    if (!python_api()) return NULL;
+    int gil = py.Ensure();
     fjr_fast_t *fast = NULL;
-    void *handed = sys_get("_fjr_fast");                      /* borrowed */
-    void *key = from_long((long)gettid());
-    void *address = handed && key ? get(handed, key) : NULL;  /* borrowed */
+    void *handed = py.SysGet("_fjr_fast");                    /* borrowed */
+    void *key = py.FromLong((long)gettid());
+    void *address = handed && key ? py.DictGet(handed, key) : NULL;   /* borrowed */
     if (address) {
-        fast = (fjr_fast_t *)as_ptr(address);
-        del(handed, key);
+        fast = (fjr_fast_t *)py.AsVoidPtr(address);
+        py.DictDel(handed, key);
     }
-    if (key) decref(key);
-    clear();
-    release(gil);
+    if (key) py.DecRef(key);
+    py.Clear();
+    py.Release(gil);
     return fast;
 }
 
@@ -117,22 +136,16 @@ static fjr_fast_t *take_fast(void)
  * numpy loaded). */
 static void start_python(const char *exe)
 {
-    typedef int (*is_init_t)(void);
-    typedef void (*init_t)(int);
-    typedef void *(*save_t)(void);
     typedef void (*set_name_t)(const wchar_t *);
     typedef wchar_t *(*decode_t)(const char *, size_t *);
-    is_init_t is_init = (is_init_t)dlsym(RTLD_DEFAULT, "Py_IsInitialized");
-    init_t init = (init_t)dlsym(RTLD_DEFAULT, "Py_InitializeEx");
-    save_t save = (save_t)dlsym(RTLD_DEFAULT, "PyEval_SaveThread");
-    set_name_t set_name = (set_name_t)dlsym(RTLD_DEFAULT, "Py_SetProgramName");
+    set_name_t set_name = (set_name_t)dlsym(RTLD_DEFAULT, "Py_SetProgramName");  /* until 3.12 */
     decode_t decode = (decode_t)dlsym(RTLD_DEFAULT, "Py_DecodeLocale");
-    if (!is_init || !init || !save || is_init()) return;
+    if (!python_api() || py.IsInitialized()) return;
     if (exe && set_name && decode) set_name(decode(exe, NULL));   /* kept for ever */
     int *utf8_mode = (int *)dlsym(RTLD_DEFAULT, "Py_UTF8Mode");
     if (utf8_mode) *utf8_mode = 1;       /* paths are UTF-8 text, whatever the host's locale */
-    init(0);
-    save();
+    py.InitializeEx(0);
+    py.SaveThread();
 }
 
 static void load_libpython(void)
@@ -356,42 +369,23 @@ static const char *resource_path(const char *uri, char *out, size_t n, const cha
    python3, its version, what is missing and what to install. */
 static int python_has_numpy(instance_t *c)
 {
-    typedef int (*ensure_t)(void);
-    typedef void (*release_t)(int);
-    typedef void *(*import_t)(const char *);
-    typedef void (*decref_t)(void *);
-    typedef void (*fetch_t)(void **, void **, void **);
-    typedef void *(*str_t)(void *);
-    typedef const char *(*utf8_t)(void *);
-    typedef void *(*sys_t)(const char *);
-    typedef const char *(*version_t)(void);
-    ensure_t ensure = (ensure_t)dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
-    release_t release = (release_t)dlsym(RTLD_DEFAULT, "PyGILState_Release");
-    import_t import = (import_t)dlsym(RTLD_DEFAULT, "PyImport_ImportModule");
-    decref_t decref = (decref_t)dlsym(RTLD_DEFAULT, "Py_DecRef");
-    fetch_t fetch = (fetch_t)dlsym(RTLD_DEFAULT, "PyErr_Fetch");
-    str_t str = (str_t)dlsym(RTLD_DEFAULT, "PyObject_Str");
-    utf8_t as_utf8 = (utf8_t)dlsym(RTLD_DEFAULT, "PyUnicode_AsUTF8");
-    sys_t sys_get = (sys_t)dlsym(RTLD_DEFAULT, "PySys_GetObject");
-    version_t version = (version_t)dlsym(RTLD_DEFAULT, "Py_GetVersion");
-    if (!ensure || !release || !import || !decref || !fetch || !str || !as_utf8 || !sys_get || !version)
-        return 1;                                 /* not a CPython we know: pythonfmu will say */
-    int gil = ensure();
-    void *numpy = import("numpy");
+    if (!python_api()) return 1;                 /* not a CPython we know: pythonfmu will say */
+    int gil = py.Ensure();
+    void *numpy = py.Import("numpy");
     if (numpy) {
-        decref(numpy);
-        release(gil);
+        py.DecRef(numpy);
+        py.Release(gil);
         return 1;
     }
     void *type = NULL, *value = NULL, *tb = NULL;
-    fetch(&type, &value, &tb);
-    void *text = value ? str(value) : NULL;
-    const char *reason = text ? as_utf8(text) : NULL;
-    void *executable = sys_get("executable");                 /* borrowed */
-    const char *exe = executable ? as_utf8(executable) : NULL;
+    py.Fetch(&type, &value, &tb);
+    void *text = value ? py.Str(value) : NULL;
+    const char *reason = text ? py.AsUTF8(text) : NULL;
+    void *executable = py.SysGet("executable");                 /* borrowed */
+    const char *exe = executable ? py.AsUTF8(executable) : NULL;
     if (!exe || !*exe) exe = python_exe[0] ? python_exe : "python3";
     char ver[32], minor[32];
-    snprintf(ver, sizeof ver, "%s", version());
+    snprintf(ver, sizeof ver, "%s", py.Version());
     ver[strcspn(ver, " ")] = '\0';                          /* 3.11.7 */
     const char *dot = strchr(ver, '.');
     snprintf(minor, sizeof minor, "%.*s", dot ? (int)(strcspn(dot + 1, ".") + (dot + 1 - ver)) : 0, ver);
@@ -399,11 +393,11 @@ static int python_has_numpy(instance_t *c)
              "numpy (%s): the FMU needs Python's standard library and numpy; install it with "
              "'%s -m pip install numpy' or put a python%s with numpy first on PATH",
              c->name, exe, ver, reason ? reason : "not found", exe, minor);
-    if (text) decref(text);
-    if (type) decref(type);
-    if (value) decref(value);
-    if (tb) decref(tb);
-    release(gil);
+    if (text) py.DecRef(text);
+    if (type) py.DecRef(type);
+    if (value) py.DecRef(value);
+    if (tb) py.DecRef(tb);
+    py.Release(gil);
     return 0;
 }
 
