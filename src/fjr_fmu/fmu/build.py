@@ -227,7 +227,8 @@ def compile_shim(identifier: str, status_vr: int) -> bytes:
         out = Path(tmp) / f"{identifier}.so"
         cmd = [cc, "-shared", "-fPIC", "-O2", "-Wall", "-Werror", f"-I{headers}", f"-I{PACKAGE / 'native'}",
                f'-DLIBPYTHON="{libpython}"', f'-DREAL_LIB="{identifier}_pythonfmu.so"',
-               f"-DSTATUS_VR={status_vr}", str(SHIM), "-o", str(out), "-ldl"]
+               f"-DSTATUS_VR={status_vr}", *map(str, sorted(SHIM.parent.glob("*.c"))), "-o",
+               str(out), "-ldl"]
         done = subprocess.run(cmd, capture_output=True, text=True)
         if done.returncode:
             raise BuildError(f"compiling the FMU shim failed: {done.stderr.strip()}")

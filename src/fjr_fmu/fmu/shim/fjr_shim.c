@@ -37,152 +37,11 @@
  * Compiled by fjr_fmu.build with -DLIBPYTHON="..." -DREAL_LIB="..."
  * -DSTATUS_VR=n, fast.h and the FMI 2.0 headers that fmpy ships.
  */
-#define _GNU_SOURCE
-#include <dlfcn.h>
-#include <limits.h>
-#include <stdarg.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
-#include <unistd.h>
-#include <wchar.h>
+#include "shim.h"
 
-#include "fast.h"
-#include "fmi2Functions.h"
-
-static void *real = NULL;
-static char python_exe[PATH_MAX + 16];       /* the python3 found on PATH, or "" */
-static char load_error[PATH_MAX + 512];      /* why libpython or the library did not load */
-
-/* An FMU state the host holds: pythonfmu's state, in this instance's list. */
-typedef struct state_s { struct state_s *next; fmi2FMUstate py; } state_t;
-
-/* What the host holds: pythonfmu's instance and its fast path (or NULL),
-   the host's callbacks and those pythonfmu gets, the live states. */
-typedef struct {
-    fmi2Component py;
-    fjr_fast_t *fast;
-    fmi2CallbackFunctions host, wrapped;
-    int logging;
-    char name[256];
-    state_t *states;
-} instance_t;
-
-/* The Python C API the shim calls, looked up once in the libpython loaded
- * globally (the shim links against no Python): each entry is a member of
- * `py` and the symbol it comes from. */
-#define PY_API(X)                                                             \
-    X(int, IsInitialized, (void), "Py_IsInitialized")                         \
-    X(void, InitializeEx, (int), "Py_InitializeEx")                           \
-    X(void *, SaveThread, (void), "PyEval_SaveThread")                        \
-    X(int, Ensure, (void), "PyGILState_Ensure")                               \
-    X(void, Release, (int), "PyGILState_Release")                             \
-    X(void *, Import, (const char *), "PyImport_ImportModule")                \
-    X(void, DecRef, (void *), "Py_DecRef")                                    \
-    X(void, Fetch, (void **, void **, void **), "PyErr_Fetch")                \
-    X(void, Clear, (void), "PyErr_Clear")                                     \
-    X(void *, Str, (void *), "PyObject_Str")                                  \
-    X(const char *, AsUTF8, (void *), "PyUnicode_AsUTF8")                     \
-    X(void *, SysGet, (const char *), "PySys_GetObject")                      \
-    X(const char *, Version, (void), "Py_GetVersion")                         \
-    X(void *, FromLong, (long), "PyLong_FromLong")                            \
-    X(void *, AsVoidPtr, (void *), "PyLong_AsVoidPtr")                        \
-    X(void *, DictGet, (void *, void *), "PyDict_GetItem")                    \
-    X(int, DictDel, (void *, void *), "PyDict_DelItem")
-
-#define PY_MEMBER(ret, name, args, symbol) ret (*name) args;
-static struct { PY_API(PY_MEMBER) } py;
-
-/* 1 once every entry of `py` is found (a CPython we know), else 0. */
-static int python_api(void)
-{
-    static int found = 0;
-    if (found) return 1;
-    found = 1;
-#define PY_RESOLVE(ret, name, args, symbol)                                   \
-    py.name = (ret (*) args)dlsym(RTLD_DEFAULT, symbol);                      \
-    found = found && py.name;
-    PY_API(PY_RESOLVE)
-    return found;
-}
-
-/* The fjr_fast_t the instance's Python made while pythonfmu ran its
- * constructor on this thread, or NULL (fjr_fmu.fmu.fast.hand_over): it is
- * left in the dict sys._fjr_fast under this thread's id, and taken from
- * there. The shim that instantiates is the one that takes it, wherever the
- * host loaded the binary from. */
-static fjr_fast_t *take_fast(void)
-{
-    if (!python_api()) return NULL;
-    int gil = py.Ensure();
-    fjr_fast_t *fast = NULL;
-    void *handed = py.SysGet("_fjr_fast");                    /* borrowed */
-    void *key = py.FromLong((long)gettid());
-    void *address = handed && key ? py.DictGet(handed, key) : NULL;   /* borrowed */
-    if (address) {
-        fast = (fjr_fast_t *)py.AsVoidPtr(address);
-        py.DictDel(handed, key);
-    }
-    if (key) py.DecRef(key);
-    py.Clear();
-    py.Release(gil);
-    return fast;
-}
-
-/* Start the interpreter as a Python host would have: named after the
- * python3 on PATH (so a venv's pyvenv.cfg applies), GIL released between
- * calls, never finalised (pythonfmu finalises only an interpreter it
- * started itself, from its worker thread at exit, which crashes with
- * numpy loaded). */
-static void start_python(const char *exe)
-{
-    typedef void (*set_name_t)(const wchar_t *);
-    typedef wchar_t *(*decode_t)(const char *, size_t *);
-    set_name_t set_name = (set_name_t)dlsym(RTLD_DEFAULT, "Py_SetProgramName");  /* until 3.12 */
-    decode_t decode = (decode_t)dlsym(RTLD_DEFAULT, "Py_DecodeLocale");
-    if (!python_api() || py.IsInitialized()) return;
-    if (exe && set_name && decode) set_name(decode(exe, NULL));   /* kept for ever */
-    int *utf8_mode = (int *)dlsym(RTLD_DEFAULT, "Py_UTF8Mode");
-    if (utf8_mode) *utf8_mode = 1;       /* paths are UTF-8 text, whatever the host's locale */
-    py.InitializeEx(0);
-    py.SaveThread();
-}
-
-static void load_libpython(void)
-{
-    if (dlsym(RTLD_DEFAULT, "Py_IsInitialized")) return;   /* a Python host */
-    const char *path = getenv("PATH");
-    char dir[PATH_MAX], resolved[PATH_MAX], lib[PATH_MAX + 256];
-    char *exe = python_exe;
-    const size_t exe_size = sizeof python_exe;
-    const char *found = NULL;
-    while (path && *path && !found) {
-        size_t n = strcspn(path, ":");
-        if (n > 0 && n < sizeof dir) {
-            memcpy(dir, path, n);
-            dir[n] = '\0';
-            snprintf(exe, exe_size, "%s/python3", dir);
-            if (access(exe, X_OK) == 0 && realpath(exe, resolved)) {
-                found = exe;
-                char *slash = strrchr(resolved, '/');
-                if (slash) *slash = '\0';                          /* <prefix>/bin */
-                snprintf(lib, sizeof lib, "%s/../lib/%s", resolved, LIBPYTHON);
-                if (dlopen(lib, RTLD_NOW | RTLD_GLOBAL)) {
-                    start_python(found);
-                    return;
-                }
-            }
-        }
-        path += n + (path[n] == ':');
-    }
-    if (!found) python_exe[0] = '\0';
-    if (!dlopen(LIBPYTHON, RTLD_NOW | RTLD_GLOBAL)) {
-        snprintf(load_error, sizeof load_error, "cannot load %s (%s): the FMU needs a python3 "
-                 "of that version with numpy on PATH", LIBPYTHON, dlerror());
-        return;
-    }
-    start_python(found);
-}
+INTERNAL void *real = NULL;
+INTERNAL char python_exe[PATH_MAX + 16];
+INTERNAL char load_error[PATH_MAX + 512];
 
 static void release_pystate(void)
 {
@@ -190,7 +49,7 @@ static void release_pystate(void)
     if (release) release();
 }
 
-static int load(void)
+INTERNAL int load(void)
 {
     if (real) return 1;
     load_libpython();
@@ -210,17 +69,9 @@ static int load(void)
     return 1;
 }
 
-#define RESOLVE(name, fail)                                              \
-    static name##TYPE *fn = NULL;                                        \
-    if (!fn) {                                                           \
-        if (!load() || !(fn = (name##TYPE *)dlsym(real, #name))) return fail; \
-    }
-
-#define PY(c) (((instance_t *)(c))->py)
-
 /* Python will see this call: C may not serve the instance until Python
    says so again (after a step it took). */
-static void to_python(fmi2Component c)
+INTERNAL void to_python(fmi2Component c)
 {
     if (((instance_t *)c)->fast) ((instance_t *)c)->fast->ready = 0;
 }
@@ -231,7 +82,7 @@ static fjr_fast_t *ready(fmi2Component c)
     return f && f->ready ? f : NULL;
 }
 
-static fmi2Status checked(fmi2Component c, fmi2Status s)
+INTERNAL fmi2Status checked(fmi2Component c, fmi2Status s)
 {
     RESOLVE(fmi2GetInteger, fmi2Error)
     if (s == fmi2Fatal) return s;
@@ -297,7 +148,7 @@ static void log_text(instance_t *c, fmi2Status status, const char *category, con
     c->host.logger(c->host.componentEnvironment, c->name, status, category ? category : "", out);
 }
 
-static void shim_log(instance_t *c, fmi2Status status, const char *fmt, ...)
+INTERNAL void shim_log(instance_t *c, fmi2Status status, const char *fmt, ...)
 {
     char text[8192];
     va_list ap;
@@ -365,42 +216,6 @@ static const char *resource_path(const char *uri, char *out, size_t n, const cha
     return out;
 }
 
-/* Whether the interpreter can import numpy; if not, one line saying which
-   python3, its version, what is missing and what to install. */
-static int python_has_numpy(instance_t *c)
-{
-    if (!python_api()) return 1;                 /* not a CPython we know: pythonfmu will say */
-    int gil = py.Ensure();
-    void *numpy = py.Import("numpy");
-    if (numpy) {
-        py.DecRef(numpy);
-        py.Release(gil);
-        return 1;
-    }
-    void *type = NULL, *value = NULL, *tb = NULL;
-    py.Fetch(&type, &value, &tb);
-    void *text = value ? py.Str(value) : NULL;
-    const char *reason = text ? py.AsUTF8(text) : NULL;
-    void *executable = py.SysGet("executable");                 /* borrowed */
-    const char *exe = executable ? py.AsUTF8(executable) : NULL;
-    if (!exe || !*exe) exe = python_exe[0] ? python_exe : "python3";
-    char ver[32], minor[32];
-    snprintf(ver, sizeof ver, "%s", py.Version());
-    ver[strcspn(ver, " ")] = '\0';                          /* 3.11.7 */
-    const char *dot = strchr(ver, '.');
-    snprintf(minor, sizeof minor, "%.*s", dot ? (int)(strcspn(dot + 1, ".") + (dot + 1 - ver)) : 0, ver);
-    shim_log(c, fmi2Error, "%s: the python3 this FMU runs in, %s (Python %s), cannot import "
-             "numpy (%s): the FMU needs Python's standard library and numpy; install it with "
-             "'%s -m pip install numpy' or put a python%s with numpy first on PATH",
-             c->name, exe, ver, reason ? reason : "not found", exe, minor);
-    if (text) py.DecRef(text);
-    if (type) py.DecRef(type);
-    if (value) py.DecRef(value);
-    if (tb) py.DecRef(tb);
-    py.Release(gil);
-    return 0;
-}
-
 FMI2_Export fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
                                           fmi2String resources, const fmi2CallbackFunctions *cb,
                                           fmi2Boolean visible, fmi2Boolean logging)
@@ -455,8 +270,6 @@ FMI2_Export fmi2Status fmi2Reset(fmi2Component c)
     inst->fast = take_fast();
     return s;
 }
-
-static void free_states(instance_t *c);
 
 FMI2_Export void fmi2FreeInstance(fmi2Component c)
 {
@@ -564,131 +377,3 @@ FMI2_Export fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2B
     return s == fmi2OK ? s : checked(c, s);
 }
 
-/* --- FMU states: handles of this instance ------------------------------------- */
-
-/* The link that holds state s in c's list, or NULL: s is compared, never
-   read, so a freed state or another FMU's is refused safely. */
-static state_t **find_state(instance_t *c, fmi2FMUstate s)
-{
-    for (state_t **p = &c->states; *p; p = &(*p)->next)
-        if ((fmi2FMUstate)*p == s) return p;
-    return NULL;
-}
-
-static state_t **known_state(fmi2Component c, fmi2FMUstate s, const char *call)
-{
-    state_t **p = s ? find_state(c, s) : NULL;
-    if (!p)
-        shim_log(c, fmi2Error, "%s: %s: %p is not a live FMU state of this instance (freed, "
-                 "of another instance or FMU, or never made)", ((instance_t *)c)->name, call, s);
-    return p;
-}
-
-static void free_py_state(fmi2Component c, fmi2FMUstate py)
-{
-    RESOLVE(fmi2FreeFMUstate, )
-    fn(PY(c), &py);
-}
-
-/* Put pythonfmu's state py in c's list and give the host its handle. */
-static fmi2Status hand_out(instance_t *c, fmi2FMUstate py, fmi2FMUstate *s, fmi2Status status)
-{
-    state_t *n = calloc(1, sizeof *n);
-    if (!n) {
-        free_py_state(c, py);
-        return fmi2Error;
-    }
-    n->py = py;
-    n->next = c->states;
-    c->states = n;
-    *s = n;
-    return status;
-}
-
-static void free_states(instance_t *c)
-{
-    while (c->states) {
-        state_t *n = c->states;
-        c->states = n->next;
-        free_py_state(c, n->py);
-        free(n);
-    }
-}
-
-FMI2_Export fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s)
-{
-    RESOLVE(fmi2GetFMUstate, fmi2Error)
-    if (!c || !s) return fmi2Error;
-    state_t **old = NULL;
-    if (*s && !(old = known_state(c, *s, "fmi2GetFMUstate"))) return fmi2Error;
-    fmi2FMUstate py = NULL;
-    fmi2Status status = fn(PY(c), &py);
-    if (status > fmi2Warning || !py) return status > fmi2Warning ? status : fmi2Error;
-    if (old) {                                   /* the host reuses its state: overwrite */
-        free_py_state(c, (*old)->py);
-        (*old)->py = py;
-        return status;
-    }
-    return hand_out(c, py, s, status);
-}
-
-FMI2_Export fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s)
-{
-    RESOLVE(fmi2SetFMUstate, fmi2Error)
-    if (!c) return fmi2Error;
-    state_t **p = known_state(c, s, "fmi2SetFMUstate");
-    if (!p) return fmi2Error;
-    to_python(c);
-    return checked(c, fn(PY(c), (*p)->py));
-}
-
-FMI2_Export fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s)
-{
-    if (!c) return fmi2Error;
-    if (!s || !*s) return fmi2OK;                /* FMI 2.0: nothing to free */
-    state_t **p = known_state(c, *s, "fmi2FreeFMUstate");
-    if (!p) return fmi2Error;
-    state_t *n = *p;
-    *p = n->next;
-    free_py_state(c, n->py);
-    free(n);
-    *s = NULL;
-    return fmi2OK;
-}
-
-FMI2_Export fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size)
-{
-    RESOLVE(fmi2SerializedFMUstateSize, fmi2Error)
-    if (!c || !size) return fmi2Error;
-    state_t **p = known_state(c, s, "fmi2SerializedFMUstateSize");
-    return p ? fn(PY(c), (*p)->py, size) : fmi2Error;
-}
-
-FMI2_Export fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n)
-{
-    RESOLVE(fmi2SerializeFMUstate, fmi2Error)
-    if (!c || (!b && n)) return fmi2Error;
-    state_t **p = known_state(c, s, "fmi2SerializeFMUstate");
-    return p ? fn(PY(c), (*p)->py, b, n) : fmi2Error;
-}
-
-/* pythonfmu makes the state from the bytes without looking at them; the
-   instance checks them (its _set_fmu_state on an unchecked state only
-   checks) before the host gets a handle. */
-FMI2_Export fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n,
-                                               fmi2FMUstate *s)
-{
-    RESOLVE(fmi2DeSerializeFMUstate, fmi2Error)
-    static fmi2SetFMUstateTYPE *check = NULL;
-    if (!check && !(check = (fmi2SetFMUstateTYPE *)dlsym(real, "fmi2SetFMUstate"))) return fmi2Error;
-    if (!c || !s || (!b && n)) return fmi2Error;
-    fmi2FMUstate py = NULL;
-    fmi2Status status = fn(PY(c), b, n, &py);
-    if (status > fmi2Warning || !py) return status > fmi2Warning ? status : fmi2Error;
-    to_python(c);
-    if (checked(c, check(PY(c), py)) > fmi2Warning) {
-        free_py_state(c, py);
-        return fmi2Error;
-    }
-    return hand_out(c, py, s, fmi2OK);
-}
