@@ -11,7 +11,8 @@ import numpy as np
 from fjr_fmu.model.closedloop import controller_signals
 from fjr_fmu.fmu.components import CONTROLLER
 from fjr_fmu.model.controller import Controller
-from fjr_fmu.fmu.fmi import Component, flatten, stretched
+from fjr_fmu.fmu.fmi import Component, stretched
+from fjr_fmu.fmu.values import flatten
 from fjr_fmu.model.parameters import Setup
 from fjr_fmu.model.plant import initial_state
 from fjr_fmu.model.trajectory import X_d, f_d

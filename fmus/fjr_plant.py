@@ -8,7 +8,8 @@ import numpy as np
 
 from fjr_fmu.model.closedloop import plant_signals
 from fjr_fmu.fmu.components import PLANT
-from fjr_fmu.fmu.fmi import Component, flatten
+from fjr_fmu.fmu.fmi import Component
+from fjr_fmu.fmu.values import flatten
 from fjr_fmu.model.parameters import Setup
 from fjr_fmu.model.plant import Plant, PlantState, advance, initial_state
 from fjr_fmu.model.sensors import Sensors

@@ -130,7 +130,8 @@ class _StopRequests:
 def _run(args) -> int:
     from ..fmu.components import DIAGNOSTICS
     from ..cosim.execution import Execution
-    from ..cosim.results import Fanout, check_output, observer_for, results_format
+    from ..cosim.output import check_output, results_format
+    from ..cosim.results import Fanout, observer_for
     from ..cosim.ssp_read import load
     from .summary import RobotSummary
 

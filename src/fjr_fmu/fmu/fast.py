@@ -1,7 +1,7 @@
 """The FMUs' fast path, the Python side (fast.h has the rules once).
 
 The Real values of an instance live in one array by value reference
-(:class:`~fjr_fmu.fmu.fmi.Values`). While the instance is *ready*, its C
+(:class:`~fjr_fmu.fmu.values.Values`). While the instance is *ready*, its C
 shim serves fmi2GetReal, fmi2SetReal of inputs and fmi2DoStep itself, from
 that array, through the compiled step (native/fast.c, ``fjr_fast_step``),
 without entering Python; the shim drops *ready* before it forwards any
