@@ -22,7 +22,7 @@ from fjr_fmu.model import arm as model
 from fjr_fmu.model.closedloop import Loop, simulate, tracking_errors
 from fjr_fmu.model.controller import Controller, ControllerError, desired_jets
 from fjr_fmu.model.estimator import ChainKF, Transform
-from fjr_fmu.model.parameters import Gains, Payload, Robot, Setup, Wall
+from fjr_fmu.model.parameters import Gains, Payload, Robot, Setup, Task, Wall
 from fjr_fmu.model.plant import Plant, initial_state, rk4, rk4_guard
 from fjr_fmu.model.scenarios import SCENARIOS
 from fjr_fmu.model.sensors import Measurement
@@ -126,14 +126,15 @@ def test_the_transform_estimator_is_the_python_reference(wall, python_only):
         assert (compiled.fd == 0.0) == (wall == "none" or y.f <= 0)
 
 
-@pytest.mark.parametrize("wall", ["rigid", "none"])
-def test_the_controller_sample_is_the_python_reference(wall, python_only):
+@pytest.mark.parametrize("wall, t_rest", [("rigid", 0.0), ("none", 0.0), ("rigid", 0.7)])
+def test_the_controller_sample_is_the_python_reference(wall, t_rest, python_only):
     # 300 samples of a perturbed task state (so S leaves the boundary layer
     # and sat() saturates), integrals running. The C sums the jets' Leibniz
     # terms in its own order, numpy's einsum, matmul and solve in theirs:
     # measured relative 1.7e-13 in v (kp^4 = 3.9e5 multiplies ulp-level
-    # differences of z), 1.3e-14 in tau; 1e-12 allowed.
-    setup = Setup(wall=Wall(model=wall))
+    # differences of z), 1.3e-14 in tau; 1e-12 allowed. With a rest at A
+    # first (t_rest), both shift the task by it.
+    setup = Setup(wall=Wall(model=wall), task=Task(t_rest=t_rest))
     gains = Gains()
     rng = np.random.default_rng(8)
     made = [Controller(setup.plant_robot, setup.wall, setup.task, gains, 1e-3) for _ in range(2)]

@@ -68,3 +68,18 @@ def test_profile_is_monotone_between_zero_and_one():
     u = np.linspace(0, 1, 1001)
     values = np.array([s9(x)[0] for x in u])
     assert values[0] == 0.0 and values[-1] == 1.0 and np.all(np.diff(values) >= 0)
+
+
+def test_a_rest_holds_at_A_with_the_preload_then_the_task_runs_as_without_it():
+    # t_rest shifts the whole task: during it, P_d = y_A and f_d = f0 with
+    # every derivative zero; after it, the jets of the task without a rest
+    # at t - t_rest, to the last bit (t - t_rest is formed exactly here).
+    import dataclasses
+    rest = dataclasses.replace(Task(), t_rest=0.5)
+    assert rest.duration == Task().duration + 0.5
+    for t in (0.0, 0.2, 0.4999):
+        np.testing.assert_array_equal(P_d(rest, t), [Task().y_A, 0, 0, 0, 0])
+        np.testing.assert_array_equal(f_d(rest, t), [Task().f0, 0, 0])
+    for t in (0.75, 1.5, 2.25, 3.5):
+        np.testing.assert_array_equal(P_d(rest, t), P_d(Task(), t - 0.5))
+        np.testing.assert_array_equal(f_d(rest, t), f_d(Task(), t - 0.5))

@@ -182,10 +182,12 @@ class Task(Validated):
     T_move: float = parameter(1.5, "T", "s", "duration of each of the two moves", POSITIVE)
     f0: float = parameter(1.0, "f_0", "N", "preload: normal force at rest at A", NON_NEGATIVE)
     f_max: float = parameter(12.0, "f_max", "N", "normal force held after the first move", NON_NEGATIVE)
+    t_rest: float = parameter(0.0, "t_r", "s", "rest at A before the first move (the estimator "
+                              "converges while the controller holds the preload)", NON_NEGATIVE)
 
     @property
     def duration(self) -> float:
-        return 2.0 * self.T_move
+        return self.t_rest + 2.0 * self.T_move
 
 
 # --- controller and sensors --------------------------------------------------

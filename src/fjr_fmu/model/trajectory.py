@@ -48,7 +48,9 @@ def _move(t: float, T: float, start: float, end: float, order: int) -> np.ndarra
 
 
 def P_d(task: Task, t: float, order: int = 4) -> np.ndarray:
-    """Jet of the desired tangential position y: A -> B in T, back in T."""
+    """Jet of the desired tangential position y: at A for t_rest, then A -> B
+    in T, back in T."""
+    t = t - task.t_rest
     if t < task.T_move:
         return _move(t, task.T_move, task.y_A, task.y_B, order)
     return _move(t - task.T_move, task.T_move, task.y_B, task.y_A, order)
@@ -56,7 +58,7 @@ def P_d(task: Task, t: float, order: int = 4) -> np.ndarray:
 
 def f_d(task: Task, t: float, order: int = 2) -> np.ndarray:
     """Jet of the desired normal force: f0 -> f_max over the first move."""
-    return _move(t, task.T_move, task.f0, task.f_max, order)
+    return _move(t - task.t_rest, task.T_move, task.f0, task.f_max, order)
 
 
 def X_d(task: Task, x_w: float, t: float, order: int = 4) -> np.ndarray:

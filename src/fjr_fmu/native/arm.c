@@ -186,8 +186,9 @@ int fjr_controller_update(const fjr_controller_t *c, fjr_controller_state_t *s, 
         dirs[1][0] = tg[0];
         dirs[1][1] = tg[1];
     }
-    if (t < task->T_move) move(c, t, task->y_A, task->y_B, 4, P);    /* trajectory.X_d */
-    else move(c, t - task->T_move, task->y_B, task->y_A, 4, P);
+    double tm = t - task->t_rest;                                 /* time into the task */
+    if (tm < task->T_move) move(c, tm, task->y_A, task->y_B, 4, P);  /* trajectory.X_d */
+    else move(c, tm - task->T_move, task->y_B, task->y_A, 4, P);
     for (k = 0; k < 5; k++) {
         Xd[k][0] = k == 0 ? c->wall.x_w : 0.0;
         Xd[k][1] = P[k];
@@ -196,7 +197,7 @@ int fjr_controller_update(const fjr_controller_t *c, fjr_controller_state_t *s, 
         for (j = 0; j < ndir; j++)
             z[k][j] = (Xd[k][0] - a.X[k][0]) * dirs[j][0] + (Xd[k][1] - a.X[k][1]) * dirs[j][1];
     if (contact) {
-        move(c, t, task->f0, task->f_max, 2, fdj);
+        move(c, tm, task->f0, task->f_max, 2, fdj);
         z_f[0] = fdj[0] - f;
         z_f[1] = fdj[1] - fd;
     }

@@ -24,7 +24,7 @@ enum fjr_contact_model { FJR_RIGID, FJR_COMPLIANT, FJR_NONE };
 
 typedef struct { double l1, l2, d1, d2, d3, bl1, bl2, bm1, bm2, k1, k2, Im1, Im2; } fjr_robot_t;
 typedef struct { double model, x_w, k_w, c_w, n[2], t[2]; } fjr_wall_t;   /* n, t: normal, tangent */
-typedef struct { double y_A, y_B, T_move, f0, f_max; } fjr_task_t;
+typedef struct { double y_A, y_B, T_move, f0, f_max, t_rest; } fjr_task_t;
 typedef struct { double kp, kf, phi_p, phi_f, Kd_p, Kd_f; } fjr_gains_t;
 typedef struct { double h; } fjr_sampling_t;
 typedef struct { double substeps, alpha, beta, omega_max; } fjr_integration_t;
