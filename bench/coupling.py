@@ -23,7 +23,8 @@ from fjr_fmu.app.summary import robot_summary
 
 def run(ssp: Path, scenario: str, algorithm: str, out: Path) -> tuple[list[str], np.ndarray]:
     config = load(ssp)
-    execution = Execution(config, scenario, algorithm=algorithm, record=tuple(DIAGNOSTICS))
+    execution = Execution(config, scenario, algorithm=algorithm, record=tuple(DIAGNOSTICS),
+                          stop_time=SCENARIOS[scenario].setup.task.duration)
     observer = CSVObserver(out, execution.columns())
     try:
         execution.run(observer)

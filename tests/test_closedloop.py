@@ -145,3 +145,33 @@ def test_same_seed_same_run_other_seed_other_run():
     c = simulate(short.replace(noise=Noise(seed=2)))
     assert all(np.array_equal(a[k], b[k]) for k in a)
     assert not np.array_equal(a["q_meas"], c["q_meas"])
+
+
+@pytest.mark.slow
+def test_a_rest_with_the_preload_held_brings_exp2_inside_the_experimental_bounds():
+    # exp2's worst seeds break the paper's < 4 mm, < 0.04 m/s in the first
+    # 0.3 s, the controller acting on a filter still converging from its
+    # first noisy samples. Holding the preload open loop for 0.5 s first
+    # (exp2-rest) brings every one of seeds 1-20 inside; without the rest 7
+    # of those 20 are outside (README: 98 of 100 inside against 55).
+    def inside(name, seed):
+        sc = SCENARIOS[name].replace(noise=Noise(seed=seed))
+        e = tracking_errors(sc, simulate(sc))
+        return e["P"] < EXP_P and e["V"] < EXP_V
+    seeds = range(1, 21)
+    assert all(inside("exp2-rest", s) for s in seeds)
+    assert sum(inside("exp2", s) for s in seeds) <= 15
+
+
+def test_during_the_rest_the_controller_holds_the_preload_open_loop():
+    sc = SCENARIOS["exp2-rest"]
+    short = Task(t_rest=0.5, T_move=0.05, y_B=-0.19)
+    r = simulate(sc.replace(setup=dataclasses.replace(sc.setup, task=short)))
+    rest = r["time"] < 0.5
+    hold = r["tau"][0]
+    assert np.all(r["tau"][rest] == hold) and np.all(r["v"][rest] == 0.0)
+    # the torque that balances the preload at A (K (qm0 - q0) = J^T n f0)
+    q0 = model.inverse_kinematics(sc.controller_robot, sc.setup.wall.x_w, sc.setup.task.y_A)
+    np.testing.assert_allclose(hold, model.J(sc.controller_robot, q0[None])[0].T @ [1.0, 0.0]
+                               * sc.setup.task.f0, rtol=1e-12)
+    assert not np.all(r["tau"][~rest] == hold)

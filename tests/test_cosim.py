@@ -87,9 +87,9 @@ def test_gauss_seidel_equals_the_in_process_loop(system, name, tmp_path):
     # A sampler (estimator, controller) holds, over the step from t_k, what
     # it computed at t_k: its value recorded at t_k+1 is the in-process value
     # at t_k. With that, every signal agrees to 1e-9 (in fact bit for bit).
-    columns, data = cosim(system, name, tmp_path)
+    columns, data = cosim(system, name, tmp_path, stop_time=SCENARIOS[name].setup.task.duration)
     ref = reference(name)
-    assert len(data) == len(ref["time"]) == 3001
+    assert len(data) == len(ref["time"]) == SCENARIOS[name].steps + 1
     np.testing.assert_array_equal(data[:, 0], ref["time"])
     for j, column in enumerate(columns[1:], 1):
         component, variable = column.split(".", 1)
@@ -106,10 +106,11 @@ def test_jacobi_stays_stable(system, name, tmp_path):
     # plant at t_k+1, so the arm lags by about max|P_d'| h. Stable means no
     # more than that: the Gauss-Seidel error plus 2 h max|P_d'|.
     from fjr_fmu.app.summary import robot_summary
-    columns, data = cosim(system, name, tmp_path, algorithm="jacobi")
+    stop = SCENARIOS[name].setup.task.duration
+    columns, data = cosim(system, name, tmp_path, algorithm="jacobi", stop_time=stop)
     assert np.all(np.isfinite(data))
     jacobi = robot_summary(columns, data)
-    gs_columns, gs_data = cosim(system, name, tmp_path)
+    gs_columns, gs_data = cosim(system, name, tmp_path, stop_time=stop)
     gauss = robot_summary(gs_columns, gs_data)
     peak_speed = 0.4 / 1.5 * 315 / 128
     assert jacobi["max |P_d - P| (m)"] <= gauss["max |P_d - P| (m)"] + 2 * H * peak_speed
@@ -260,7 +261,9 @@ SIM_P, SIM_V, SIM_F = 0.25e-3, 1.25e-3, 0.006      # the paper's simulation figu
 
 
 def _run_cli(system, name, out, capsys):
-    assert main(["run", str(system), "--parameter-set", name, "-o", str(out)]) == 0
+    # the whole task: a scenario with a rest runs longer than system.ssp's default
+    stop = repr(SCENARIOS[name].setup.task.duration)
+    assert main(["run", str(system), "--parameter-set", name, "--stop-time", stop, "-o", str(out)]) == 0
     printed = {}
     for line in capsys.readouterr().out.splitlines():
         if line.startswith("  "):

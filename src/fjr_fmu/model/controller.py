@@ -102,6 +102,7 @@ class Controller:
         self.robot, self.wall, self.task, self.gains, self.h = robot, wall, task, gains, h
         self.E = directions(wall)
         self.contact = wall.model != "none"
+        self.hold = hold_torque(robot, wall, task)
         self.kernel = native.Buffers(params=self.params(),
                                      state=np.zeros(len(layout.slots("fjr_controller_state_t"))),
                                      x=np.zeros((4, 2)),
@@ -112,7 +113,8 @@ class Controller:
         """fjr_controller_t of kernels.h."""
         s9 = [[0.0] * (10 - len(c)) + c for c in S9_DERIVATIVES[:5]]
         return layout.pack("fjr_controller_t", robot=self.robot, wall=self.wall, task=self.task,
-                           gains=self.gains, sampling={"h": self.h}, cond_max=COND_MAX, s9=s9)
+                           gains=self.gains, sampling={"h": self.h}, cond_max=COND_MAX, s9=s9,
+                           hold=self.hold)
 
     @native.twin("controller_update")
     def update(self, t: float, x: np.ndarray, f: float, fd: float) -> Output:
@@ -129,6 +131,10 @@ class Controller:
         z = (Xd[:4] - model.X(self.robot, x)) @ E                   # z .. z''' per direction
         fdj = f_d(self.task, t) if self.contact else np.zeros(3)
         z_f = fdj[:2] - [f, fd] if self.contact else np.zeros(2)
+        tg = self.wall.t
+        if t < self.task.t_rest:          # the rest at A: the preload held open loop
+            return Output(self.hold.copy(), np.zeros(2), float(Xd[0] @ tg), float(fdj[0]),
+                          np.zeros(E.shape[1]), 0.0, z[0], float(z_f[0]), float(Xd[1] @ tg))
         I_p, I_f = self._integrate(z[0], z_f[0])
         S_p = z[3] + 4 * kp * z[2] + 6 * kp ** 2 * z[1] + 4 * kp ** 3 * z[0] + kp ** 4 * I_p
         P4 = (Xd[4] @ E + 4 * kp * z[3] + 6 * kp ** 2 * z[2] + 4 * kp ** 3 * z[1]
@@ -137,7 +143,6 @@ class Controller:
         f2 = fdj[2] + 2 * kf * z_f[1] + kf ** 2 * z_f[0] + g.Kd_f * sat(S_f / g.phi_f)
         F = np.outer([f, fd], n) if self.contact else np.zeros((2, 2))
         tau, v = torque(self.robot, x, F, E @ P4, f2 if self.contact else 0.0, n)   # eqs 27, 20
-        tg = self.wall.t
         return Output(tau, v, float(Xd[0] @ tg), float(fdj[0]), S_p, float(S_f), z[0],
                       float(z_f[0]), float(Xd[1] @ tg))
 
@@ -156,6 +161,16 @@ class Controller:
         if not (np.all(np.isfinite(x)) and math.isfinite(f) and math.isfinite(fd)):
             raise ControllerError(f"controller input is not finite: x = {x.tolist()}, "
                                   f"f = {f}, f' = {fd}")
+
+
+def hold_torque(robot: Robot, wall: Wall, task: Task) -> np.ndarray:
+    """The motor torque that holds the arm at rest at A pressing with the
+    preload f0, from this model: K (qm0 - q0) of the rest state (notes 2).
+    During the task's rest (``task.t_rest``) the controller holds it open
+    loop while the estimator converges."""
+    from .plant import initial_state                 # here: plant needs no controller
+    rest = initial_state(Setup(robot=robot, wall=wall, task=task))
+    return robot.K @ (rest.qm - rest.q)
 
 
 def singular_error(x: np.ndarray, c: float) -> ControllerError:

@@ -25,6 +25,9 @@ exp1-mismatch            controller uses the I-DEAS column, plant the sine sweep
                          true state
 exp1-mismatch-nominal    the same, the transform through the I-DEAS column
 exp2                     the paper's full system: payload, sensor noise, LQE
+exp2-rest                exp2 after 0.5 s at rest at A: the controller holds the
+                         preload open loop while the filter converges (3.5 s:
+                         run it with --stop-time 3.5)
 free                     no wall: both coordinates position-controlled
 =======================  ==========================================================
 """
@@ -34,7 +37,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
-from .parameters import (NOISE_FREE, Estimation, Gains, Integration, Noise, Payload, Robot, Sampling, Setup, Wall)
+from .parameters import (NOISE_FREE, Estimation, Gains, Integration, Noise, Payload, Robot,
+                         Sampling, Setup, Task, Wall)
 from .validated import ParameterError
 
 TRANSFORM_MODELS = ("plant", "controller")
@@ -117,6 +121,9 @@ SCENARIOS = {s.name: s for s in [
              transform_model="controller"),
     Scenario("exp2", "payload, sensor noise, LQE estimator (the paper's full system)",
              setup=_PAYLOAD, noise=Noise(), estimation=Estimation(mode="lqe")),
+    Scenario("exp2-rest", "exp2 after 0.5 s at A, the preload held while the filter converges",
+             setup=Setup(payload=Payload(), task=Task(t_rest=0.5)), noise=Noise(),
+             estimation=Estimation(mode="lqe")),
     Scenario("free", "no wall: both end-effector coordinates position-controlled",
              setup=Setup(wall=Wall(model="none"))),
 ]}

@@ -201,6 +201,19 @@ int fjr_controller_update(const fjr_controller_t *c, fjr_controller_state_t *s, 
         z_f[0] = fdj[0] - f;
         z_f[1] = fdj[1] - fd;
     }
+    if (tm < 0.0) {                     /* the rest at A: the preload held open loop */
+        out->tau[0] = c->hold[0];
+        out->tau[1] = c->hold[1];
+        out->v[0] = out->v[1] = 0.0;
+        out->P_d = Xd[0][0] * tg[0] + Xd[0][1] * tg[1];
+        out->P_d_dot = Xd[1][0] * tg[0] + Xd[1][1] * tg[1];
+        out->f_d = fdj[0];
+        out->S_p[0] = out->S_p[1] = out->S_f = 0.0;
+        out->e_P[0] = z[0][0];
+        out->e_P[1] = ndir > 1 ? z[0][1] : 0.0;
+        out->e_f = z_f[0];
+        return 0;
+    }
     if (s->started != 0.0) {                                      /* Controller._integrate */
         for (j = 0; j < ndir; j++) s->I_p[j] = s->I_p[j] + 0.5 * h * (s->z_p[j] + z[0][j]);
         s->I_f = s->I_f + 0.5 * h * (s->z_f + z_f[0]);

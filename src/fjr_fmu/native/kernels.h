@@ -44,6 +44,7 @@ typedef struct {
     fjr_gains_t gains;
     fjr_sampling_t sampling;
     double cond_max;           /* controller.COND_MAX */
+    double hold[2];            /* the torque that holds the arm at A with the preload (the rest) */
     double s9[5][10];          /* Horner coefficients of s9 and its first 4 derivatives */
 } fjr_controller_t;
 /* the integrals (trapezoid rule), the last sample's errors, 1 once there was one */
