@@ -213,29 +213,50 @@ class Execution:
         return {"Real": fmu.getReal, "Integer": fmu.getInteger, "Boolean": fmu.getBoolean}[kind](vrs)
 
     def _transfer(self, links: list[Link], t: float) -> bool:
-        """Pass values along ``links``; whether any target changed (a NaN
+        """Pass values along ``links``, one get per source and type and one
+        get and set per target (an FMU in initialisation mode may compute
+        its outputs anew at every read); whether any target changed (a NaN
         that stays NaN is no change: the FMU's own checks report it)."""
         changed = False
-        for link in links:
-            value = self._get(link.source, [link.source_vr], link.type)[0]
-            if link.type == "Real":
-                value = link.factor * value + link.offset
-            old = self._get(link.target, [link.target_vr], link.type)[0]
-            if old != value and not (link.type == "Real" and math.isnan(old) and math.isnan(value)):
-                changed = True
-            self._set(link, value, transformed=True)
+        for (source, kind), group in _grouped(links, lambda k: (k.source, k.type)):
+            got = self._get(source, [k.source_vr for k in group], kind)
+            if kind == "Real":
+                got = [k.factor * v + k.offset for k, v in zip(group, got)]
+            sent = dict(zip(map(id, group), got))
+            for target, into in _grouped(group, lambda k: k.target):
+                values = [sent[id(k)] for k in into]
+                old = self._get(target, [k.target_vr for k in into], kind)
+                changed = changed or any(
+                    a != b and not (kind == "Real" and math.isnan(a) and math.isnan(b))
+                    for a, b in zip(old, values))
+                self._setter(target, kind)([k.target_vr for k in into], values)
         return changed
+
+    def _setter(self, i: int, kind: str):
+        fmu = self.slaves[i].fmu
+        return {"Real": fmu.setReal, "Integer": fmu.setInteger, "Boolean": fmu.setBoolean,
+                "String": fmu.setString}[kind]
+
+    def _set_parameters(self, slave: Slave, values: dict, t: float) -> None:
+        """The parameter set's values, one call per type; where one fails,
+        one by one, so the error names the parameter."""
+        i = self.index[slave.name]
+        for kind, names in _grouped(values, lambda name: slave.variables[name].type):
+            vrs = [slave.variables[n].valueReference for n in names]
+            try:
+                self._setter(i, kind)(vrs, [values[n][1] for n in names])
+            except Exception:
+                for name, vr in zip(names, vrs):
+                    self._call(slave, f"setting {name}", t, self._setter(i, kind), [vr],
+                               [values[name][1]])
+                raise
 
     def initialise(self) -> None:
         t = self.t0
         for slave, values in zip(self.slaves, self.parameters):
             self._call(slave, "setupExperiment", t, slave.fmu.setupExperiment, None, t, self.stop)
             self._call(slave, "enterInitializationMode", t, slave.fmu.enterInitializationMode)
-            for name, (_, value) in values.items():
-                var = slave.variables[name]
-                setter = {"Real": slave.fmu.setReal, "Integer": slave.fmu.setInteger,
-                          "Boolean": slave.fmu.setBoolean, "String": slave.fmu.setString}[var.type]
-                self._call(slave, f"setting {name}", t, setter, [var.valueReference], [value])
+            self._call(slave, "setting parameters", t, self._set_parameters, slave, values, t)
         for _ in range(SETTLE_ROUNDS):
             if not self._call(self.slaves[0], "initial value transfer", t, self._transfer, self.links, t):
                 break
@@ -264,13 +285,11 @@ class Execution:
         row[0] = self.time(k)
         np.take(self.values, self.record_index, out=row[1:])
 
-    def _set(self, link: Link, value, transformed: bool = False) -> None:
-        fmu = self.slaves[link.target].fmu
+    def _set(self, link: Link, value) -> None:
+        """The target of ``link`` set from the source's ``value``."""
         if link.type == "Real":
-            fmu.setReal([link.target_vr], [value if transformed else link.factor * value + link.offset])
-        else:
-            {"Integer": fmu.setInteger, "Boolean": fmu.setBoolean,
-             "String": fmu.setString}[link.type]([link.target_vr], [value])
+            value = link.factor * value + link.offset
+        self._setter(link.target, link.type)([link.target_vr], [value])
 
     def do_step(self, i: int, t: float, h: float) -> None:
         try:
@@ -335,3 +354,11 @@ class Execution:
                 pass
             shutil.rmtree(slave.folder, ignore_errors=True)
         self.slaves = []
+
+
+def _grouped(items, key) -> list[tuple[object, list]]:
+    """``items`` grouped by ``key``, groups and items in their first order."""
+    groups: dict = {}
+    for item in items:
+        groups.setdefault(key(item), []).append(item)
+    return list(groups.items())
