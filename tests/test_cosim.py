@@ -309,3 +309,14 @@ def test_the_run_summary_equals_the_in_process_figures(system, name, tmp_path, c
     for key, value in expected.items():
         assert figures[key] == pytest.approx(value, rel=0, abs=1e-9), key
         assert printed[key] == f"{value:.6g}", key
+
+
+def test_a_run_that_would_cut_the_task_says_so(system, tmp_path, capsys):
+    # system.ssp stops at exp2's 3 s; exp2-rest's task lasts 3.5 s
+    assert main(["run", str(system), "--parameter-set", "exp2-rest", "-o", str(tmp_path / "r.csv")]) == 0
+    assert "the task of exp2-rest lasts 3.5 s" in capsys.readouterr().err
+    assert main(["run", str(system), "--parameter-set", "exp2-rest", "--stop-time", "3.5",
+                 "-o", str(tmp_path / "r.csv")]) == 0
+    assert main(["run", str(system), "--stop-time", "0.1", "-o", str(tmp_path / "r.csv")]) == 0
+    assert main(["run", str(system), "-o", str(tmp_path / "r.csv")]) == 0
+    assert "warning" not in capsys.readouterr().err

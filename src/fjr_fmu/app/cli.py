@@ -145,6 +145,8 @@ def _run(args) -> int:
         config = load(args.ssp, args.max_extract_mb * 1e6)
         known = {f"{c}.{v}" for c, comp in config.components.items() for v in comp.connectors}
         wanted = [s for s in DIAGNOSTICS if s in known or _in_fmu(config, s)] + args.record
+        if args.stop_time is None:
+            _warn_if_the_task_is_cut(config, args.parameter_set, overrides)
         execution = Execution(config, args.parameter_set, args.step_size, args.stop_time,
                               args.algorithm, tuple(dict.fromkeys(wanted)),
                               warn=lambda m: print(f"fjr-cosim run: warning: {m}", file=sys.stderr),
@@ -192,6 +194,29 @@ def _overrides(items: list[str]) -> dict[str, str]:
             raise ValueError(f"--set {item!r}: expected COMPONENT.VARIABLE=VALUE")
         out[name.strip()] = value.strip()
     return out
+
+
+def _warn_if_the_task_is_cut(config, parameter_set: str | None, overrides: dict) -> None:
+    """The robot's task lasts task.t_rest + 2 task.T_move (the controller's
+    values in the chosen parameter set and --set); a system whose default
+    stop time differs (system.ssp stops at exp2's 3 s) would cut it or
+    outlast it without a word."""
+    from ..model.parameters import Task
+    comp = config.components.get("controller")
+    if comp is None or config.stop_time is None:
+        return
+    sets = comp.parameter_sets
+    chosen = (sets[0] if sets and parameter_set is None else
+              next((p for p in sets if p.name == parameter_set), None))
+    values = {k: v for k, (_, v) in chosen.values.items()} if chosen else {}
+    task = {f: float(overrides.get(f"controller.task.{f}", values.get(f"task.{f}", getattr(Task(), f))))
+            for f in ("t_rest", "T_move")}
+    length = task["t_rest"] + 2 * task["T_move"]
+    if abs(length - config.stop_time) > 1e-9 * length:
+        print(f"fjr-cosim run: warning: the task of {parameter_set or 'the default set'} lasts "
+              f"{length:g} s (task.t_rest + 2 task.T_move), the system stops at "
+              f"{config.stop_time:g} s: pass --stop-time {length:g} to run all of it",
+              file=sys.stderr)
 
 
 def _in_fmu(config, name: str) -> bool:
