@@ -201,17 +201,16 @@ def _warn_if_the_task_is_cut(config, parameter_set: str | None, overrides: dict)
     values in the chosen parameter set and --set); a system whose default
     stop time differs (system.ssp stops at exp2's 3 s) would cut it or
     outlast it without a word."""
+    import dataclasses
+
     from ..model.parameters import Task
     comp = config.components.get("controller")
     if comp is None or config.stop_time is None:
         return
-    sets = comp.parameter_sets
-    chosen = (sets[0] if sets and parameter_set is None else
-              next((p for p in sets if p.name == parameter_set), None))
-    values = {k: v for k, (_, v) in chosen.values.items()} if chosen else {}
-    task = {f: float(overrides.get(f"controller.task.{f}", values.get(f"task.{f}", getattr(Task(), f))))
-            for f in ("t_rest", "T_move")}
-    length = task["t_rest"] + 2 * task["T_move"]
+    given = {name: value for name, (_, value) in comp.values_of(parameter_set).items()}
+    given.update({n.partition(".")[2]: v for n, v in overrides.items() if n.startswith("controller.")})
+    fields = {f: float(given[f"task.{f}"]) for f in ("t_rest", "T_move") if f"task.{f}" in given}
+    length = dataclasses.replace(Task(), **fields).duration
     if abs(length - config.stop_time) > 1e-9 * length:
         print(f"fjr-cosim run: warning: the task of {parameter_set or 'the default set'} lasts "
               f"{length:g} s (task.t_rest + 2 task.T_move), the system stops at "

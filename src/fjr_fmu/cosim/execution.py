@@ -104,11 +104,7 @@ class Execution:
                            f"{', '.join(known) or 'none'}")
         chosen = []
         for slave in self.slaves:
-            sets = self.config.components[slave.name].parameter_sets
-            if name is None:
-                values = sets[0].values if sets else {}
-            else:
-                values = next((s.values for s in sets if s.name == name), {})
+            values = self.config.components[slave.name].values_of(name)
             for var, (kind, value) in values.items():
                 if var not in slave.variables:
                     raise SSPError(f"parameter set {name or 'default'}: component {slave.name!r} "

@@ -55,6 +55,13 @@ class Component:
     connectors: dict[str, Connector]
     parameter_sets: list[ParameterSet]
 
+    def values_of(self, name: str | None) -> dict[str, tuple[str, object]]:
+        """The values of parameter set ``name`` (None: the first binding, as
+        libcosim applies by default); none if this component has no such set."""
+        if name is None:
+            return self.parameter_sets[0].values if self.parameter_sets else {}
+        return next((s.values for s in self.parameter_sets if s.name == name), {})
+
 
 @dataclass
 class Connection:
