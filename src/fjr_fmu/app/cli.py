@@ -135,7 +135,7 @@ def _run(args) -> int:
     from ..cosim.ssp_read import load
     from .summary import RobotSummary
 
-    overrides = _overrides(args.set)
+    overrides = parse_overrides(args.set)
     check_output(args.output, args.ssp)
     if args.plot and results_format(args.output) != ".csv":
         raise ValueError("--plot draws from a CSV results file (-o results.csv)")
@@ -186,7 +186,7 @@ def _run(args) -> int:
         stop.restore()
 
 
-def _overrides(items: list[str]) -> dict[str, str]:
+def parse_overrides(items: list[str]) -> dict[str, str]:
     out = {}
     for item in items:
         name, sep, value = item.partition("=")

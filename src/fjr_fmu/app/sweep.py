@@ -69,13 +69,13 @@ def _prepare(args, varies: list[Vary]) -> tuple[Settings, list[str]]:
     set, --set, times, every --vary) and give the settings and the figures
     a run reports. Errors of the system itself are raised as `run` raises
     them; a bad --vary is a SpecError."""
-    from .cli import _overrides
+    from .cli import parse_overrides
     from ..fmu.components import DIAGNOSTICS
     from ..cosim.execution import Execution
     from ..cosim.ssp_read import load
     from .summary import RobotSummary
     try:
-        fixed = _overrides(args.set)
+        fixed = parse_overrides(args.set)
     except ValueError as e:
         raise SpecError(str(e)) from None
     config = load(args.ssp)

@@ -76,9 +76,8 @@ class Execution:
             self._override(overrides or {})
             self.recorded = self._recorded(record)
             self.coupling = ALGORITHMS[algorithm](self.slaves, self.links)
-            self.transfers = plan(self.slaves, self.links, self.recorded)
             (self.values, self.record_index, self.ports, self.other_reads,
-             self.other_links) = self.transfers
+             self.other_links) = plan(self.slaves, self.links, self.recorded)
         except BaseException:
             self.close()
             raise

@@ -21,7 +21,6 @@ outputs by name (kernels.h's ``_in_t``, ``_out_t``).
 from __future__ import annotations
 
 import ctypes
-import platform
 import sys
 import threading
 
@@ -48,7 +47,7 @@ def hand_over(fast) -> bool:
     thread's id right after pythonfmu's constructor returns, whichever copy
     of the binary the host loaded. False where there is no shim (another
     platform): every call then goes to Python."""
-    if not (sys.platform.startswith("linux") and platform.machine() == "x86_64"):
+    if not native.LINUX64:
         return False
     sys.__dict__.setdefault(HANDED, {})[threading.get_native_id()] = ctypes.addressof(fast)
     return True

@@ -3,7 +3,7 @@ between them and the Python reference.
 
 Each step's maths is a few hundred floating-point operations on 2-vectors
 and 4x4 matrices; interpreted, that is ~100 us per part and per step, most
-of a co-simulation step. The Python (model.py's jets, and plant.py,
+of a co-simulation step. The Python (model/arm.py's jets, and plant.py,
 estimator.py, controller.py on top of them) is the reference, written once
 for reading against the paper, and runs wherever the library is missing;
 kernels.c spells the hot parts (the plant's RK4 step, contact force and
@@ -23,7 +23,7 @@ Where the library comes from:
   FMU's resources (linux64); an FMU never compiles anything on its host;
 - from a source install: compiled on first use with the system C compiler
   (``$CC``, else ``cc``) into ``$XDG_CACHE_HOME/fjr-cosim`` (default
-  ``~/.cache/fjr-cosim``), named by the hash of kernels.c.
+  ``~/.cache/fjr-cosim``), named by the hash of the C sources.
 
 ``FJR_KERNELS=python`` in the environment (or :data:`PYTHON_ONLY` set at
 run time) runs the Python reference.
@@ -53,7 +53,6 @@ from . import layout
 
 SOURCES = tuple(Path(__file__).with_name(n) for n in ("kernels.c", "arm.c", "fast.c"))
 SOURCE = SOURCES[0]
-HEADERS = layout.HEADERS                            # fast.h is shared with the FMU shim
 SHIPPED = Path(__file__).with_name("fjr_kernels.so")     # where the FMU build puts it
 CFLAGS = ["-shared", "-fPIC", "-O2", "-ffp-contract=off", "-Wall", "-Werror"]
 
@@ -70,6 +69,7 @@ SIGNATURES = {
 
 _loaded: dict = {}           # the library, the CSV formatter, the adapters
 PYTHON_ONLY = os.environ.get("FJR_KERNELS", "").lower() == "python"
+LINUX64 = sys.platform.startswith("linux") and platform.machine() == "x86_64"   # what FMUs ship
 
 
 def kernels():
@@ -113,8 +113,7 @@ def _adapters():
 
 def _load():
     if SHIPPED.is_file():                  # an FMU's copy of the package: built for linux64
-        linux64 = sys.platform.startswith("linux") and platform.machine() == "x86_64"
-        path = SHIPPED if linux64 else None
+        path = SHIPPED if LINUX64 else None
     else:
         path = _compiled() if __package__ == "fjr_fmu.native" and os.name == "posix" else None
     if path is None:
@@ -131,8 +130,8 @@ def _load():
 
 
 def compile_to(out: Path) -> None:
-    """Compile kernels.c into the shared library ``out``; RuntimeError
-    with the compiler's message if that fails."""
+    """Compile the kernels (SOURCES) into the shared library ``out``;
+    RuntimeError with the compiler's message if that fails."""
     cc = os.environ.get("CC", "cc")
     if shutil.which(cc) is None:
         raise RuntimeError(f"no C compiler ({cc}) found")
@@ -144,7 +143,7 @@ def compile_to(out: Path) -> None:
 
 
 def _compiled() -> Path | None:
-    """The cached library for this kernels.c, compiled if need be; None if
+    """The cached library for these C sources, compiled if need be; None if
     that fails (the Python reference then runs)."""
     digest = hashlib.sha256(b"".join(p.read_bytes() for p in sorted(SOURCE.parent.glob("*.[ch]")))
                             + " ".join(CFLAGS).encode()).hexdigest()[:16]
