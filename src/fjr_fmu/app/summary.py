@@ -13,6 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 
+# the labels of the error figures (as printed, and the sweep's columns)
+P_ERR, V_ERR, F_ERR = "max |P_d - P| (m)", "max |P_d' - P'| (m/s)", "max |f_d - f| (N)"
+
 COLUMNS = {"P_d": "controller.P_d", "y": "plant.y", "P_d_dot": "controller.P_d_dot",
            "yd": "plant.yd", "f_d": "controller.f_d",
            "f": "plant.f", "tau1": "controller.tau[1]", "tau2": "controller.tau[2]"}
@@ -59,11 +62,11 @@ class RobotSummary:
             return {}
         out = {}
         if self.has("P_d", "y"):
-            out["max |P_d - P| (m)"] = float(self.max["P"])
+            out[P_ERR] = float(self.max["P"])
         if self.has("P_d_dot", "yd"):
-            out["max |P_d' - P'| (m/s)"] = float(self.max["V"])
+            out[V_ERR] = float(self.max["V"])
         if self.has("f_d", "f"):
-            out["max |f_d - f| (N)"] = float(self.max["f"])
+            out[F_ERR] = float(self.max["f"])
         for n in (1, 2):
             if self.has(f"tau{n}"):
                 out[f"max |tau[{n}]| (N m)"] = float(self.max[f"tau{n}"])

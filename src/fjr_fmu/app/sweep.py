@@ -42,9 +42,9 @@ import numpy as np
 from .sweep_rows import RowWriter, resumable
 from .sweep_run import CONTACT_LOST, STATUS, WALL, Settings
 from .sweep_spec import SpecError, Vary, check_vary, parse_vary, points, run_count
+from .summary import F_ERR, P_ERR, V_ERR
 
 # The paper's bounds on the error figures (RobotSummary's labels)
-P_ERR, V_ERR, F_ERR = "max |P_d - P| (m)", "max |P_d' - P'| (m/s)", "max |f_d - f| (N)"
 EXPERIMENT_BOUNDS = {P_ERR: 4e-3, V_ERR: 0.04}
 SIMULATION_BOUNDS = {P_ERR: 0.25e-3, V_ERR: 1.25e-3, F_ERR: 0.006}
 IN_FLIGHT_PER_WORKER = 2        # runs queued per worker: it never waits for the client
