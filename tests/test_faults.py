@@ -68,18 +68,31 @@ def test_an_fmu_fault_stops_the_run_and_keeps_the_results(trivial_fmus, tmp_path
     assert f"integrator: {where}" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("loop", ["compiled", "python"])
 def test_any_failure_inside_the_run_marks_the_results_incomplete(trivial_fmus, tmp_path, scratch,
-                                                                 capsys, monkeypatch):
-    # Not an FMU's error but a bug of ours (here: step 30 raises): the rows
-    # so far are kept and the file says the run did not finish.
-    from fjr_fmu.cosim.execution import Execution
-    step = Execution.step
+                                                                 capsys, monkeypatch, loop):
+    # Not an FMU's error but a bug of ours (here: the step from k = 30
+    # raises, in the compiled loop or in the Python one): the rows so far
+    # are kept and the file says the run did not finish.
+    from fjr_fmu.cosim import execution
+    from fjr_fmu.cosim.compiled import CompiledSteps
+    if loop == "python":
+        monkeypatch.setattr(execution, "compiled_steps", lambda *args: None)
+        step = execution.Execution.step
 
-    def failing(self, k):
-        if k == 30:
-            raise RuntimeError("a bug in the master")
-        step(self, k)
-    monkeypatch.setattr(Execution, "step", failing)
+        def failing(self, k):
+            if k == 30:
+                raise RuntimeError("a bug in the master")
+            step(self, k)
+        monkeypatch.setattr(execution.Execution, "step", failing)
+    else:
+        steps = CompiledSteps.steps
+
+        def failing(self, k_end, block):
+            if self.stop.k == 30:
+                raise RuntimeError("a bug in the master")
+            return steps(self, min(k_end, 30), block)
+        monkeypatch.setattr(CompiledSteps, "steps", failing)
     code, out = run_trivial(tmp_path, trivial_fmus, {})
     assert code == 1
     assert assert_incomplete_after(out, 31, 0.30) == "# incomplete: a bug in the master"

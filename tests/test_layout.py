@@ -43,7 +43,7 @@ def test_every_member_has_the_offset_and_size_the_compiler_gives(tmp_path):
             expected.append(f"{offset} {size}")
     program = tmp_path / "layout.c"
     program.write_text('#include <stddef.h>\n#include <stdio.h>\n#include "fast.h"\n'
-                       '#include "kernels.h"\nint main(void) {\n' + "\n".join(lines)
+                       '#include "kernels.h"\n#include "master.h"\nint main(void) {\n' + "\n".join(lines)
                        + "\nreturn 0;\n}\n")
     subprocess.run([cc, f"-I{native.SOURCE.parent}", str(program), "-o", str(tmp_path / "layout")],
                    check=True)

@@ -262,9 +262,9 @@ def test_a_killed_worker_costs_nothing_the_run_is_retried(system, tmp_path):
 def test_a_run_whose_worker_dies_twice_is_a_failed_row(system, tmp_path):
     out = tmp_path / "sweep.csv"
     with dask_processes(1) as cluster:
-        # one long run (100 s simulated: seconds of wall time), killed under it twice
+        # one long run (3000 s simulated: seconds of wall time), killed under it twice
         client = subprocess.Popen([sys.executable, "-m", "fjr_fmu", "sweep", str(system),
-                                   "--stop-time", "100", "-o", str(out), "--vary",
+                                   "--stop-time", "3000", "-o", str(out), "--vary",
                                    "plant.noise.seed=1", "--scheduler", cluster.address],
                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         for attempt in range(2):

@@ -22,22 +22,33 @@ from __future__ import annotations
 
 import math
 import shutil
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
 from .algorithm import ALGORITHMS
+from .compiled import PHASES, compiled_steps
 from .errors import MasterError
 from .rules import check_connections
 from .slave import Slave, instantiate
 from .ssp_read import EXTRACT_LIMIT, SSPError, SystemConfig
-from .transfer import Link, plan
+from .transfer import Link, call_error, plan
 from .values import checked, step_count, typed
 
 TIME_BASES = ("float", "nanoseconds")
+LOOPS = ("compiled", "python")
 DEFAULT_STEP = 1e-3
 SETTLE_ROUNDS = 50
 ROWS_PER_BLOCK = 500      # rows recorded between two hand-overs to the observer
+
+
+@dataclass
+class Position:
+    """Where a run is: communication steps done, rows in the recording block."""
+
+    k: int
+    rows: int
 
 
 class Execution:
@@ -47,11 +58,14 @@ class Execution:
                  step_size: float | None = None, stop_time: float | None = None,
                  algorithm: str = "gauss-seidel", record: tuple[str, ...] = (),
                  warn: Callable[[str], None] = lambda message: None, time_base: str = "float",
-                 overrides: dict[str, str] | None = None, extract_limit: float = EXTRACT_LIMIT):
+                 overrides: dict[str, str] | None = None, extract_limit: float = EXTRACT_LIMIT,
+                 loop: str = "compiled"):
         if algorithm not in ALGORITHMS:
             raise MasterError(f"unknown algorithm {algorithm!r}; choose {', '.join(ALGORITHMS)}")
         if time_base not in TIME_BASES:
             raise MasterError(f"unknown time base {time_base!r}; choose {', '.join(TIME_BASES)}")
+        if loop not in LOOPS:
+            raise MasterError(f"unknown loop {loop!r}; choose {', '.join(LOOPS)}")
         self.config, self.algorithm, self.time_base = config, algorithm, time_base
         self.h = step_size if step_size is not None else config.step_size
         if self.h is None:
@@ -76,8 +90,13 @@ class Execution:
             self._override(overrides or {})
             self.recorded = self._recorded(record)
             self.coupling = ALGORITHMS[algorithm](self.slaves, self.links)
+            transfers = plan(self.slaves, self.links, self.recorded)
             (self.values, self.record_index, self.ports, self.other_reads,
-             self.other_links) = plan(self.slaves, self.links, self.recorded)
+             self.other_links) = transfers
+            # the fixed-step loop in C where it can serve this plan (cosim/compiled.py)
+            self.compiled = compiled_steps(
+                transfers, self.order, algorithm == "jacobi", time_base, self.t0,
+                self.h) if loop == "compiled" else None
         except BaseException:
             self.close()
             raise
@@ -298,31 +317,57 @@ class Execution:
         go to ``observer.rows`` as blocks (arrays of rows, ROWS_PER_BLOCK
         at most, reused: an observer copies what it keeps); on failure the
         rows so far are handed over before the error goes on.
-        ``stop_requested`` is asked between steps (never inside an FMU call,
-        where an exception would reach the FMU's own Python code): when it
-        says yes, the run ends with KeyboardInterrupt."""
+        ``stop_requested`` and ``progress`` are called between blocks of steps
+        (never inside an FMU call, where an exception would reach the FMU's
+        own Python code): when it says yes, the run ends with KeyboardInterrupt."""
         self.initialise()
         block = np.empty((ROWS_PER_BLOCK, 1 + len(self.record_index)))
         self._record(block[0], 0)
-        n = k = 1
+        # where the run is: in the compiled loop's own fjr_stop_t, which it
+        # updates as it goes (nothing to copy back, that a signal could cut)
+        at = self.compiled.stop if self.compiled is not None else Position(0, 0)
+        at.k, at.rows = 0, 1
         try:
-            for k in range(self.steps):
+            while at.k < self.steps:
                 if stop_requested():
                     raise KeyboardInterrupt
-                self.step(k)
-                if n == ROWS_PER_BLOCK:
+                if at.rows == ROWS_PER_BLOCK:
                     observer.rows(block)
-                    n = 0
-                self._record(block[n], k + 1)
-                n += 1
+                    at.rows = 0
+                self._steps(at, block)
                 if progress:
-                    progress(k + 1, self.steps)
+                    progress(at.k, self.steps)
         except KeyboardInterrupt:
-            if k == 0:           # stopped before the first step: no rows, no results file
-                n = 0
+            if at.k == 0:          # stopped before the first step: no rows, no results file
+                at.rows = 0
             raise
         finally:
-            observer.rows(block[:n])
+            observer.rows(block[:at.rows])
+
+    def _steps(self, at, block: np.ndarray) -> None:
+        """Steps from ``at`` until the stop time or a full block, each
+        communication point recorded into ``block``: compiled, else here."""
+        if self.compiled is not None:
+            if not self.compiled.steps(self.steps, block):
+                self._compiled_failed()
+            return
+        while at.k < self.steps and at.rows < len(block):
+            self.step(at.k)
+            at.k += 1
+            self._record(block[at.rows], at.k)
+            at.rows += 1
+
+    def _compiled_failed(self):
+        """The MasterError the Python loop raises for the call the compiled
+        loop stopped at (master.h's fjr_stop_t)."""
+        stop = self.compiled.stop
+        i = self.compiled.order[stop.slave]
+        what, after_step, name = PHASES[stop.phase]
+        t = self.time(stop.k + after_step)
+        if what is None:
+            self._not_finite(i, t)
+        name = name or self.other_reads[i].calls[stop.call][0]
+        self._failed(self.slaves[i], what, t, call_error(name, stop.status))
 
     def reset(self, overrides: dict[str, str] | None = None) -> None:
         """Make the system fresh for another :meth:`run` with other

@@ -114,8 +114,13 @@ def _c_function(dll, name: str):
 
 def _check(name: str, status: int) -> None:
     if status > 1:                   # fmi2OK 0, fmi2Warning 1
-        from fmpy.fmi1 import FMICallException
-        raise FMICallException(function=name, status=status)
+        raise call_error(name, status)
+
+
+def call_error(name: str, status: int) -> Exception:
+    """The error of FMI function ``name`` returning ``status``, as fmpy raises it."""
+    from fmpy.fmi1 import FMICallException
+    return FMICallException(function=name, status=status)
 
 
 @dataclass

@@ -13,9 +13,11 @@ compiled twin by :func:`twin`, which calls the twin's adapter (compiled.py:
 the code that fills the kernels' buffers and calls the library) while the
 library is in use, else the reference. tests/test_kernels.py holds the two
 to rounding. The same library holds fjr_fast_step, a whole FMU step that
-an FMU's shim calls without Python (fast.c, fast.h; :mod:`fjr_fmu.fmu.fast`), and the
-CSV formatter (:func:`format_rows`). Every struct they share with the
-Python is named in kernels.h and filled by name (:mod:`fjr_fmu.native.layout`).
+an FMU's shim calls without Python (fast.c, fast.h; :mod:`fjr_fmu.fmu.fast`), the
+CSV formatter (:func:`format_rows`) and the co-simulation master's fixed-step
+loop for any FMUs (master.c, master.h; :func:`master_run`). Every struct they
+share with the Python is named in kernels.h, fast.h or master.h and filled
+by name (:mod:`fjr_fmu.native.layout`).
 
 Where the library comes from:
 
@@ -51,7 +53,7 @@ import numpy as np
 
 from . import layout
 
-SOURCES = tuple(Path(__file__).with_name(n) for n in ("kernels.c", "arm.c", "fast.c"))
+SOURCES = tuple(Path(__file__).with_name(n) for n in ("kernels.c", "arm.c", "fast.c", "master.c"))
 SOURCE = SOURCES[0]
 SHIPPED = Path(__file__).with_name("fjr_kernels.so")     # where the FMU build puts it
 CFLAGS = ["-shared", "-fPIC", "-O2", "-ffp-contract=off", "-Wall", "-Werror"]
@@ -178,15 +180,29 @@ def format_rows(block: np.ndarray) -> str:
 
 
 def _formatter():
+    return _released("fjr_format_rows", [_p, _i, _i, ctypes.c_char_p, ctypes.c_size_t],
+                     ctypes.c_size_t)
+
+
+def master_run():
+    """master.c's fjr_master_run (the master's fixed-step loop), or None
+    where the library is missing. Called without the GIL: the FMUs it
+    calls take it if they need it."""
+    return _released("fjr_master_run", [_p, ctypes.c_longlong, _p, _i, _p], _i)
+
+
+def _released(name: str, argtypes, restype):
+    """The library's function ``name`` called through ctypes.CDLL, which
+    releases the GIL for the call; None without the library."""
     lib = kernels()
     if lib is None:
         return None
     try:
-        return _loaded["format"]
+        return _loaded[name]
     except KeyError:
-        fn = ctypes.CDLL(lib._name).fjr_format_rows        # CDLL: the call releases the GIL
-        fn.argtypes, fn.restype = [_p, _i, _i, ctypes.c_char_p, ctypes.c_size_t], ctypes.c_size_t
-        _loaded["format"] = fn
+        fn = getattr(ctypes.CDLL(lib._name), name)
+        fn.argtypes, fn.restype = argtypes, restype
+        _loaded[name] = fn
         return fn
 
 

@@ -12,6 +12,7 @@
 
 #include "fast.h"
 #include "kernels.h"
+#include "master.h"
 
 /* --- a whole FMU step: the C shim's fast path (fast.h) ---------------------- */
 
@@ -203,7 +204,7 @@ int fjr_fast_step(fjr_fast_t *f, double t, double h)
     return 0;
 }
 
-/* sizeof each struct of kernels.h and fast.h, for fjr_fmu.layout to check
+/* sizeof each struct of kernels.h, fast.h and master.h, for fjr_fmu.layout to check
  * its reading of them against; 0 for a name it does not know. */
 size_t fjr_sizeof(const char *name)
 {
@@ -215,7 +216,8 @@ size_t fjr_sizeof(const char *name)
     SIZE(fjr_estimator_in_t); SIZE(fjr_estimator_out_t); SIZE(fjr_controller_in_t);
     SIZE(fjr_controller_out_t); SIZE(fjr_plant_args_t); SIZE(fjr_kf_args_t);
     SIZE(fjr_lqe_args_t); SIZE(fjr_transform_args_t); SIZE(fjr_controller_args_t);
-    SIZE(fjr_fast_t);
+    SIZE(fjr_fast_t); SIZE(fjr_feed_t); SIZE(fjr_other_read_t); SIZE(fjr_slave_t);
+    SIZE(fjr_plan_t); SIZE(fjr_stop_t);
 #undef SIZE
     return 0;
 }

@@ -1,4 +1,4 @@
-"""The named C interface: the structs of kernels.h and fast.h as ctypes
+"""The named C interface: the structs of kernels.h, fast.h and master.h as ctypes
 Structures, and the Python's values put into them by field name.
 
 The headers are the one declaration of what C and Python share; this
@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-HEADERS = tuple(Path(__file__).with_name(n) for n in ("fast.h", "kernels.h"))
+HEADERS = tuple(Path(__file__).with_name(n) for n in ("fast.h", "kernels.h", "master.h"))
 
 _SCALARS = {"double": ctypes.c_double, "int": ctypes.c_int, "long long": ctypes.c_longlong,
             "signed char": ctypes.c_byte, "void": None}

@@ -1,0 +1,121 @@
+"""The master's fixed-step loop in C (native/master.c, cosim/compiled.py):
+the results of the Python loop bit for bit, for our FMUs and for others;
+the same error at the same step with the same rows before it; the Python
+loop where the C one cannot serve the plan."""
+
+import numpy as np
+import pytest
+
+from fjr_fmu.cosim.errors import MasterError
+from fjr_fmu.cosim.execution import ROWS_PER_BLOCK, Execution
+from fjr_fmu.cosim.ssp_read import load
+from fjr_fmu.fmu.components import DIAGNOSTICS
+from systems import parameter_set, trivial_ssd
+
+DOUBLE_PLUS_ONE = '<ssc:LinearTransformation factor="2" offset="1"/>'
+# Reals transformed and not, Integers and Booleans recorded (no link of those types)
+TRIVIAL_LINKS = [("gain", "y", "integrator", "u", DOUBLE_PLUS_ONE), ("gain", "y", "gain2", "u", "")]
+TRIVIAL_RECORD = ("gain.n", "gain.positive", "integrator.m_seen", "integrator.label_length",
+                  "gain2.y", "integrator.x")
+
+
+COLUMNS = []      # of the last run
+
+
+class Kept:
+    """An observer that keeps a copy of every row."""
+
+    def __init__(self):
+        self.blocks = []
+
+    def rows(self, block):
+        self.blocks.append(block.copy())
+
+    def array(self):
+        return np.vstack(self.blocks)
+
+
+def run(path, loop, **options):
+    """(rows, the error's text or None, whether the compiled loop ran),
+    the columns in COLUMNS."""
+    config = load(path)
+    execution = Execution(config, loop=loop, **options)
+    COLUMNS[:] = execution.columns()
+    kept, error = Kept(), None
+    try:
+        execution.run(kept)
+    except MasterError as e:
+        error = str(e)
+    finally:
+        compiled = execution.compiled is not None
+        execution.close()
+        config.close()
+    return kept.array(), error, compiled
+
+
+def both(path, **options):
+    compiled = run(path, "compiled", **options)
+    python = run(path, "python", **options)
+    assert compiled[2] and not python[2]
+    return compiled[:2], python[:2]
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+@pytest.mark.parametrize("time_base", ["float", "nanoseconds"])
+def test_our_system_gives_the_python_loops_results_bit_for_bit(system, algorithm, time_base):
+    # 0.6 s: more than one block of rows, so a block's end is crossed
+    (rows, error), (expected, _) = both(system, algorithm=algorithm, time_base=time_base,
+                                        stop_time=0.6, record=tuple(DIAGNOSTICS))
+    assert error is None and rows.shape == (601, expected.shape[1]) and 601 > ROWS_PER_BLOCK
+    assert np.array_equal(rows, expected)      # bit for bit: no tolerance
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_other_fmus_transformed_feeds_integers_and_booleans(trivial_fmus, tmp_path, algorithm):
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, TRIVIAL_LINKS)
+    (rows, error), (expected, _) = both(folder, algorithm=algorithm, step_size=0.01,
+                                        record=TRIVIAL_RECORD)
+    assert error is None and rows.shape == (101, 1 + 1 + len(TRIVIAL_RECORD))   # + gain.y
+    assert np.array_equal(rows, expected)
+    # the integrator integrates 2 y + 1 of the gain's y = 1.5: x(1 s) = 4 (Euler, constant
+    # input: exact but for rounding); the gain's Integer n and Boolean positive are recorded
+    last = dict(zip(COLUMNS, rows[-1]))
+    assert last["integrator.x"] == pytest.approx(4.0, abs=1e-12)
+    assert last["gain.positive"] == 1.0 and last["gain.n"] == rows[0, COLUMNS.index("gain.n")] + 100
+
+
+@pytest.mark.parametrize("values", [{"x_max": 2.02}, {"x_raise": 1.01}, {"x_unreadable": 1.01}],
+                         ids=["fmi2Error", "fmi2Fatal", "unreadable"])
+def test_an_fmu_fault_is_the_same_error_at_the_same_step(trivial_fmus, tmp_path, values):
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, TRIVIAL_LINKS[:1],
+                         bindings=parameter_set("faulty", values))
+    (rows, error), (expected, expected_error) = both(
+        folder, parameter_set="faulty", step_size=0.01, record=("integrator.x",))
+    assert error is not None and error == expected_error
+    assert len(rows) < 101 and np.array_equal(rows, expected)
+
+
+def test_a_value_that_is_not_finite_stops_both_loops_at_the_same_step(trivial_fmus, tmp_path):
+    # u = 1e308 overflows the integrator to inf (see test_faults)
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, TRIVIAL_LINKS[:1])
+    overrides = {"gain.u": "1e308", "integrator.x_max": "inf", "integrator.x_raise": "inf",
+                 "integrator.x_unreadable": "inf"}
+    (rows, error), (expected, expected_error) = both(
+        folder, step_size=0.01, stop_time=3, overrides=overrides, record=("integrator.x",))
+    assert error is not None and "is not finite" in error and error == expected_error
+    assert np.array_equal(rows, expected) and np.isfinite(rows).all()
+
+
+def test_a_link_of_another_type_runs_the_python_loop(trivial_fmus, tmp_path):
+    # an Integer connection: set through fmpy one by one, which the C loop does not do
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus,
+                         TRIVIAL_LINKS[:1] + [("gain", "n", "integrator", "m", "")])
+    rows, error, compiled = run(folder, "compiled", step_size=0.01, record=("integrator.m_seen",))
+    assert error is None and not compiled
+    assert np.array_equal(rows, run(folder, "python", step_size=0.01,
+                                    record=("integrator.m_seen",))[0])
+
+
+def test_an_unknown_loop_is_refused(system):
+    with pytest.raises(MasterError, match="unknown loop 'fortran'; choose compiled, python"):
+        Execution(load(system), loop="fortran")
