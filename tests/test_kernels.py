@@ -308,3 +308,26 @@ def test_csv_rows_are_written_as_python_writes_them(python_only):
     back = np.loadtxt(compiled.splitlines(), delimiter=",")
     np.testing.assert_array_equal(back, block)                  # 17 digits read back exactly
     assert np.signbit(back[0, 1])
+
+
+def test_csv_lines_are_the_shortest_text_that_reads_back_exactly():
+    from fjr_fmu.cosim.results import csv_lines
+    rng = np.random.default_rng(4)
+    block = np.concatenate([
+        [[0.0, -0.0, 5e-324, 2.2250738585072014e-308, 1.7976931348623157e308, -1e-5, 1 / 3]],
+        [[1.0, -2.0, 1e16, 123456789012345678.0, 0.1, 1e-300, np.pi]],
+        rng.standard_normal((500, 7)) * 10.0 ** rng.integers(-20, 20, (500, 7))])
+    text = csv_lines(block)
+    back = np.loadtxt(text.splitlines(), delimiter=",")
+    np.testing.assert_array_equal(back, block)                  # every double read back exactly
+    assert np.signbit(back[0, 1])
+    # shortest: as Python's repr (the shortest text that reads back), but for the
+    # spelling of exponents (1e+16)
+    line = text.split("\n")[1]
+    assert line == "1.0,-2.0,1e+16,1.2345678901234568e+17,0.1,1e-300,3.141592653589793"
+    assert len(text) < len(native.format_rows(block))
+    # inf and nan: JSON has none, so the 17-digit formatter writes the block
+    odd = block[:2].copy()
+    odd[0, 0], odd[1, 1] = np.inf, np.nan
+    assert csv_lines(odd) == native.format_rows(odd)
+    assert csv_lines(block[:0]) == ""

@@ -110,6 +110,14 @@ class CompiledSteps:
                 into=other.view.ctypes.data, slot=slot.ctypes.data)
         return reads
 
+    def time_calls(self) -> np.ndarray:
+        """From now on, the seconds spent feeding, stepping and reading
+        summed into the array returned (for benchmarks)."""
+        spent = np.zeros(3)
+        self._alive.append(spent)
+        self.plan.spent = spent.ctypes.data
+        return spent
+
     def steps(self, k_end: int, block: np.ndarray) -> bool:
         """From :attr:`stop` (k: steps done, rows: rows in ``block``): steps
         until k_end or a full block; False if a call failed (then

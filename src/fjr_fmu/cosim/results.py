@@ -22,6 +22,11 @@ import numpy as np
 from .. import native
 from .output import Output, results_format
 
+try:
+    import orjson
+except ImportError:          # the "%.17g" formatter writes the CSV (csv_lines)
+    orjson = None
+
 HEADER_LIMIT = 1 << 20        # bytes: the longest header line load_csv reads
 
 
@@ -30,16 +35,30 @@ def one_line(text: str) -> str:
     return "; ".join(line.strip() for line in text.splitlines() if line.strip())
 
 
+def csv_lines(block: np.ndarray) -> str:
+    """Rows as CSV lines, each number the shortest text that reads back as
+    the same double, as orjson formats a float64 array (Ryu-class: about 4x
+    faster than printf). Where orjson is missing, or a value is not finite
+    (JSON has no inf or nan), native.format_rows: 17 significant digits,
+    "%.17g", which read back to the same double too."""
+    block = np.ascontiguousarray(block, dtype=float)
+    if not len(block) or orjson is None or not np.isfinite(block).all():
+        return native.format_rows(block)
+    text = orjson.dumps(block, option=orjson.OPT_SERIALIZE_NUMPY)      # b"[[a,b],[c,d]]"
+    return text[2:-2].replace(b"],[", b"\n").decode("ascii") + "\n"
+
+
 class CSVObserver:
     """Rows go to ``<name>.part`` in whole lines, a block at a time (see
     Execution.run), flushed, so the file on disk ends with a complete row
     after every flush (a process killed in the middle of a write can leave
     the last one cut short: load_csv drops it); nothing of a block stays in
-    memory after it is written (memory is flat in the run's length). Numbers have 17 significant
-    digits: they read back to the same double.
+    memory after it is written (memory is flat in the run's length). Each
+    number is the shortest text that reads back as the same double
+    (:func:`csv_lines`).
 
-    A thread of its own formats and writes the blocks (native.format_rows
-    releases the GIL): the run goes on meanwhile. A write that fails is
+    A thread of its own formats and writes the blocks: the run goes on
+    meanwhile. A write that fails is
     raised by the next ``rows`` or by ``close``."""
 
     def __init__(self, path: str | Path, columns: list[str]):
@@ -64,7 +83,7 @@ class CSVObserver:
         while (block := self.blocks.get()) is not None:
             if self.failure is None:
                 try:
-                    self.file.write(native.format_rows(block))
+                    self.file.write(csv_lines(block))
                     self.file.flush()
                 except OSError as e:
                     self.failure = e

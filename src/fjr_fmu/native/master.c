@@ -3,10 +3,25 @@
  * calls and little more. Bit for bit the Python loop: the same calls in
  * the same order with the same arguments, the same time arithmetic. */
 #include <math.h>
+#include <time.h>
 
 #include "master.h"
 
 #define FMI2_WARNING 1
+
+/* for plan->spent (benchmarks): the time now, and its sum per phase */
+static double clock_now(const fjr_plan_t *p)
+{
+    struct timespec ts;
+    if (!p->spent) return 0.0;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+static void spent(const fjr_plan_t *p, int phase, double since)
+{
+    if (p->spent) p->spent[phase] += clock_now(p) - since;
+}
 
 static double time_at(const fjr_plan_t *p, long long k)
 {
@@ -28,6 +43,7 @@ static int feed(const fjr_plan_t *p, int i, fjr_stop_t *stop)
 {
     const fjr_slave_t *s = &p->slaves[i];
     int f, j, status, pass;
+    double since = clock_now(p);
     for (pass = 0; pass < 2; pass++)
         for (f = 0; f < s->n_feeds; f++) {
             const fjr_feed_t *d = &s->feeds[f];
@@ -43,13 +59,16 @@ static int feed(const fjr_plan_t *p, int i, fjr_stop_t *stop)
             status = s->set_real(s->component, d->vr, (size_t)d->n, values);
             if (status > FMI2_WARNING) return failed(stop, i, FJR_FEEDING, status);
         }
+    spent(p, FJR_FEEDING, since);
     return 0;
 }
 
 static int step(const fjr_plan_t *p, int i, double t, double h, fjr_stop_t *stop)
 {
     const fjr_slave_t *s = &p->slaves[i];
+    double since = clock_now(p);
     int status = s->do_step(s->component, t, h, 1);
+    spent(p, FJR_STEPPING, since);
     return status > FMI2_WARNING ? failed(stop, i, FJR_STEPPING, status) : 0;
 }
 
@@ -58,6 +77,7 @@ static int read_outputs(const fjr_plan_t *p, int i, fjr_stop_t *stop)
 {
     const fjr_slave_t *s = &p->slaves[i];
     int r, j, status;
+    double since = clock_now(p);
     if (s->n_read) {
         status = s->get_real(s->component, s->read_vr, (size_t)s->n_read, s->read_into);
         if (status > FMI2_WARNING) return failed(stop, i, FJR_READING, status);
@@ -74,6 +94,7 @@ static int read_outputs(const fjr_plan_t *p, int i, fjr_stop_t *stop)
     }
     for (j = 0; j < s->n_read; j++)
         if (!isfinite(s->read_into[j])) return failed(stop, i, FJR_NOT_FINITE, 0);
+    spent(p, FJR_READING, since);
     return 0;
 }
 

@@ -59,6 +59,7 @@ typedef struct {
     const double *values;          /* the value buffer */
     int n_record;
     const long long *record;       /* the recorded slots of the value buffer */
+    double *spent;                 /* NULL, or seconds spent feeding, stepping, reading (3 sums) */
 } fjr_plan_t;
 
 typedef struct {                  /* where fjr_master_run stopped */
