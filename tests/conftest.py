@@ -49,6 +49,25 @@ def c_host(tmp_path_factory):
     return exe
 
 
+@pytest.fixture(scope="session")
+def c_fmu(tmp_path_factory):
+    """tests/c_fmu compiled and zipped: Decay.fmu, an FMU written in plain C."""
+    import fmpy
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.fail("the C FMU test needs a C compiler (cc)")
+    here, work = Path(__file__).parent / "c_fmu", tmp_path_factory.mktemp("c_fmu")
+    library = work / "Decay.so"
+    subprocess.run([cc, "-shared", "-fPIC", "-O1", "-Wall", "-Werror", "-Wno-unused-parameter",
+                    f"-I{Path(fmpy.__file__).parent / 'c-code'}", str(here / "decay.c"), "-o",
+                    str(library)], check=True)
+    fmu = work / "Decay.fmu"
+    with zipfile.ZipFile(fmu, "w") as z:
+        z.write(here / "modelDescription.xml", "modelDescription.xml")
+        z.write(library, "binaries/linux64/Decay.so")
+    return fmu
+
+
 @pytest.fixture
 def scratch(tmp_path, monkeypatch):
     """Temporary files of the code under test go to a folder of their own,

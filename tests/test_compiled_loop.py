@@ -8,7 +8,7 @@ import pytest
 
 from fjr_fmu.cosim.errors import MasterError
 from fjr_fmu.cosim.execution import ROWS_PER_BLOCK, Execution
-from fjr_fmu.cosim.ssp_read import load
+from fjr_fmu.cosim.ssp_read import NS, load
 from fjr_fmu.fmu.components import DIAGNOSTICS
 from systems import parameter_set, trivial_ssd
 
@@ -119,3 +119,59 @@ def test_a_link_of_another_type_runs_the_python_loop(trivial_fmus, tmp_path):
 def test_an_unknown_loop_is_refused(system):
     with pytest.raises(MasterError, match="unknown loop 'fortran'; choose compiled, python"):
         Execution(load(system), loop="fortran")
+
+
+def mixed_system(folder, c_fmu, trivial_fmus, x_max="1e300"):
+    """A pythonfmu gain feeding the plain C FMU Decay (u = 2 y), whose x
+    feeds a second gain: y = 0.5 * 3 = 1.5, so Decay integrates
+    x' = -2 x + 3 from x0 = 1."""
+    (folder / "resources").mkdir(parents=True)
+    for path in (c_fmu, trivial_fmus["trivial_gain"]):
+        (folder / "resources" / path.name).write_bytes(path.read_bytes())
+
+    def component(name, fmu, connectors, bindings=""):
+        cs = "".join(f'<ssd:Connector name="{n}" kind="{k}"><ssc:{t}/></ssd:Connector>'
+                     for n, k, t in connectors)
+        return (f'<ssd:Component name="{name}" source="resources/{fmu}"><ssd:Connectors>{cs}'
+                f'</ssd:Connectors>{bindings}</ssd:Component>')
+    gain = [("u", "input", "Real"), ("y", "output", "Real")]
+    decay = [("u", "input", "Real"), ("x", "output", "Real"), ("n", "output", "Integer")]
+    comps = (component("gain", "TrivialGain.fmu", gain)
+             + component("decay", "Decay.fmu", decay, parameter_set("p", {"x_max": x_max}))
+             + component("gain2", "TrivialGain.fmu", gain))
+    links = ('<ssd:Connection startElement="gain" startConnector="y" endElement="decay" '
+             'endConnector="u"><ssc:LinearTransformation factor="2" offset="0"/></ssd:Connection>'
+             '<ssd:Connection startElement="decay" startConnector="x" endElement="gain2" '
+             'endConnector="u"/>')
+    (folder / "SystemStructure.ssd").write_text(
+        f'<?xml version="1.0" encoding="UTF-8"?><ssd:SystemStructureDescription '
+        f'xmlns:ssd="{NS["ssd"]}" xmlns:ssc="{NS["ssc"]}" xmlns:ssv="{NS["ssv"]}" version="1.0" '
+        f'name="mixed"><ssd:System name="s"><ssd:Elements>{comps}</ssd:Elements>'
+        f'<ssd:Connections>{links}</ssd:Connections></ssd:System>'
+        f'<ssd:DefaultExperiment startTime="0" stopTime="1"/></ssd:SystemStructureDescription>')
+    return folder
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_an_fmu_written_in_c_among_python_ones(c_fmu, trivial_fmus, tmp_path, algorithm):
+    folder = mixed_system(tmp_path / "sys", c_fmu, trivial_fmus)
+    (rows, error), (expected, _) = both(folder, algorithm=algorithm, step_size=0.01,
+                                        record=("decay.n", "gain2.y"))
+    assert error is None and np.array_equal(rows, expected)
+    c = {name: rows[:, COLUMNS.index(name)] for name in ("decay.x", "decay.n", "gain2.y")}
+    # Euler on x' = -2 x + 3: x_n = 1.5 - 0.5 (1 - 2 h)^n, to rounding (100 steps of ~1e-16)
+    n = np.arange(101)
+    np.testing.assert_allclose(c["decay.x"], 1.5 - 0.5 * 0.98 ** n, rtol=0, atol=1e-13)
+    assert np.array_equal(c["decay.n"], n)
+    # gain2 sees x of the same point (Gauss-Seidel: Decay steps first), or of the one before
+    seen = c["decay.x"] if algorithm == "gauss-seidel" else np.r_[1.0, c["decay.x"][:-1]]
+    np.testing.assert_allclose(c["gain2.y"], 0.5 * seen, rtol=1e-15)
+
+
+def test_a_c_fmus_error_is_the_same_error_at_the_same_step(c_fmu, trivial_fmus, tmp_path):
+    # x_n = 1.5 - 0.5 0.98^n passes 1.2 first at n = 26: the step from t = 0.25 s fails
+    folder = mixed_system(tmp_path / "sys", c_fmu, trivial_fmus, x_max="1.2")
+    (rows, error), (expected, expected_error) = both(folder, parameter_set="p", step_size=0.01)
+    assert error == expected_error
+    assert error.startswith("decay: doStep failed at t = 0.25 s: x would pass x_max")
+    assert len(rows) == 26 and np.array_equal(rows, expected)
