@@ -1,5 +1,7 @@
-"""The per-step loop of the master against the master.py of a git revision,
-in one process, interleaved: the ratio holds on a loaded machine.
+"""The master's Python step loop (``Execution.step``, the fallback of the
+compiled loop: see bench/cosim.py for that one) against the master of a
+git revision, in one process, interleaved: the ratio holds on a loaded
+machine.
 
 Each run sets up the default system (exp2, the robot's signals recorded),
 initialises, and times the 3000 calls of Execution.step alone (no
