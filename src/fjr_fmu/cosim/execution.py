@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import shutil
+import time
 from dataclasses import dataclass
 from typing import Callable
 
@@ -41,6 +42,7 @@ LOOPS = ("compiled", "python")
 DEFAULT_STEP = 1e-3
 SETTLE_ROUNDS = 50
 ROWS_PER_BLOCK = 500      # rows recorded between two hand-overs to the observer
+CALL_SECONDS = 0.02       # the loop comes back to Python about this often (signals, progress)
 
 
 @dataclass
@@ -317,9 +319,11 @@ class Execution:
         go to ``observer.rows`` as blocks (arrays of rows, ROWS_PER_BLOCK
         at most, reused: an observer copies what it keeps); on failure the
         rows so far are handed over before the error goes on.
-        ``stop_requested`` and ``progress`` are called between blocks of steps
-        (never inside an FMU call, where an exception would reach the FMU's
-        own Python code): when it says yes, the run ends with KeyboardInterrupt."""
+        ``stop_requested`` and ``progress`` are called between runs of steps,
+        at the end of a block or every CALL_SECONDS or so, whichever comes
+        first (never inside an FMU call, where an exception would reach the
+        FMU's own Python code): when it says yes, the run ends with
+        KeyboardInterrupt."""
         self.initialise()
         block = np.empty((ROWS_PER_BLOCK, 1 + len(self.record_index)))
         self._record(block[0], 0)
@@ -327,6 +331,7 @@ class Execution:
         # updates as it goes (nothing to copy back, that a signal could cut)
         at = self.compiled.stop if self.compiled is not None else Position(0, 0)
         at.k, at.rows = 0, 1
+        steps = 1                # per call of _steps: grown to last about CALL_SECONDS
         try:
             while at.k < self.steps:
                 if stop_requested():
@@ -334,7 +339,10 @@ class Execution:
                 if at.rows == ROWS_PER_BLOCK:
                     observer.rows(block)
                     at.rows = 0
-                self._steps(at, block)
+                k, began = at.k, time.perf_counter()
+                self._steps(at, block, min(self.steps, at.k + steps))
+                took = time.perf_counter() - began
+                steps = max(1, min(2 * steps, round(CALL_SECONDS * (at.k - k) / max(took, 1e-9))))
                 if progress:
                     progress(at.k, self.steps)
         except KeyboardInterrupt:
@@ -344,14 +352,14 @@ class Execution:
         finally:
             observer.rows(block[:at.rows])
 
-    def _steps(self, at, block: np.ndarray) -> None:
-        """Steps from ``at`` until the stop time or a full block, each
-        communication point recorded into ``block``: compiled, else here."""
+    def _steps(self, at, block: np.ndarray, k_end: int) -> None:
+        """Steps from ``at`` until k_end or a full block, each communication
+        point recorded into ``block``: compiled, else here."""
         if self.compiled is not None:
-            if not self.compiled.steps(self.steps, block):
+            if not self.compiled.steps(k_end, block):
                 self._compiled_failed()
             return
-        while at.k < self.steps and at.rows < len(block):
+        while at.k < k_end and at.rows < len(block):
             self.step(at.k)
             at.k += 1
             self._record(block[at.rows], at.k)
