@@ -121,7 +121,7 @@ def test_an_unknown_loop_is_refused(system):
         Execution(load(system), loop="fortran")
 
 
-def mixed_system(folder, c_fmu, trivial_fmus, x_max="1e300"):
+def mixed_system(folder, c_fmu, trivial_fmus, faults=None):
     """A pythonfmu gain feeding the plain C FMU Decay (u = 2 y), whose x
     feeds a second gain: y = 0.5 * 3 = 1.5, so Decay integrates
     x' = -2 x + 3 from x0 = 1."""
@@ -137,7 +137,7 @@ def mixed_system(folder, c_fmu, trivial_fmus, x_max="1e300"):
     gain = [("u", "input", "Real"), ("y", "output", "Real")]
     decay = [("u", "input", "Real"), ("x", "output", "Real"), ("n", "output", "Integer")]
     comps = (component("gain", "TrivialGain.fmu", gain)
-             + component("decay", "Decay.fmu", decay, parameter_set("p", {"x_max": x_max}))
+             + component("decay", "Decay.fmu", decay, parameter_set("p", faults or {"x_max": 1e300}))
              + component("gain2", "TrivialGain.fmu", gain))
     links = ('<ssd:Connection startElement="gain" startConnector="y" endElement="decay" '
              'endConnector="u"><ssc:LinearTransformation factor="2" offset="0"/></ssd:Connection>'
@@ -168,10 +168,19 @@ def test_an_fmu_written_in_c_among_python_ones(c_fmu, trivial_fmus, tmp_path, al
     np.testing.assert_allclose(c["gain2.y"], 0.5 * seen, rtol=1e-15)
 
 
-def test_a_c_fmus_error_is_the_same_error_at_the_same_step(c_fmu, trivial_fmus, tmp_path):
+@pytest.mark.parametrize("faults, rows, message", [
     # x_n = 1.5 - 0.5 0.98^n passes 1.2 first at n = 26: the step from t = 0.25 s fails
-    folder = mixed_system(tmp_path / "sys", c_fmu, trivial_fmus, x_max="1.2")
-    (rows, error), (expected, expected_error) = both(folder, parameter_set="p", step_size=0.01)
-    assert error == expected_error
-    assert error.startswith("decay: doStep failed at t = 0.25 s: x would pass x_max")
-    assert len(rows) == 26 and np.array_equal(rows, expected)
+    ({"x_max": 1.2}, 26, "doStep failed at t = 0.25 s: x would pass x_max (fmi2DoStep"),
+    # u = 2 y = 3 above 2: refused at the first feed after initialisation
+    ({"u_max": 2}, 1, "setting inputs failed at t = 0 s: u exceeds u_max (fmi2SetReal"),
+    # the recorded Integer n unreadable from n = 10: the read at t = 0.1 s fails
+    ({"n_unreadable": 10}, 10, "reading outputs failed at t = 0.1 s: n is unreadable "
+                               "(fmi2GetInteger"),
+], ids=["doStep", "feed", "integer read"])
+def test_a_c_fmus_error_is_the_same_error_at_the_same_step(c_fmu, trivial_fmus, tmp_path,
+                                                          faults, rows, message):
+    folder = mixed_system(tmp_path / "sys", c_fmu, trivial_fmus, faults)
+    (kept, error), (expected, expected_error) = both(folder, parameter_set="p", step_size=0.01,
+                                                     record=("decay.n",))
+    assert error == expected_error and error.startswith(f"decay: {message}"), error
+    assert len(kept) == rows and np.array_equal(kept, expected)

@@ -1,9 +1,11 @@
 /* Decay: an FMI 2.0 co-simulation FMU written in plain C (no Python), for
  * the master's tests: x' = -k x + u by explicit Euler over each step,
  * x(0) = x0. Variables (modelDescription.xml beside this file):
- * Real k (0), x0 (1), u (2, input), x (3, output), x_max (4);
- * Integer n (0, output: steps taken). A step that takes x past x_max
- * returns fmi2Error and says why through the logger. */
+ * Real k (0), x0 (1), u (2, input), x (3, output), x_max (4), u_max (5),
+ * n_unreadable (6); Integer n (0, output: steps taken). Faults, each an
+ * fmi2Error that the logger explains: a step that would take x past x_max;
+ * after initialisation, an input u above u_max; n read once it reaches
+ * n_unreadable. */
 #include <stdlib.h>
 #include <string.h>
 
@@ -12,11 +14,18 @@
 typedef struct {
     fmi2CallbackFunctions cb;
     fmi2String name;
-    double r[5];
-    int n;
+    double r[7];
+    int n, initialised;
 } Decay;
 
-static const double START[5] = {2.0, 1.0, 0.0, 1.0, 1e300};
+#define N_REALS 7
+static const double START[N_REALS] = {2.0, 1.0, 0.0, 1.0, 1e300, 1e300, 1e300};
+
+static fmi2Status fault(Decay *d, const char *why)
+{
+    d->cb.logger(d->cb.componentEnvironment, d->name, fmi2Error, "logError", why);
+    return fmi2Error;
+}
 
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
@@ -53,6 +62,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 {
     Decay *d = c;
     d->r[3] = d->r[1];
+    d->initialised = 1;
     return fmi2OK;
 }
 
@@ -62,7 +72,7 @@ fmi2Status fmi2Reset(fmi2Component c)
 {
     Decay *d = c;
     memcpy(d->r, START, sizeof START);
-    d->n = 0;
+    d->n = d->initialised = 0;
     return fmi2OK;
 }
 
@@ -70,7 +80,7 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
 {
     Decay *d = c;
     for (size_t i = 0; i < n; i++) {
-        if (vr[i] > 4) return fmi2Error;
+        if (vr[i] >= N_REALS) return fmi2Error;
         v[i] = d->r[vr[i]];
     }
     return fmi2OK;
@@ -80,7 +90,8 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
 {
     Decay *d = c;
     for (size_t i = 0; i < n; i++) {
-        if (vr[i] > 4 || vr[i] == 3) return fmi2Error;
+        if (vr[i] >= N_REALS || vr[i] == 3) return fmi2Error;
+        if (vr[i] == 2 && d->initialised && v[i] > d->r[5]) return fault(d, "u exceeds u_max");
         d->r[vr[i]] = v[i];
     }
     return fmi2OK;
@@ -91,6 +102,7 @@ fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
     Decay *d = c;
     for (size_t i = 0; i < n; i++) {
         if (vr[i] != 0) return fmi2Error;
+        if (d->n >= d->r[6]) return fault(d, "n is unreadable");
         v[i] = d->n;
     }
     return fmi2OK;
@@ -100,11 +112,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
 {
     Decay *d = c;
     double x = d->r[3] + h * (-d->r[0] * d->r[3] + d->r[2]);
-    if (x > d->r[4]) {
-        d->cb.logger(d->cb.componentEnvironment, d->name, fmi2Error, "logError",
-                     "x would pass x_max");
-        return fmi2Error;
-    }
+    if (x > d->r[4]) return fault(d, "x would pass x_max");
     d->r[3] = x;
     d->n++;
     return fmi2OK;

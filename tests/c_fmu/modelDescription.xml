@@ -10,12 +10,14 @@
     <ScalarVariable name="u" valueReference="2" causality="input" variability="continuous"><Real start="0"/></ScalarVariable>
     <ScalarVariable name="x" valueReference="3" causality="output" variability="continuous" initial="calculated"><Real/></ScalarVariable>
     <ScalarVariable name="x_max" valueReference="4" causality="parameter" variability="fixed" initial="exact"><Real start="1e300"/></ScalarVariable>
+    <ScalarVariable name="u_max" valueReference="5" causality="parameter" variability="fixed" initial="exact"><Real start="1e300"/></ScalarVariable>
+    <ScalarVariable name="n_unreadable" valueReference="6" causality="parameter" variability="fixed" initial="exact"><Real start="1e300"/></ScalarVariable>
     <ScalarVariable name="n" valueReference="0" causality="output" variability="discrete" initial="calculated"><Integer/></ScalarVariable>
   </ModelVariables>
   <ModelStructure>
     <Outputs>
       <Unknown index="4" dependencies=""/>
-      <Unknown index="6" dependencies=""/>
+      <Unknown index="8" dependencies=""/>
     </Outputs>
   </ModelStructure>
 </fmiModelDescription>
