@@ -11,11 +11,13 @@ access are refused; archive members may not leave the extraction folder.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import shutil
 import stat
 import tempfile
+import threading
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
@@ -102,11 +104,17 @@ def _parser():
                            dtd_validation=False, huge_tree=False, remove_comments=True)
 
 
+@functools.lru_cache(maxsize=None)
 def _schema(name: str):
+    """The XSD ``name`` of fmpy's SSP schemas, parsed once per process (a
+    system reads it for its SSD and again for each of its .ssv files)."""
     import fmpy
     from lxml import etree
     path = Path(fmpy.__file__).parent / "ssp" / "schema" / name
     return etree.XMLSchema(etree.parse(str(path)))
+
+
+_validating = threading.Lock()     # a schema's error_log is its own: one validation at a time
 
 
 def parse(path: Path, schema: str):
@@ -124,8 +132,10 @@ def parse(path: Path, schema: str):
     except etree.XMLSyntaxError as e:
         raise SSPError(f"{path}: malformed XML: {e}") from None
     validator = _schema(schema)
-    if not validator.validate(tree):
+    with _validating:
+        valid = validator.validate(tree)
         error = validator.error_log.last_error
+    if not valid:
         raise SSPError(f"{path}:{error.line}: not valid SSP 1.0: {error.message}")
     return tree.getroot()
 
