@@ -1,5 +1,6 @@
 """Fixtures shared by the co-simulation and reliability tests."""
 
+import os
 import shutil
 import subprocess
 import tempfile
@@ -9,6 +10,11 @@ from pathlib import Path
 import pytest
 
 from fjr_fmu.app.system import build_system
+
+# The tests' cache of unpacked FMUs (and of the compiled kernels) is a
+# folder of the session's, removed at its end: no test touches the user's
+# cache, and the runs that spawn a process pass it on.
+_CACHE = os.environ["XDG_CACHE_HOME"] = tempfile.mkdtemp(prefix="fjr_test_cache_")
 
 
 @pytest.fixture(scope="session")
@@ -97,6 +103,7 @@ _EXIT_STATUS = {}
 @pytest.hookimpl(trylast=True)
 def pytest_sessionfinish(session, exitstatus):
     _EXIT_STATUS["code"] = int(exitstatus)
+    shutil.rmtree(_CACHE, ignore_errors=True)
 
 
 @pytest.hookimpl(trylast=True)

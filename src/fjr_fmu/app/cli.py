@@ -39,6 +39,9 @@ def _parser() -> argparse.ArgumentParser:
                      help="set a parameter on top of the parameter set, e.g. "
                           "controller.gains.kp=30 (repeatable)")
     run.add_argument("--plot", metavar="DIR", help="also draw the paper's figures into DIR")
+    run.add_argument("--no-cache", action="store_true",
+                     help="unpack the FMUs into temporary folders, not the cache of unpacked "
+                          "FMUs (also FJR_NO_CACHE=1)")
     _extract_limit_option(run)
     plot = sub.add_parser("plot", help="draw the paper's figures from a results CSV")
     plot.add_argument("results", help="a results CSV of fjr-cosim run")
@@ -151,7 +154,8 @@ def _run(args) -> int:
                               args.algorithm, tuple(dict.fromkeys(wanted)),
                               warn=lambda m: print(f"fjr-cosim run: warning: {m}", file=sys.stderr),
                               time_base=args.time_base, overrides=overrides,
-                              extract_limit=args.max_extract_mb * 1e6)
+                              extract_limit=args.max_extract_mb * 1e6,
+                              cache=False if args.no_cache else None)
         if stop():                 # stopped during set-up: no results file is touched
             raise KeyboardInterrupt
         observer = observer_for(args.output, execution.columns())

@@ -21,13 +21,13 @@ plans how values move; :mod:`fjr_fmu.cosim.algorithm` steps them
 from __future__ import annotations
 
 import math
-import shutil
 import time
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
+from . import fmu_cache
 from .algorithm import ALGORITHMS
 from .compiled import PHASES, compiled_steps
 from .errors import MasterError
@@ -61,7 +61,7 @@ class Execution:
                  algorithm: str = "gauss-seidel", record: tuple[str, ...] = (),
                  warn: Callable[[str], None] = lambda message: None, time_base: str = "float",
                  overrides: dict[str, str] | None = None, extract_limit: float = EXTRACT_LIMIT,
-                 loop: str = "compiled"):
+                 loop: str = "compiled", cache: bool | None = None):
         if algorithm not in ALGORITHMS:
             raise MasterError(f"unknown algorithm {algorithm!r}; choose {', '.join(ALGORITHMS)}")
         if time_base not in TIME_BASES:
@@ -84,8 +84,9 @@ class Execution:
         try:
             if not config.components:
                 raise SSPError("the system has no components: nothing to run")
+            cache = fmu_cache.enabled() if cache is None else cache   # None: unless FJR_NO_CACHE
             for name, comp in config.components.items():
-                self.slaves.append(instantiate(name, comp.source, extract_limit))
+                self.slaves.append(instantiate(name, comp.source, extract_limit, cache))
             self.index = {s.name: i for i, s in enumerate(self.slaves)}
             self.links = self._links()
             self.parameters = self._parameters(parameter_set)
@@ -389,8 +390,8 @@ class Execution:
 
     def close(self) -> None:
         for slave in self.slaves:
-            if slave.fatal:           # may not be called again; its folder can go
-                shutil.rmtree(slave.folder, ignore_errors=True)
+            if slave.fatal:           # may not be called again; its folder is given up
+                slave.give_back_folder(reusable=False)
                 continue
             try:
                 slave.fmu.terminate()
@@ -399,8 +400,9 @@ class Execution:
             try:
                 slave.fmu.freeInstance()
             except Exception:
-                pass
-            shutil.rmtree(slave.folder, ignore_errors=True)
+                slave.give_back_folder(reusable=False)
+                continue
+            slave.give_back_folder(reusable=True)
         self.slaves = []
 
 

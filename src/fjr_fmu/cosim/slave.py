@@ -4,9 +4,13 @@ its own."""
 
 from __future__ import annotations
 
+import contextlib
 import shutil
+import tempfile
 from dataclasses import dataclass, field
+from pathlib import Path
 
+from . import fmu_cache
 from .rules import feedthrough
 from .ssp_read import EXTRACT_LIMIT, SSPError, extract
 
@@ -24,10 +28,16 @@ class Slave:
     fatal: bool = False      # after fmi2Fatal no function of it may be called (FMI 2.0)
     direct: set[str] | None = None                     # feedthrough(), once
     by_vr: dict = field(default_factory=dict)         # (type, value reference) -> variable
+    cached: bool = False     # folder is a copy in fjr_fmu.cosim.fmu_cache, not a temporary one
 
     def last_error(self) -> str:
         errors = [m for s, m in self.logs if s >= 2]
         return errors[-1] if errors else (self.logs[-1][1] if self.logs else "no message")
+
+    def give_back_folder(self, reusable: bool) -> None:
+        """The unpacked FMU handed back once the instance is gone (see
+        :func:`_give_back`)."""
+        _give_back(self.folder, self.cached, reusable)
 
     def feedthrough(self) -> set[str]:
         """Inputs that some output depends on directly."""
@@ -55,33 +65,64 @@ def callbacks_logging_to(logs: list) -> object:
     return callbacks
 
 
-def instantiate(name: str, path, limit: float = EXTRACT_LIMIT) -> Slave:
-    import tempfile
-    from pathlib import Path
-
+def instantiate(name: str, path, limit: float = EXTRACT_LIMIT, cached: bool = True) -> Slave:
+    """The FMU ``path`` unpacked (at most ``limit`` bytes; into a copy of
+    the cache, fjr_fmu.cosim.fmu_cache, or a temporary folder if not
+    ``cached``), read and instantiated as component ``name``."""
     if not path.is_file():
         raise SSPError(f"component {name!r}: FMU {path.name} is missing from the system")
-    folder = tempfile.mkdtemp(prefix="fjr_fmu_")
+    with _component_errors(name, path):
+        folder = fmu_cache.checkout(path, limit) if cached else _unpacked(path, limit)
     try:
-        return _load(name, path, Path(folder), limit)
+        slave = _load(name, path, folder)
+    except BaseException:
+        _give_back(folder, cached, reusable=True)
+        raise
+    slave.cached = cached
+    return slave
+
+
+def _unpacked(path, limit: float) -> Path:
+    """The FMU ``path`` unpacked into a new temporary folder."""
+    folder = Path(tempfile.mkdtemp(prefix="fjr_fmu_"))
+    try:
+        extract(path, folder, limit)
     except BaseException:
         shutil.rmtree(folder, ignore_errors=True)
         raise
+    return folder
 
 
-def _load(name: str, path, folder, limit: float = EXTRACT_LIMIT) -> Slave:
-    """The FMU ``path`` unpacked into ``folder`` (at most ``limit`` bytes),
-    read and instantiated."""
-    from fmpy import platform, read_model_description, supported_platforms
-    from fmpy.fmi2 import FMU2Slave
+def _give_back(folder, cached: bool, reusable: bool) -> None:
+    """An FMU's folder after its instance: a copy in the cache stays there
+    (free for another instance of this process if ``reusable``: not after
+    fmi2Fatal, its library may still hold the instance); a temporary
+    folder is removed."""
+    if not cached:
+        shutil.rmtree(folder, ignore_errors=True)
+    elif reusable:
+        fmu_cache.release(Path(folder))
+
+
+@contextlib.contextmanager
+def _component_errors(name: str, path):
+    """An FMU that cannot be unpacked or read: an SSPError naming the
+    component and why."""
     try:
-        extract(path, folder, limit)
-        md = read_model_description(str(folder), validate=True)
-        platforms = supported_platforms(str(folder))
+        yield
     except SSPError as e:
         raise SSPError(f"component {name!r}: {e}") from None
     except Exception as e:
         raise SSPError(f"component {name!r}: {path.name} is not a usable FMU: {e}") from None
+
+
+def _load(name: str, path, folder: Path) -> Slave:
+    """The FMU ``path``, unpacked in ``folder``, read and instantiated."""
+    from fmpy import platform, read_model_description, supported_platforms
+    from fmpy.fmi2 import FMU2Slave
+    with _component_errors(name, path):
+        md = read_model_description(str(folder), validate=True)
+        platforms = supported_platforms(str(folder))
     if md.fmiVersion != "2.0" or md.coSimulation is None:
         raise SSPError(f"component {name!r}: {path.name} is FMI {md.fmiVersion} "
                        f"{'co-simulation' if md.coSimulation else 'model exchange only'}; "

@@ -144,12 +144,18 @@ def compile_to(out: Path) -> None:
                            f"{done.stderr.strip()}")
 
 
+def cache_root() -> Path:
+    """Where fjr-cosim keeps what it makes once and reuses: the compiled
+    kernels here, unpacked FMUs (:mod:`fjr_fmu.cosim.fmu_cache`) under it."""
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "fjr-cosim"
+
+
 def _compiled() -> Path | None:
     """The cached library for these C sources, compiled if need be; None if
     that fails (the Python reference then runs)."""
     digest = hashlib.sha256(b"".join(p.read_bytes() for p in sorted(SOURCE.parent.glob("*.[ch]")))
                             + " ".join(CFLAGS).encode()).hexdigest()[:16]
-    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "fjr-cosim"
+    cache = cache_root()
     path = cache / f"kernels-{digest}.so"
     if path.is_file():
         return path
