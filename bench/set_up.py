@@ -1,5 +1,26 @@
-"""Set-up time of the master against the number of components.
+"""Set-up time of the master: a whole fresh ``fjr-cosim run`` of the
+default system and its parts, then the set-up against the number of
+components.
 
+**Fresh runs.** ``fjr-cosim run build/system.ssp`` in a new process each
+time, the wall time from its start to its exit (the median of --runs):
+with a cold cache of unpacked FMUs (emptied before each run), with a warm
+one (used once before), and with ``FJR_NO_CACHE=1`` (as ``--no-cache``),
+all in one ``$XDG_CACHE_HOME`` of the bench's (the host's CSV writer
+compiles the kernels there once). Then the same runs again in a process
+that times its own parts (medians; each part timed around the call that
+does it): start and imports (the process's start up to the SSP's
+loading), load (reading the SSP), extract (the FMUs unpacked or found in
+the cache), instantiate (the rest of the set-up: model descriptions,
+libraries, fmi2Instantiate, the plan), run (initialisation and the
+steps), write (closing the results file) and exit (the return from main
+to the process's end). The two kinds of run are interleaved, so the
+machine's load falls on all alike; the last line gives the ratios.
+``PYTHONDONTWRITEBYTECODE`` (the bench says whether it is set) makes
+every run compile this package's own sources again; the FMUs' sources in
+the cache are compiled when they are unpacked.
+
+**Set-up against the number of components.**
 A chain of n trivial gains (TrivialGain from tests/trivial, direct
 feedthrough: gain_i.y -> gain_i+1.u), listed in the SSD in reverse so the
 Gauss-Seidel order has to be found, loaded with fjr_fmu.cosim.ssp_read and set
@@ -11,7 +32,8 @@ instance. ``--ref REF`` sets up the same systems with the master.py of git
 revision REF as well, in the same run (only up to --ref-max components:
 it was cubic).
 
-Run: python bench/set_up.py [--sizes 300 1000 3000 10000] [--ref main]
+Run: python bench/set_up.py [--runs 9] [--ssp build/system.ssp] [--sizes 300 1000 3000 10000]
+[--ref main] [--fresh-only]
 """
 
 from __future__ import annotations
@@ -19,6 +41,10 @@ from __future__ import annotations
 import argparse
 import ctypes
 import importlib
+import json
+import os
+import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -101,12 +127,120 @@ def master_at(ref: str):
     raise SystemExit(f"{ref}: no master found")
 
 
+# --- fresh runs -------------------------------------------------------------------
+
+PARTS = ("start + imports", "load", "extract", "instantiate", "run", "write", "exit")
+
+# Run in the child: fjr-cosim run with a clock around each part (the
+# parent passes its clock at the spawn; time.time is one clock for both).
+TIMED_RUN = """
+import json, sys, time
+spawned, report = float(sys.argv[1]), sys.argv[2]
+parts = dict.fromkeys(("load", "extract", "instantiate", "run", "write"), 0.0)
+
+def timed(owner, name, part, minus=()):
+    real = getattr(owner, name)
+    def wrapper(*args, **kw):
+        before = {p: parts[p] for p in minus}
+        t = time.perf_counter()
+        try:
+            return real(*args, **kw)
+        finally:
+            parts[part] += time.perf_counter() - t - sum(parts[p] - before[p] for p in minus)
+    setattr(owner, name, wrapper)
+
+def first_load(*args, **kw):
+    parts.setdefault("start + imports", time.time() - spawned)
+    return real_load(*args, **kw)
+
+from fjr_fmu.app import cli
+from fjr_fmu.cosim import execution, fmu_cache, results, slave, ssp_read
+real_load = ssp_read.load
+ssp_read.load = first_load
+timed(ssp_read, "load", "load")
+timed(fmu_cache, "checkout", "extract")
+timed(slave, "_unpacked", "extract")
+timed(execution.Execution, "__init__", "instantiate", minus=("extract",))
+timed(execution.Execution, "run", "run")
+for observer in (results.CSVObserver, results.MATObserver):
+    timed(observer, "close", "write")
+code = cli.main(sys.argv[3:])
+parts["ended"] = time.time()
+with open(report, "w") as f:
+    json.dump(parts, f)
+sys.exit(code)
+"""
+
+
+def fresh_run(argv: list[str], env: dict, timed: bool, work: Path) -> dict[str, float]:
+    """One fresh process running ``fjr-cosim <argv>``: its wall time, and
+    its parts if ``timed``."""
+    report = work / "parts.json"
+    exe = shutil.which("fjr-cosim", path=str(Path(sys.executable).parent)) or "fjr-cosim"
+    t0, spawned = time.perf_counter(), time.time()
+    command = ([sys.executable, "-c", TIMED_RUN, repr(spawned), str(report)] if timed
+               else [exe]) + argv
+    subprocess.run(command, env=env, check=True, stdout=subprocess.DEVNULL)
+    wall, ended = time.perf_counter() - t0, time.time()
+    if not timed:
+        return {"whole": wall}
+    parts = json.loads(report.read_text())
+    parts["exit"] = ended - parts.pop("ended")
+    return parts | {"whole": wall}
+
+
+def fresh_runs(ssp: Path, runs: int) -> None:
+    work = Path(tempfile.mkdtemp(prefix="fjr_bench_"))
+    out = work / "r.csv"
+    argv = ["run", str(ssp), "-o", str(out)]
+    warm = work / "warm"
+    base = dict(os.environ)
+    base.pop("FJR_NO_CACHE", None)
+    def cold(i):
+        shutil.rmtree(warm / "fjr-cosim" / "fmus", ignore_errors=True)
+        return base | {"XDG_CACHE_HOME": str(warm)}
+    cases = {"cold cache": cold,
+             "warm cache": lambda i: base | {"XDG_CACHE_HOME": str(warm)},
+             "--no-cache": lambda i: base | {"XDG_CACHE_HOME": str(warm), "FJR_NO_CACHE": "1"}}
+    print(f"fresh fjr-cosim run {ssp}, median of {runs} (s); PYTHONDONTWRITEBYTECODE "
+          f"{'set' if os.environ.get('PYTHONDONTWRITEBYTECODE') else 'not set'}")
+    fresh_run(argv, cases["warm cache"](0), False, work)               # fills the warm cache
+    print(f"{'':12s}  {'whole':>7s}  " + "  ".join(f"{p:>{max(7, len(p))}s}" for p in PARTS)
+          + "  whole (timed)")
+    medians = {}
+    for name, env in cases.items():
+        whole, parts = [], []
+        for i in range(runs):                       # interleaved: the machine's load hits both alike
+            whole.append(fresh_run(argv, env(2 * i), False, work)["whole"])
+            parts.append(fresh_run(argv, env(2 * i + 1), True, work))
+        median = {p: statistics.median(r[p] for r in parts) for p in PARTS + ("whole",)}
+        medians[name] = statistics.median(whole)
+        print(f"{name:12s}  {statistics.median(whole):7.3f}  "
+              + "  ".join(f"{median[p]:{max(7, len(p))}.3f}" for p in PARTS)
+              + f"  {median['whole']:13.3f}", flush=True)
+    print(f"whole, warm cache / --no-cache: {medians['warm cache'] / medians['--no-cache']:.2f}; "
+          f"cold cache / --no-cache: {medians['cold cache'] / medians['--no-cache']:.2f}")
+    shutil.rmtree(work, ignore_errors=True)
+
+
+# --- set-up against the number of components ----------------------------------------
+
 def main() -> None:
     parser = argparse.ArgumentParser()
+    parser.add_argument("--runs", type=int, default=9, help="fresh runs per case (median)")
+    parser.add_argument("--ssp", type=Path, default=HERE.parent / "build" / "system.ssp")
+    parser.add_argument("--fresh-only", action="store_true", help="only the fresh runs")
     parser.add_argument("--sizes", type=int, nargs="+", default=[300, 1000, 3000, 10000])
     parser.add_argument("--ref", help="also time the master.py of this git revision")
     parser.add_argument("--ref-max", type=int, default=300)
     args = parser.parse_args()
+    fresh_runs(args.ssp, args.runs)
+    if args.fresh_only:
+        return
+    chain(args)
+
+
+def chain(args) -> None:
     from pythonfmu.builder import FmuBuilder
     work = Path(tempfile.mkdtemp())
     fmu = FmuBuilder.build_FMU(HERE.parent / "tests" / "trivial" / "trivial_gain.py", dest=work)
