@@ -20,6 +20,9 @@ machine's load falls on all alike; the last line gives the ratios.
 every run compile this package's own sources again; the FMUs' sources in
 the cache are compiled when they are unpacked.
 
+``--ref REF`` adds fresh runs of git revision REF's package (the same
+FMUs, the same machine, interleaved).
+
 **Set-up against the number of components.**
 A chain of n trivial gains (TrivialGain from tests/trivial, direct
 feedthrough: gain_i.y -> gain_i+1.u), listed in the SSD in reverse so the
@@ -189,38 +192,55 @@ def fresh_run(argv: list[str], env: dict, timed: bool, work: Path) -> dict[str, 
     return parts | {"whole": wall}
 
 
-def fresh_runs(ssp: Path, runs: int) -> None:
+def fresh_runs(ssp: Path, runs: int, ref: str | None) -> None:
     work = Path(tempfile.mkdtemp(prefix="fjr_bench_"))
-    out = work / "r.csv"
-    argv = ["run", str(ssp), "-o", str(out)]
+    argv = ["run", str(ssp), "-o", str(work / "r.csv")]
     warm = work / "warm"
-    base = dict(os.environ)
-    base.pop("FJR_NO_CACHE", None)
+    base = {k: v for k, v in os.environ.items() if k != "FJR_NO_CACHE"} | {"XDG_CACHE_HOME": str(warm)}
+
     def cold(i):
         shutil.rmtree(warm / "fjr-cosim" / "fmus", ignore_errors=True)
-        return base | {"XDG_CACHE_HOME": str(warm)}
-    cases = {"cold cache": cold,
-             "warm cache": lambda i: base | {"XDG_CACHE_HOME": str(warm)},
-             "--no-cache": lambda i: base | {"XDG_CACHE_HOME": str(warm), "FJR_NO_CACHE": "1"}}
+        return base
+    cases = {"cold cache": cold, "warm cache": lambda i: base,
+             "--no-cache": lambda i: base | {"FJR_NO_CACHE": "1"}}
+    timed = set(cases)
+    if ref:                                   # that revision's package first on the path
+        cases[ref] = lambda i: base | {"PYTHONPATH": str(source_at(ref, work))}
     print(f"fresh fjr-cosim run {ssp}, median of {runs} (s); PYTHONDONTWRITEBYTECODE "
           f"{'set' if os.environ.get('PYTHONDONTWRITEBYTECODE') else 'not set'}")
-    fresh_run(argv, cases["warm cache"](0), False, work)               # fills the warm cache
+    fresh_run(argv, base, False, work)               # fills the warm cache
+    whole = {name: [] for name in cases}
+    parts = {name: [] for name in timed}
+    for i in range(runs):                  # interleaved: the machine's load falls on all alike
+        for name, env in cases.items():
+            whole[name].append(fresh_run(argv, env(i), False, work)["whole"])
+            if name in timed:
+                parts[name].append(fresh_run(argv, env(i), True, work))
     print(f"{'':12s}  {'whole':>7s}  " + "  ".join(f"{p:>{max(7, len(p))}s}" for p in PARTS)
           + "  whole (timed)")
-    medians = {}
-    for name, env in cases.items():
-        whole, parts = [], []
-        for i in range(runs):                       # interleaved: the machine's load hits both alike
-            whole.append(fresh_run(argv, env(2 * i), False, work)["whole"])
-            parts.append(fresh_run(argv, env(2 * i + 1), True, work))
-        median = {p: statistics.median(r[p] for r in parts) for p in PARTS + ("whole",)}
-        medians[name] = statistics.median(whole)
-        print(f"{name:12s}  {statistics.median(whole):7.3f}  "
-              + "  ".join(f"{median[p]:{max(7, len(p))}.3f}" for p in PARTS)
-              + f"  {median['whole']:13.3f}", flush=True)
+    medians = {name: statistics.median(w) for name, w in whole.items()}
+    for name in cases:
+        line = f"{name:12s}  {medians[name]:7.3f}"
+        if name in timed:
+            median = {p: statistics.median(r[p] for r in parts[name]) for p in PARTS + ("whole",)}
+            line += "  " + "  ".join(f"{median[p]:{max(7, len(p))}.3f}" for p in PARTS)
+            line += f"  {median['whole']:13.3f}"
+        print(line)
     print(f"whole, warm cache / --no-cache: {medians['warm cache'] / medians['--no-cache']:.2f}; "
-          f"cold cache / --no-cache: {medians['cold cache'] / medians['--no-cache']:.2f}")
+          f"cold cache / --no-cache: {medians['cold cache'] / medians['--no-cache']:.2f}"
+          + (f"; warm cache / {ref}: {medians['warm cache'] / medians[ref]:.2f}" if ref else ""))
     shutil.rmtree(work, ignore_errors=True)
+
+
+def source_at(ref: str, work: Path) -> Path:
+    """src/ of git revision ``ref``, unpacked once into ``work``."""
+    folder = work / "ref"
+    if not folder.exists():
+        tar = subprocess.run(["git", "archive", ref, "src"], cwd=HERE.parent,
+                             capture_output=True, check=True).stdout
+        folder.mkdir()
+        subprocess.run(["tar", "-x", "-C", str(folder)], input=tar, check=True)
+    return folder / "src"
 
 
 # --- set-up against the number of components ----------------------------------------
@@ -231,10 +251,10 @@ def main() -> None:
     parser.add_argument("--ssp", type=Path, default=HERE.parent / "build" / "system.ssp")
     parser.add_argument("--fresh-only", action="store_true", help="only the fresh runs")
     parser.add_argument("--sizes", type=int, nargs="+", default=[300, 1000, 3000, 10000])
-    parser.add_argument("--ref", help="also time the master.py of this git revision")
+    parser.add_argument("--ref", help="also time this git revision: its fresh runs, its set-up")
     parser.add_argument("--ref-max", type=int, default=300)
     args = parser.parse_args()
-    fresh_runs(args.ssp, args.runs)
+    fresh_runs(args.ssp, args.runs, args.ref)
     if args.fresh_only:
         return
     chain(args)
