@@ -196,11 +196,11 @@ def _crc32(path: Path) -> int:
 def _discard(path: Path) -> None:
     """``path`` gone: renamed aside first (atomic: no run finds it half
     removed), then removed."""
-    aside = path.parent / f"tmp-{path.name}-{os.getpid()}-{threading.get_ident()}"
+    aside = Path(tempfile.mkdtemp(prefix="tmp-", dir=path.parent))
     try:
-        os.rename(path, aside)
+        os.rename(path, aside / path.name)
     except FileNotFoundError:
-        return
+        pass
     shutil.rmtree(aside, ignore_errors=True)
 
 
