@@ -3,7 +3,8 @@ default system and its parts, then the set-up against the number of
 components.
 
 **Fresh runs.** ``fjr-cosim run build/system.ssp`` in a new process each
-time, the wall time from its start to its exit (the median of --runs):
+time, the wall time from its start to its exit and its CPU time (user +
+system, which the machine's other work changes less; medians of --runs):
 with a cold cache of unpacked FMUs (emptied before each run), with a warm
 one (used once before), and with ``FJR_NO_CACHE=1`` (as ``--no-cache``),
 all in one ``$XDG_CACHE_HOME`` of the bench's (the host's CSV writer
@@ -176,17 +177,22 @@ sys.exit(code)
 
 
 def fresh_run(argv: list[str], env: dict, timed: bool, work: Path) -> dict[str, float]:
-    """One fresh process running ``fjr-cosim <argv>``: its wall time, and
-    its parts if ``timed``."""
+    """One fresh process running ``fjr-cosim <argv>``: its wall time and
+    CPU time (user + system: what other work on the machine changes
+    least), and its parts if ``timed``."""
     report = work / "parts.json"
     exe = shutil.which("fjr-cosim", path=str(Path(sys.executable).parent)) or "fjr-cosim"
     t0, spawned = time.perf_counter(), time.time()
     command = ([sys.executable, "-c", TIMED_RUN, repr(spawned), str(report)] if timed
                else [exe]) + argv
-    subprocess.run(command, env=env, check=True, stdout=subprocess.DEVNULL)
+    proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL)
+    _, status, usage = os.wait4(proc.pid, 0)
     wall, ended = time.perf_counter() - t0, time.time()
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode:
+        raise SystemExit(f"{' '.join(command[:1] + argv)} failed ({proc.returncode})")
     if not timed:
-        return {"whole": wall}
+        return {"whole": wall, "cpu": usage.ru_utime + usage.ru_stime}
     parts = json.loads(report.read_text())
     parts["exit"] = ended - parts.pop("ended")
     return parts | {"whole": wall}
@@ -210,25 +216,30 @@ def fresh_runs(ssp: Path, runs: int, ref: str | None) -> None:
           f"{'set' if os.environ.get('PYTHONDONTWRITEBYTECODE') else 'not set'}")
     fresh_run(argv, base, False, work)               # fills the warm cache
     whole = {name: [] for name in cases}
+    cpu = {name: [] for name in cases}
     parts = {name: [] for name in timed}
     for i in range(runs):                  # interleaved: the machine's load falls on all alike
         for name, env in cases.items():
-            whole[name].append(fresh_run(argv, env(i), False, work)["whole"])
+            untimed = fresh_run(argv, env(i), False, work)
+            whole[name].append(untimed["whole"])
+            cpu[name].append(untimed["cpu"])
             if name in timed:
                 parts[name].append(fresh_run(argv, env(i), True, work))
-    print(f"{'':12s}  {'whole':>7s}  " + "  ".join(f"{p:>{max(7, len(p))}s}" for p in PARTS)
-          + "  whole (timed)")
+    print(f"{'':12s}  {'whole':>7s}  {'CPU':>7s}  "
+          + "  ".join(f"{p:>{max(7, len(p))}s}" for p in PARTS) + "  whole (timed)")
     medians = {name: statistics.median(w) for name, w in whole.items()}
+    cpus = {name: statistics.median(c) for name, c in cpu.items()}
     for name in cases:
-        line = f"{name:12s}  {medians[name]:7.3f}"
+        line = f"{name:12s}  {medians[name]:7.3f}  {cpus[name]:7.3f}"
         if name in timed:
             median = {p: statistics.median(r[p] for r in parts[name]) for p in PARTS + ("whole",)}
             line += "  " + "  ".join(f"{median[p]:{max(7, len(p))}.3f}" for p in PARTS)
             line += f"  {median['whole']:13.3f}"
         print(line)
-    print(f"whole, warm cache / --no-cache: {medians['warm cache'] / medians['--no-cache']:.2f}; "
-          f"cold cache / --no-cache: {medians['cold cache'] / medians['--no-cache']:.2f}"
-          + (f"; warm cache / {ref}: {medians['warm cache'] / medians[ref]:.2f}" if ref else ""))
+    for what, m in (("whole", medians), ("CPU", cpus)):
+        print(f"{what}, warm cache / --no-cache: {m['warm cache'] / m['--no-cache']:.2f}; "
+              f"cold cache / --no-cache: {m['cold cache'] / m['--no-cache']:.2f}"
+              + (f"; warm cache / {ref}: {m['warm cache'] / m[ref]:.2f}" if ref else ""))
     shutil.rmtree(work, ignore_errors=True)
 
 
