@@ -81,7 +81,6 @@ def test_a_second_execution_in_one_process_unpacks_nothing(trivial_fmus, tmp_pat
     assert counts == [2, 0]
 
 
-@pytest.mark.slow
 def test_two_runs_started_at_once_on_a_cold_cache_both_succeed(system, tmp_path, cache):
     env = {"XDG_CACHE_HOME": str(tmp_path / "cache")}
     procs = [run_process(system, tmp_path / f"r{i}.csv", env, "--stop-time", "0.2") for i in (1, 2)]
