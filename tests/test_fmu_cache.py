@@ -230,3 +230,26 @@ def test_temporary_folders_of_an_interrupted_unpacking_are_removed_later(trivial
     os.utime(old, (hours_ago, hours_ago))
     fmu_cache.release(fmu_cache.checkout(_archives(trivial_fmus, tmp_path, 1)[0], 1e9))
     assert not old.exists() and new.exists()
+
+
+def test_a_copy_whose_instance_ended_in_fatal_is_not_used_again(trivial_fmus, tmp_path, cache):
+    config = load(trivial_ssd(tmp_path / "sys", trivial_fmus, [("gain", "y", "gain2", "u", "")]))
+    try:
+        first = Execution(config, step_size=0.01)
+        folders = [s.folder for s in first.slaves]
+        first.slaves[0].fatal = True           # as after fmi2Fatal: never freed, never reused
+        first.close()
+        again = Execution(config, step_size=0.01)
+        later = [s.folder for s in again.slaves]
+        again.close()
+    finally:
+        config.close()
+    assert folders[0] not in later and folders[1] in later     # copy 0 stays given up, 1 is free
+
+
+def test_the_cache_is_under_xdg_cache_home_else_the_home_folder(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert fmu_cache.root() == tmp_path / "xdg" / "fjr-cosim" / "fmus"
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert fmu_cache.root() == tmp_path / "home" / ".cache" / "fjr-cosim" / "fmus"
