@@ -8,11 +8,14 @@ being the compiled kernels' (``$XDG_CACHE_HOME/fjr-cosim``, default
 ``~/.cache/fjr-cosim``). It is unpacked into a temporary folder inside the
 cache by :func:`fjr_fmu.cosim.ssp_read.extract` (the size limit and the
 member checks apply as without the cache), its marker written last, and
-renamed into place: a run never sees half an entry, and of two runs that
-unpack the same archive at once the one whose rename comes second uses
-the winner's folder. Before every use the entry is checked against the
-archive (the marker, then each member's size and CRC-32); a damaged or
-incomplete one is moved aside, removed and unpacked again.
+renamed into place: a run never sees half an entry. Checking, repairing,
+unpacking and pruning happen under one lock of the cache (flock), so two
+runs that start at once unpack an archive once; where the lock does not
+hold (runs on two machines sharing a network file system whose flock is
+local to each), the run whose rename comes second uses the winner's
+folder. Before every use the entry is checked against the archive (the
+marker, then each member's size and CRC-32); a damaged or incomplete one
+is moved aside, removed and unpacked again.
 
 One process never gives one copy to two live instances: an FMU may keep
 global state in its shared library (canBeInstantiatedOnlyOncePerProcess),
@@ -137,7 +140,7 @@ def _locked(base: Path):
 
 def _rename_into_place(part: Path, entry: Path, digest: str, members) -> None:
     """``part`` renamed to ``entry`` (atomic: a run sees all of it or none);
-    where a run without the lock (another file system's flock) won the
+    where a run the lock did not hold off (see the module's doc) won the
     race, its entry is used."""
     try:
         os.rename(part, entry)
