@@ -17,7 +17,7 @@ from fjr_fmu.app.cli import main
 from fjr_fmu.cosim import fmu_cache
 from fjr_fmu.cosim.execution import Execution
 from fjr_fmu.cosim.ssp_read import load
-from refusals import one_line, refused
+from refusals import refused
 from systems import trivial_ssd
 
 RAMP = [("gain", "y", "integrator", "u", "")]
@@ -253,3 +253,15 @@ def test_the_cache_is_under_xdg_cache_home_else_the_home_folder(tmp_path, monkey
     monkeypatch.delenv("XDG_CACHE_HOME")
     monkeypatch.setenv("HOME", str(tmp_path / "home"))
     assert fmu_cache.root() == tmp_path / "home" / ".cache" / "fjr-cosim" / "fmus"
+
+
+@pytest.mark.parametrize("member", ["../escaped.txt", "../../fmus/escaped.txt", "/abs/escaped.txt"])
+def test_an_fmu_member_that_would_leave_its_folder_is_refused_before_the_cache(
+        trivial_fmus, tmp_path, cache, capsys, member):
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, RAMP)
+    with zipfile.ZipFile(folder / "resources" / "TrivialGain.fmu", "a") as z:
+        z.writestr(member, "gotcha")
+    refused(capsys, ["run", str(folder), "--step-size", "0.01"],
+            f"member {member!r} would be written outside the extraction folder", tmp_path)
+    assert not list(tmp_path.rglob("escaped.txt")) and not Path("/abs/escaped.txt").exists()
+    assert not cache.exists() or entries(cache) == []
