@@ -1,8 +1,11 @@
 """system.ssp, the master and fjr-cosim run."""
 
 import re
+import subprocess
+import sys
 import zipfile
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -320,3 +323,21 @@ def test_a_run_that_would_cut_the_task_says_so(system, tmp_path, capsys):
     assert main(["run", str(system), "--stop-time", "0.1", "-o", str(tmp_path / "r.csv")]) == 0
     assert main(["run", str(system), "-o", str(tmp_path / "r.csv")]) == 0
     assert "warning" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", [["fjr-cosim"], [sys.executable, "-m", "fjr_fmu"]],
+                         ids=["console script", "python -m"])
+def test_the_command_ends_a_run_at_once_with_its_output_whole(system, tmp_path, command):
+    # after a run the process skips the interpreter's teardown (os._exit):
+    # what it printed must still reach a pipe whole, and its exit code hold
+    if command[0] == "fjr-cosim":
+        command = [str(Path(sys.executable).with_name("fjr-cosim"))]
+    out = tmp_path / "r.csv"
+    done = subprocess.run(command + ["run", str(system), "--stop-time", "0.2", "-o", str(out)],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith(f"results: {out} (201 rows)") and "min f (N)" in done.stdout
+    assert len(load_csv(out)[1]) == 201
+    bad = subprocess.run(command + ["run", str(system), "--stop-time", "0.2", "-o", str(out),
+                                    "--set", "plant.robot.k1=-1"], capture_output=True, text=True)
+    assert bad.returncode == 1 and "k1" in bad.stderr and bad.stderr.count("\n") == 1, bad.stderr

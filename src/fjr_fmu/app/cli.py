@@ -8,6 +8,7 @@ shows the traceback).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 
@@ -61,8 +62,29 @@ def _extract_limit_option(command) -> None:
                               f"declared and actual (default: {EXTRACT_LIMIT / 1e6:g})")
 
 
+def entry() -> None:
+    """The console command (``fjr-cosim``, ``python -m fjr_fmu``): :func:`main`;
+    after ``run``, the process then ends at once (os._exit, stdout and
+    stderr flushed): the interpreter's teardown of numpy and the FMUs'
+    Python took 60 - 120 ms, a third of a whole short run, and by then
+    everything the run wrote is closed and in place, its FMUs freed."""
+    code = main()
+    if _ended[-1:] == ["run"]:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):      # a closed pipe: nothing more to say
+                pass
+        os._exit(code)
+    sys.exit(code)
+
+
+_ended: list[str] = []           # the commands main has run (for entry)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    _ended.append(args.command)
     try:
         return {"build": _build, "run": _run, "validate": _validate, "plot": _plot,
                 "sweep": _sweep}[args.command](args)
