@@ -180,6 +180,49 @@ def test_reset_gives_a_fresh_run_that_reproduces_the_first(fmus, name):
     inst.free()
 
 
+# A parameter and an input each FMU's start outputs depend on (the plant's
+# do not depend on its inputs), their values at a first read and at the end.
+START = {
+    "FjrPlant": (("noise.seed", 7, 3), ("tau[1]", 0.0, 0.5), ("q_meas[1]", "q_meas[2]")),
+    "FjrEstimator": (("estimation.mode", "transform", "lqe"), ("q_meas[1]", -1.0, -1.1), ("q_hat[1]", "qdd_hat[1]")),
+    "FjrController": (("gains.kp", 30.0, 40.0), ("q_hat[1]", -1.0, -1.1), ("tau[1]", "tau[2]")),
+}
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_outputs_read_in_initialisation_follow_the_values_and_leave_no_trace(fmus, name):
+    """Start outputs are computed again only when a value they use changed
+    (fmi.Component._initialise): reads must follow every change, and a
+    host that read them before the last change gets the run of one that
+    never read."""
+    (parameter, first, last), (put, before, after), shown = START[name]
+    inputs, outputs = DRIVE[name]
+
+    def started(reads: bool):
+        inst = Instance(fmus[name])
+        inst.fmu.setupExperiment(startTime=0.0)
+        inst.fmu.enterInitializationMode()
+        seen = []
+        if reads:
+            inst.set({parameter: first, put: before})
+            seen.append(inst.get(shown))
+            inst.set({parameter: last})
+            seen.append(inst.get(shown))
+        inst.set({parameter: last, put: after})
+        seen.append(inst.get(shown))
+        inst.fmu.exitInitializationMode()
+        return inst, seen
+    quiet, (unread,) = started(reads=False)
+    busy, (at_first, at_last, at_end) = started(reads=True)
+    assert at_first != at_last, "a read missed a parameter change"
+    if name != "FjrPlant":
+        assert at_last != at_end, "a read missed an input change"
+    assert at_end == unread
+    np.testing.assert_array_equal(_run(busy, 50, inputs, outputs), _run(quiet, 50, inputs, outputs))
+    busy.free()
+    quiet.free()
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_state_save_and_restore_is_bit_identical(fmus, name):
     inputs, outputs = DRIVE[name]

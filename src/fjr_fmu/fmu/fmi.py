@@ -27,6 +27,7 @@ import re
 from pathlib import Path
 from typing import Any, ClassVar
 
+import numpy as np
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Integer, Real, String
@@ -116,7 +117,9 @@ class Component(FastPath, Snapshots, Fmi2Slave):
                                        variability=Fmi2Variability.discrete,
                                        description="fmi2Status of the last call (0 ok, 3 error)",
                                        getter=lambda: self.values[STATUS]))
-        self._independent = [v[0] for v in variables if v[2] != Fmi2Causality.output]
+        self._parameter_key = self._key_of([v[0] for v in variables
+                                            if v[2] == Fmi2Causality.parameter])
+        self._input_key = self._key_of([v.name for v in self.inputs])
         self.t0, self.h, self.model = 0.0, None, None
         self._groups: dict[str, tuple] = {}
         self._fields = {}                            # group -> (class, fields, FMI names)
@@ -129,7 +132,8 @@ class Component(FastPath, Snapshots, Fmi2Slave):
                                     if v.variability == Fmi2Variability.fixed)
         self._parameter_vrs = frozenset(vr for vr, v in self.vars.items() if vr in self._real_vrs
                                         and v.causality == Fmi2Causality.parameter)
-        self.initialising, self._start_key = False, None
+        self.initialising = False
+        self._start = (None, None, None)             # (model, parameters, inputs) of the start outputs
         self.held = 0                                # first steps held: inputs still all 0.0
         self._fast_init(kinds + [0])
 
@@ -154,7 +158,10 @@ class Component(FastPath, Snapshots, Fmi2Slave):
         raise NotImplementedError
 
     def outputs_at_start(self) -> dict[str, float]:
-        """Output values in initialisation mode, from the input start values."""
+        """Output values in initialisation mode, from the input start values.
+        Where they use the inputs (start_outputs_use_inputs), it is called
+        again on the same model when an input changes: it must leave the
+        model as built (the estimator and the controller work on a copy)."""
         raise NotImplementedError
 
     def advance(self, t: float, h: float) -> dict[str, float]:
@@ -189,10 +196,12 @@ class Component(FastPath, Snapshots, Fmi2Slave):
     # --- FMI calls --------------------------------------------------------------
 
     def get_real(self, vrs):
-        """pythonfmu's get_real, without a getter call per variable outside
-        initialisation mode (where outputs are calculated on demand)."""
-        if self.initialising or not self._real_vrs.issuperset(vrs):
+        """pythonfmu's get_real, without a getter call per variable (in
+        initialisation mode the outputs are brought up to date once first)."""
+        if not self._real_vrs.issuperset(vrs):
             return super().get_real(vrs)
+        if self.initialising:
+            self._outputs_in_initialisation()
         return self.values.reals[vrs].tolist()
 
     def set_real(self, vrs, values):
@@ -249,23 +258,52 @@ class Component(FastPath, Snapshots, Fmi2Slave):
         self._guard("initialisation", self._initialise)
 
     def _initialise(self):
-        check_own_code(TOP, self.resources)
-        self.model = self.build({g: self.group(g) for g, _ in self.groups})
-        self.values.update(self.outputs_held() if self.impossible_inputs() else self.outputs_at_start())
+        """The model and the start outputs for the current parameters and
+        inputs. The model is built again only when a parameter changed
+        since it was, the outputs computed again only then or when an input
+        they use changed (start_outputs_use_inputs): the same values give
+        the same model and outputs (the plant's consume one noise draw per
+        build), so what exitInitializationMode leaves does not depend on
+        how often the host read the outputs before."""
+        model, built, computed = self._start
+        parameters = self._key(self._parameter_key)
+        inputs = self._key(self._input_key) if self.start_outputs_use_inputs else None
+        fresh = model is None or model is not self.model or built != parameters
+        self._start = (None, None, None)             # until both succeeded
+        if fresh:
+            check_own_code(TOP, self.resources)
+            self.model = self.build({g: self.group(g) for g, _ in self.groups})
+        if fresh or computed != inputs:
+            self.values.update(self.outputs_held() if self.impossible_inputs()
+                               else self.outputs_at_start())
+        self._start = (self.model, parameters, inputs)
 
-    def _output_getter(self, name):
-        """In initialisation mode an output is computed from the current
+    def _key_of(self, names: list[str]) -> tuple:
+        """What :meth:`_key` needs to fingerprint the variables ``names``."""
+        reals = [n for n in names if n in self.values.vr]
+        return (np.array([self.values.vr[n] for n in reals], dtype=np.intp),
+                [n for n in names if n not in self.values.vr])
+
+    def _key(self, of: tuple) -> tuple:
+        """The current values of the variables ``of`` stands for, as one
+        comparable object (the Reals' bytes: cheap at every read)."""
+        vrs, others = of
+        return self.values.reals[vrs].tobytes(), tuple([self.values.other[n] for n in others])
+
+    def _outputs_in_initialisation(self) -> None:
+        """In initialisation mode the outputs are computed from the current
         parameters and inputs (FMI 2.0: initial = calculated), so a master
         that propagates start values (libcosim does) sees real values."""
+        try:
+            self._initialise()
+        except Exception:
+            pass         # reported by exitInitializationMode
+
+    def _output_getter(self, name):
+        """An output's getter: up to date in initialisation mode."""
         def get():
             if self.initialising:
-                key = tuple(self.values[n] for n in self._independent)
-                if key != self._start_key:
-                    self._start_key = key
-                    try:
-                        self._initialise()
-                    except Exception:
-                        pass         # reported by exitInitializationMode
+                self._outputs_in_initialisation()
             return self.values[name]
         return get
 
