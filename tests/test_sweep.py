@@ -6,6 +6,7 @@ Runs are short (--stop-time 0.3: exp2's noise sets the errors apart from
 one seed to the next well within it), so each sweep takes seconds."""
 
 import csv
+import itertools
 import os
 import signal
 import socket
@@ -22,7 +23,8 @@ import pytest
 from fjr_fmu.app.cli import main
 from fjr_fmu.cosim.results import load_csv
 from fjr_fmu.app.summary import robot_summary
-from fjr_fmu.app.sweep_run import ContactWatch
+from fjr_fmu.app.sweep import CHUNK_SECONDS, Chunks, _rows_of
+from fjr_fmu.app.sweep_run import STATUS, WALL, ContactWatch
 from fjr_fmu.app.sweep_spec import Vary, parse_vary, points
 
 STOP = "0.3"
@@ -143,6 +145,43 @@ def test_ranges_and_lists():
     assert parse_vary("plant.payload.m=0:2:11").values[3] == "0.6"     # not 3 x 0.2 = 0.6000000000000001
     assert parse_vary("plant.payload.m=0, 0.5,0.98").values == ("0", "0.5", "0.98")
     assert parse_vary("plant.payload.m=uniform(0,2)") == Vary("plant.payload.m", distribution=("uniform", 0, 2))
+
+
+def _chunks(runs: int, workers: int = 2) -> Chunks:
+    return Chunks(((i, (str(i),)) for i in range(runs)), workers, runs)
+
+
+def test_a_chunk_lasts_about_chunk_seconds_and_shrinks_towards_the_end():
+    chunks = _chunks(1000)
+    assert len(chunks.next()) == 1                   # no run's wall time known yet
+    for _ in range(3):
+        chunks.ran({WALL: CHUNK_SECONDS / 10})
+    chunks.ran({WALL: 100.0})                        # a first run that instantiated: the median holds
+    assert len(chunks.next()) == 10
+    sizes = []
+    while chunk := chunks.next():
+        sizes.append(len(chunk))
+    assert sum(sizes) + 11 == 1000                   # every run once
+    assert sizes[0] == 10 and sizes[-8:] == [1] * 8  # the last ones one by one: workers end together
+    assert sizes == sorted(sizes, reverse=True)
+
+
+class _Died:
+    """A future whose worker died twice (the scheduler gave up on it)."""
+
+    def result(self):
+        from distributed import KilledWorker
+        raise KilledWorker("run_on_worker-x", "tcp://127.0.0.1:1", 1)
+
+
+def test_a_chunk_whose_worker_died_twice_comes_back_as_single_runs():
+    chunks = _chunks(10)
+    chunk = tuple(itertools.islice(chunks.todo, 3))
+    assert _rows_of(_Died(), chunk, chunks) == []        # no row: each run gets its own retry
+    assert [chunks.next() for _ in range(3)] == [(p,) for p in chunk]
+    assert chunks.next() == ((3, ("3",)),)           # then the rest of the sweep
+    single = ((7, ("7",)),)
+    assert _rows_of(_Died(), single, chunks) == [(single[0], {STATUS: "its worker died twice (retried once)"})]
 
 
 def test_contact_lost_is_a_contact_made_then_broken():

@@ -14,21 +14,25 @@ run`` does it (the same parameter set, overrides, recorded signals and
   processes or an existing scheduler. The SSP reaches the workers as the
   archive's bytes (in a worker plugin); each worker thread extracts and
   instantiates the system once and runs every later point after
-  :meth:`~fjr_fmu.cosim.execution.Execution.reset` (fmi2Reset).
-- The output: one CSV line per finished run, appended in one write and
-  fsync'ed as the run finishes, so the file holds every finished row at any
-  moment; a reader (and ``--resume``) drops a last line cut short by a
-  crash in the middle of a write.
+  :meth:`~fjr_fmu.cosim.execution.Execution.reset` (fmi2Reset). A task
+  is a chunk of runs (:class:`Chunks`: about CHUNK_SECONDS of them), as
+  dask's per-task cost asks.
+- The output: one CSV line per finished run, the lines of a chunk appended
+  in one write and fsync'ed as the chunk finishes, so the file holds every
+  finished chunk's rows at any moment; a reader (and ``--resume``) drops a
+  last line cut short by a crash in the middle of a write.
 """
 
 from __future__ import annotations
 
+import collections
 import io
 import itertools
 import math
 import os
 import shutil
 import signal
+import statistics
 import sys
 import tempfile
 import time
@@ -47,7 +51,13 @@ from .summary import F_ERR, P_ERR, V_ERR
 # The paper's bounds on the error figures (RobotSummary's labels)
 EXPERIMENT_BOUNDS = {P_ERR: 4e-3, V_ERR: 0.04}
 SIMULATION_BOUNDS = {P_ERR: 0.25e-3, V_ERR: 1.25e-3, F_ERR: 0.006}
-IN_FLIGHT_PER_WORKER = 2        # runs queued per worker: it never waits for the client
+IN_FLIGHT_PER_WORKER = 2        # chunks queued per worker: it never waits for the client
+# A task runs a chunk of runs: dask costs about 10 ms of CPU a task here
+# (scheduler, client and worker; bench/sweep.py), a quarter of an exp2 run.
+# A chunk lasts about CHUNK_SECONDS, and shrinks towards the end of the
+# sweep so that the workers finish together (guided self-scheduling).
+CHUNK_SECONDS = 0.25
+RECENT = 64                     # the runs whose wall times size the next chunk
 
 
 # --- the output -------------------------------------------------------------------------
@@ -180,35 +190,85 @@ def execute(client, ssp: bytes, settings: Settings, names: tuple[str, ...],
 def _stream(client, plugin: str, settings: Settings, names: tuple[str, ...],
             todo: Iterator[tuple[int, tuple[str, ...]]], writer: RowWriter,
             progress: Progress) -> None:
-    """Submit the runs a few per worker ahead, write each row as its run
-    finishes (in the order they finish), forget it."""
-    from distributed import KilledWorker, as_completed
+    """Submit the runs in chunks, a few per worker ahead, write each chunk's
+    rows as it finishes (in the order they finish), forget them."""
+    from distributed import as_completed
 
-    from ..cosim.results import one_line
     from .sweep_worker import run_on_worker
-    limit = IN_FLIGHT_PER_WORKER * max(1, len(client.scheduler_info().get("workers", {})))
-    flying: dict[str, tuple[int, tuple[str, ...]]] = {}
+    workers = max(1, len(client.scheduler_info().get("workers", {})))
+    chunks = Chunks(todo, workers, progress.total - progress.done)
+    flying: dict[str, tuple[tuple[int, tuple[str, ...]], ...]] = {}
     finished = as_completed()
 
     def submit() -> None:
-        for index, values in itertools.islice(todo, 1):
-            future = client.submit(run_on_worker, plugin, settings, index, names, values, pure=False)
-            flying[future.key] = (index, values)
+        chunk = chunks.next()
+        if chunk:
+            future = client.submit(run_on_worker, plugin, settings, names, chunk, pure=False)
+            flying[future.key] = chunk
             finished.add(future)
-    for _ in range(limit):
+    for _ in range(IN_FLIGHT_PER_WORKER * workers):
         submit()
     for future in finished:
-        index, values = flying.pop(future.key)
-        try:
-            row = future.result()
-        except KilledWorker:
-            row = {STATUS: "its worker died twice (retried once)"}
-        except Exception as e:
-            row = {STATUS: one_line(str(e)) or type(e).__name__}
+        chunk = flying.pop(future.key)
+        rows = _rows_of(future, chunk, chunks)
         future.release()
-        writer.row({**dict(zip(names, values)), **row})
-        progress.count(row[STATUS] == "ok")
+        writer.rows([{**dict(zip(names, values)), **row} for (_, values), row in rows])
+        for _, row in rows:
+            chunks.ran(row)
+            progress.count(row[STATUS] == "ok")
         submit()
+
+
+def _rows_of(future, chunk, chunks: "Chunks") -> list[tuple[tuple[int, tuple[str, ...]], dict]]:
+    """The (point, row) of each run of a finished chunk. A chunk whose
+    worker died twice (the scheduler retries it once): a single run is a
+    failed row; a longer chunk goes back as single runs, each retried once
+    again, so only the run that kills its worker fails."""
+    from distributed import KilledWorker
+
+    from ..cosim.results import one_line
+    try:
+        return list(zip(chunk, future.result()))
+    except KilledWorker:
+        if len(chunk) > 1:
+            chunks.again(chunk)
+            return []
+        return [(chunk[0], {STATUS: "its worker died twice (retried once)"})]
+    except Exception as e:
+        return [(point, {STATUS: one_line(str(e)) or type(e).__name__}) for point in chunk]
+
+
+class Chunks:
+    """The next chunk of runs to submit: as many as last about
+    CHUNK_SECONDS (from the median wall time of the RECENT last runs; one
+    run until a run has finished), at most a 1 / (2 x in flight) share
+    of what is left, at least one run."""
+
+    def __init__(self, todo: Iterator[tuple[int, tuple[str, ...]]], workers: int, left: int):
+        self.todo, self.workers, self.left = todo, workers, left
+        self.walls: collections.deque[float] = collections.deque(maxlen=RECENT)
+        self.single: collections.deque[tuple[int, tuple[str, ...]]] = collections.deque()
+
+    def size(self) -> int:
+        if not self.walls:
+            return 1
+        wall = statistics.median(self.walls)
+        share = self.left // (2 * IN_FLIGHT_PER_WORKER * self.workers)
+        return max(1, min(share, int(CHUNK_SECONDS / wall) if wall > 0 else share))
+
+    def next(self) -> tuple[tuple[int, tuple[str, ...]], ...]:
+        if self.single:
+            return (self.single.popleft(),)
+        chunk = tuple(itertools.islice(self.todo, self.size()))
+        self.left -= len(chunk)
+        return chunk
+
+    def ran(self, row: dict) -> None:
+        if WALL in row:
+            self.walls.append(row[WALL])
+
+    def again(self, chunk) -> None:
+        self.single.extend(chunk)
 
 
 def _interrupt(signum, frame):

@@ -21,7 +21,8 @@ def _line(values: list[object]) -> str:
 
 
 class RowWriter:
-    """Appends whole lines: one os.write and one fsync per row."""
+    """Appends whole lines: one os.write and one fsync per group of rows
+    (a chunk's)."""
 
     def __init__(self, path: Path, columns: list[str]):
         self.path, self.columns = path, columns
@@ -34,8 +35,9 @@ class RowWriter:
         if new:
             self._write(_line(columns))
 
-    def row(self, values: dict[str, object]) -> None:
-        self._write(_line([values.get(c, "") for c in self.columns]))
+    def rows(self, rows: list[dict[str, object]]) -> None:
+        if rows:
+            self._write("".join(_line([values.get(c, "") for c in self.columns]) for values in rows))
 
     def _write(self, text: str) -> None:
         os.write(self.fd, text.encode())

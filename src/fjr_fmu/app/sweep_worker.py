@@ -24,7 +24,9 @@ class SystemBytes(WorkerPlugin):
         self.name = f"fjr-sweep-{hashlib.sha256(ssp).hexdigest()[:16]}-{uuid.uuid4().hex[:12]}"
 
 
-def run_on_worker(plugin: str, settings: Settings, index: int, names: tuple[str, ...],
-                  values: tuple[str, ...]) -> dict[str, object]:
-    """:func:`fjr_fmu.app.sweep_run.run_point` on the bytes of the plugin ``plugin``."""
-    return run_point(get_worker().plugins[plugin].ssp, settings, index, names, values)
+def run_on_worker(plugin: str, settings: Settings, names: tuple[str, ...],
+                  chunk: tuple[tuple[int, tuple[str, ...]], ...]) -> list[dict[str, object]]:
+    """:func:`fjr_fmu.app.sweep_run.run_point` of each (index, values) of
+    ``chunk`` in turn, on the bytes of the plugin ``plugin``: their rows."""
+    ssp = get_worker().plugins[plugin].ssp
+    return [run_point(ssp, settings, index, names, values) for index, values in chunk]
