@@ -5,6 +5,7 @@ once per worker thread, every later point after fmi2Reset, its row as
 from __future__ import annotations
 
 import atexit
+import gc
 import hashlib
 import shutil
 import tempfile
@@ -77,6 +78,10 @@ class WorkerSystem:
         if self.execution is None:
             self.execution = Execution(self.config, s.parameter_set, s.step_size, s.stop_time,
                                        s.algorithm, s.record, overrides=overrides)
+            # What the worker holds now (dask, the FMUs' code and instances)
+            # lives as long as it does: out of the cyclic collector's way,
+            # whose full passes over it cost a few ms a run (gc.freeze)
+            gc.freeze()
         else:
             self.execution.reset(overrides)
         columns = self.execution.columns()
