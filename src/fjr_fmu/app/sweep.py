@@ -58,6 +58,7 @@ IN_FLIGHT_PER_WORKER = 2        # chunks queued per worker: it never waits for t
 # sweep so that the workers finish together (guided self-scheduling).
 CHUNK_SECONDS = 0.25
 RECENT = 64                     # the runs whose wall times size the next chunk
+LOW_LEVEL_LOG_LENGTH = 50       # dask's debugging logs, per connection (see _client)
 
 
 # --- the output -------------------------------------------------------------------------
@@ -122,14 +123,26 @@ def _client(workers: int | None, scheduler: str | None):
     whose scheduler retries a run whose worker died once (allowed-failures
     1), then reports it failed. The cluster's scratch folder goes with it.
     On an existing cluster both are the cluster's own settings."""
+    import dask
+    from dask.distributed import Client
+    # dask's logs of recent messages, transitions and events (1000 entries
+    # each by default, per connection) hold the chunks' task specs and rows:
+    # filling them grew the client by about 1 MiB per 1000 runs up to 10 000
+    with dask.config.set({"distributed.admin.low-level-log-length": LOW_LEVEL_LOG_LENGTH}):
+        if scheduler:
+            with Client(scheduler, timeout="10s") as client:
+                yield client
+            return
+        with _local_cluster(workers) as cluster, Client(cluster) as client:
+            yield client
+
+
+@contextmanager
+def _local_cluster(workers: int | None):
     import logging
 
     import dask
-    from dask.distributed import Client, LocalCluster
-    if scheduler:
-        with Client(scheduler, timeout="10s") as client:
-            yield client
-        return
+    from dask.distributed import LocalCluster
     scratch = tempfile.mkdtemp(prefix="fjr_dask_")      # the cluster's files; its HTTP
     # server on a free port (another cluster on this machine may hold 8787)
     try:
@@ -141,8 +154,8 @@ def _client(workers: int | None, scheduler: str | None):
             cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
                                    processes=True, dashboard_address="127.0.0.1:0",
                                    silence_logs=logging.CRITICAL, local_directory=scratch)
-        with cluster, Client(cluster) as client:
-            yield client
+        with cluster:
+            yield cluster
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
 
