@@ -3,8 +3,11 @@
 Measured in one run so the ratios hold on a noisy machine:
 
 - one run on a worker's system (``fjr_fmu.app.sweep_run.run_point``, in this
-  process): its stepping time, and the per-run overhead around it (reset,
-  parameters and initialisation, summary, the row) as a fraction of it;
+  process, before and after the sweeps): its stepping time, and the per-run
+  overhead around it, by part: the reset (fmi2Reset, the parameter set read
+  again), the initialisation (setupExperiment, the parameters through FMI,
+  the initial value transfer, exitInitializationMode), the rest (summary,
+  the row), each as a fraction of the stepping;
 - the LocalCluster the sweep starts: its start-up (cluster, workers,
   client) apart, then the 100 runs: wall time, runs/s, and the parallel
   efficiency 100 x stepping time / (workers x wall);
@@ -12,11 +15,17 @@ Measured in one run so the ratios hold on a noisy machine:
   processes started here as separate processes (N = 1, 2, 3 on this
   2-core machine unless --workers says otherwise).
 
+With each sweep: the CPU time of the sweep's own processes (the client,
+with the LocalCluster's scheduler; the workers) per run, and the share
+of the machine's CPU other processes took meanwhile (/proc/stat): on
+shared cores that share is lost to the sweep, whatever it does.
+
 Each sweep's first run on a worker extracts and instantiates the system:
 that is inside the sweep's wall time.
 
-``--memory`` instead measures the client's peak memory for 1 000 and
-10 000 short runs (10 ms each): rows are streamed, so it should not grow.
+``--memory`` instead measures the client's memory in one sweep of 10 000
+short runs (10 ms each), at 1 000 and at 10 000 rows: rows are streamed, so
+it should not grow; and its peak, with the table at the end.
 
 Run: python bench/sweep.py [--runs 100] [--workers 1 2 3] | [--memory]
 """
@@ -32,11 +41,16 @@ import subprocess
 import sys
 import tempfile
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 from fjr_fmu.app.system import build_system
 from fjr_fmu.app import sweep as sw
 from fjr_fmu.app import sweep_run as worker_run
+from fjr_fmu.cosim.execution import Execution
+
+TICK = os.sysconf("SC_CLK_TCK")
+PARTS = ("stepping", "reset", "initialisation", "rest")
 
 
 def arguments(ssp: Path, out: Path, runs: int) -> argparse.Namespace:
@@ -45,39 +59,86 @@ def arguments(ssp: Path, out: Path, runs: int) -> argparse.Namespace:
                               samples=None, output=str(out), vary=[f"plant.noise.seed=1:{runs}"])
 
 
-def one_run(ssp: Path, settings: sw.Settings, repeat: int = 5) -> tuple[float, float]:
-    """(stepping time, run_point wall time) of one exp2 run, the median of
-    ``repeat`` runs on a system made once (as on a worker)."""
+@contextmanager
+def timing(spent: dict, *names: str):
+    """Execution's methods ``names`` timed into ``spent`` (the last call's seconds)."""
+    saved = {n: getattr(Execution, n) for n in names}
+
+    def timed(name, f):
+        def call(self, *args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return f(self, *args, **kwargs)
+            finally:
+                spent[name] = time.perf_counter() - t0
+        return call
+    for n, f in saved.items():
+        setattr(Execution, n, timed(n, f))
+    try:
+        yield
+    finally:
+        for n, f in saved.items():
+            setattr(Execution, n, f)
+
+
+def one_run(ssp: Path, settings: sw.Settings, repeat: int = 9) -> dict[str, float]:
+    """The parts of one exp2 run on a system made once (as on a worker),
+    each the mean of ``repeat`` runs (so that they add up to the whole):
+    stepping, reset, initialisation, the rest, and the whole run."""
     data = ssp.read_bytes()
     worker_run.run_point(data, settings, 0, ("plant.noise.seed",), ("1",))      # make the system
-    system = worker_run._system(data, settings)
-    spent = {}
-    initialise = system.execution.initialise.__func__
-
-    def timed_initialise(self):
-        t0 = time.perf_counter()
-        initialise(self)
-        spent["init"] = time.perf_counter() - t0
-    run = system.execution.run.__func__
-
-    def timed_run(self, *args, **kwargs):
-        t0 = time.perf_counter()
-        run(self, *args, **kwargs)
-        spent["run"] = time.perf_counter() - t0
-    type(system.execution).initialise = timed_initialise
-    type(system.execution).run = timed_run
-    stepping, wall = [], []
+    spent, parts = {}, {k: [] for k in PARTS + ("whole",)}
     try:
-        for seed in range(2, 2 + repeat):
-            row = worker_run.run_point(data, settings, 0, ("plant.noise.seed",), (str(seed),))
-            assert row[sw.STATUS] == "ok", row
-            stepping.append(spent["run"] - spent["init"])
-            wall.append(row[sw.WALL])
+        with timing(spent, "reset", "initialise", "run"):
+            for seed in range(2, 2 + repeat):
+                row = worker_run.run_point(data, settings, 0, ("plant.noise.seed",), (str(seed),))
+                assert row[sw.STATUS] == "ok", row
+                parts["stepping"].append(spent["run"] - spent["initialise"])
+                parts["reset"].append(spent["reset"])
+                parts["initialisation"].append(spent["initialise"])
+                parts["whole"].append(row[sw.WALL])
+                parts["rest"].append(row[sw.WALL] - spent["run"] - spent["reset"])
     finally:
-        type(system.execution).initialise = initialise
-        type(system.execution).run = run
         worker_run._drop_system()
-    return statistics.median(stepping), statistics.median(wall)
+    return {k: statistics.fmean(v) for k, v in parts.items()}
+
+
+def cpu_seconds(pid: int) -> float:
+    """user + system CPU of a process (all its threads, those ended too)."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rpartition(")")[2].split()
+    return (int(fields[11]) + int(fields[12])) / TICK
+
+
+def machine_busy() -> float:
+    """CPU seconds the machine spent busy since boot, all cores."""
+    with open("/proc/stat") as f:
+        user, nice, system, idle, iowait, irq, softirq, steal = map(int, f.readline().split()[1:9])
+    return (user + nice + system + irq + softirq + steal) / TICK
+
+
+class CPU:
+    """The CPU the sweep's processes (``pids``) and the others used in a block."""
+
+    def __init__(self, pids: dict[str, list[int]]):
+        self.pids = pids
+
+    def __enter__(self):
+        self.start = self._now()
+        return self
+
+    def _now(self):
+        return machine_busy(), {k: sum(map(cpu_seconds, p)) for k, p in self.pids.items()}
+
+    def __exit__(self, *exc):
+        end = self._now()
+        self.ours = {k: end[1][k] - self.start[1][k] for k in self.pids}
+        self.others = end[0] - self.start[0] - sum(self.ours.values())
+
+    def said(self, runs: int, wall: float, cores: int) -> str:
+        ours = ", ".join(f"{k} {v / runs * 1e3:.1f}" for k, v in self.ours.items())
+        return (f"CPU per run (ms): {ours}; other processes took {max(self.others, 0) / (cores * wall):.0%}"
+                f" of the {cores} cores meanwhile")
 
 
 def sweep_on(client, ssp: Path, settings, runs: int, folder: Path) -> tuple[float, float]:
@@ -99,12 +160,17 @@ def sweep_on(client, ssp: Path, settings, runs: int, folder: Path) -> tuple[floa
 
 
 def local_cluster(ssp: Path, settings, runs: int, workers: int, folder: Path):
-    """(start-up, wall, sum of the runs' wall times) on the sweep's LocalCluster."""
+    """(start-up, wall, sum of the runs' wall times, CPU) on the sweep's LocalCluster."""
+    import psutil
     t0 = time.perf_counter()
     with sw._client(workers, None) as client:
         client.wait_for_workers(workers)
         startup = time.perf_counter() - t0
-        return (startup, *sweep_on(client, ssp, settings, runs, folder))
+        pids = {"client and scheduler": [os.getpid()],
+                "workers": [p.pid for p in psutil.Process().children(recursive=True)]}
+        with CPU(pids) as cpu:
+            wall, busy = sweep_on(client, ssp, settings, runs, folder)
+        return startup, wall, busy, cpu
 
 
 def separate_processes(ssp: Path, settings, runs: int, workers: int, folder: Path):
@@ -125,27 +191,62 @@ def separate_processes(ssp: Path, settings, runs: int, workers: int, folder: Pat
                   for _ in range(workers)]
         with Client(address, timeout="60s") as client:
             client.wait_for_workers(workers, timeout=60)
-            return sweep_on(client, ssp, settings, runs, folder)
+            pids = {"client": [os.getpid()], "scheduler": [procs[0].pid],
+                    "workers": [p.pid for p in procs[1:]]}
+            with CPU(pids) as cpu:
+                wall, busy = sweep_on(client, ssp, settings, runs, folder)
+            return wall, busy, cpu
     finally:
         for p in procs[1:] + procs[:1]:
             p.send_signal(signal.SIGTERM)
             p.wait(60)
 
 
-def client_memory(ssp: Path, runs: int, folder: Path) -> tuple[float, float]:
-    """(wall time, the client's own peak RSS in MiB) of ``fjr-cosim sweep``
-    of ``runs`` 10 ms runs in a fresh process (its workers not counted)."""
-    code = ("import resource, sys; from fjr_fmu.app.cli import main; code = main(sys.argv[1:]); "
-            "print('peak', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); sys.exit(code)")
-    out = folder / f"memory-{runs}.csv"
+# In the sweep's process: its RSS when the output holds 1 000 and 10 000 rows
+# (the streaming, before the end's table reads the file), and its peak.
+WATCH = """
+import resource, sys, threading, time
+from fjr_fmu.app.cli import main
+
+def rss():
+    with open("/proc/self/status") as f:
+        return next(int(l.split()[1]) for l in f if l.startswith("VmRSS")) / 1024
+
+def watch(path, marks):
+    rows, f = -1, None
+    while marks:
+        try:
+            f = f or open(path, "rb")
+            rows += f.read(1 << 16).count(b"\\n")
+        except OSError:
+            pass
+        while marks and rows >= marks[0]:
+            print("rows", marks.pop(0), rss(), flush=True)
+        time.sleep(0.05)
+
+threading.Thread(target=watch, args=(sys.argv[1], MARKS), daemon=True).start()
+code = main(sys.argv[2:])
+print("peak", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+sys.exit(code)
+"""
+MEMORY_MARKS = (1000, 10000)
+
+
+def client_memory(ssp: Path, folder: Path) -> tuple[float, dict[int, float], float]:
+    """(wall time, the client's RSS in MiB at MEMORY_MARKS rows, its peak)
+    of one ``fjr-cosim sweep`` of 10 000 runs of 10 ms in a fresh process
+    (its LocalCluster's scheduler in it, its workers not counted)."""
+    runs, out = MEMORY_MARKS[-1], folder / "memory.csv"
     t0 = time.perf_counter()
-    done = subprocess.run([sys.executable, "-c", code, "sweep", str(ssp), "--stop-time", "0.01",
+    done = subprocess.run([sys.executable, "-c", WATCH.replace("MARKS", repr(list(MEMORY_MARKS))),
+                           str(out), "sweep", str(ssp), "--stop-time", "0.01",
                            "--vary", f"plant.noise.seed=1:{runs}", "-o", str(out)],
                           capture_output=True, text=True, check=True)
     wall = time.perf_counter() - t0
     assert out.read_text().count("\n") == runs + 1
-    peak = next(int(line.split()[1]) for line in done.stdout.splitlines() if line.startswith("peak"))
-    return wall, peak / 1024
+    lines = [line.split() for line in done.stdout.splitlines()]
+    at = {int(w[1]): float(w[2]) for w in lines if w[:1] == ["rows"]}
+    return wall, at, next(float(w[1]) for w in lines if w[:1] == ["peak"])
 
 
 def main() -> None:
@@ -154,15 +255,15 @@ def main() -> None:
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2, 3],
                         help="dask worker processes against one scheduler")
     parser.add_argument("--memory", action="store_true",
-                        help="only the client's peak memory for 1 000 and 10 000 short runs")
+                        help="only the client's memory over 10 000 short runs")
     args = parser.parse_args()
     if args.memory:
         with tempfile.TemporaryDirectory(prefix="fjr_bench_") as tmp:
             ssp = build_system(Path(tmp) / "build")
-            for runs in (1000, 10000):
-                wall, peak = client_memory(ssp, runs, Path(tmp))
-                print(f"{runs} runs of 10 ms: {wall:.1f} s, {runs / wall:.0f} runs/s, "
-                      f"client peak RSS {peak:.1f} MiB")
+            wall, at, peak = client_memory(ssp, Path(tmp))
+            print(f"{MEMORY_MARKS[-1]} runs of 10 ms: {wall:.1f} s, {MEMORY_MARKS[-1] / wall:.0f} "
+                  f"runs/s; client RSS " + ", ".join(f"{v:.1f} MiB at {n} rows" for n, v in at.items())
+                  + f"; peak {peak:.1f} MiB (with the end's table of all rows)")
         return
     cores = os.cpu_count()
     with tempfile.TemporaryDirectory(prefix="fjr_bench_") as tmp:
@@ -172,26 +273,32 @@ def main() -> None:
                                   [sw.parse_vary(f"plant.noise.seed=1:{args.runs}")])
         print(f"{cores} cores; load average {os.getloadavg()[0]:.1f} at the start")
         before = one_run(ssp, settings)
-        startup, wall, busy = local_cluster(ssp, settings, args.runs, cores, folder)
+        startup, wall, busy, cpu = local_cluster(ssp, settings, args.runs, cores, folder)
         after = one_run(ssp, settings)
-        stepping, per_run = ((a + b) / 2 for a, b in zip(before, after))
+        run = {k: (before[k] + after[k]) / 2 for k in before}
+        stepping = run["stepping"]
         print(f"one exp2 run (3 s) on a worker's system, in this process (before and after "
-              f"the sweep): stepping {before[0]:.4f}, {after[0]:.4f} s; whole run "
-              f"{before[1]:.4f}, {after[1]:.4f} s; overhead (reset, parameters, "
-              f"initialisation, summary) {(per_run - stepping) / stepping:.1%} of the stepping")
+              f"the sweep): stepping {before['stepping']:.4f}, {after['stepping']:.4f} s; whole run "
+              f"{before['whole']:.4f}, {after['whole']:.4f} s")
+        print(f"  its overhead {(run['whole'] - stepping) / stepping:.1%} of the stepping "
+              f"({(run['whole'] - stepping) * 1e3:.1f} ms): " + ", ".join(
+                  f"{k} {run[k] * 1e3:.1f} ms ({run[k] / stepping:.1%})" for k in PARTS[1:]))
         ideal = args.runs * stepping / cores
         print(f"LocalCluster of {cores} workers: start-up {startup:.2f} s (apart); "
               f"{args.runs} runs in {wall:.2f} s = {args.runs / wall:.1f} runs/s; "
               f"wall / (runs x stepping / workers) = {wall / ideal:.3f}: parallel efficiency "
               f"{ideal / wall:.2f}; the workers busy with runs {busy / (cores * wall):.0%} of the time")
+        print(f"  {cpu.said(args.runs, wall, cores)}")
         for n in args.workers:
-            wall, busy = separate_processes(ssp, settings, args.runs, n, folder)
+            wall, busy, cpu = separate_processes(ssp, settings, args.runs, n, folder)
             used = min(n, cores)
             print(f"dask scheduler + {n} dask worker process{'es' if n > 1 else ''}: "
                   f"{args.runs} runs in {wall:.2f} s = {args.runs / wall:.1f} runs/s, "
                   f"efficiency vs {used} core{'s' if used > 1 else ''} "
                   f"{args.runs * stepping / used / wall:.2f}, workers busy {busy / (n * wall):.0%}")
+            print(f"  {cpu.said(args.runs, wall, cores)}")
         print(f"load average {os.getloadavg()[0]:.1f} at the end")
+
 
 if __name__ == "__main__":
     main()
