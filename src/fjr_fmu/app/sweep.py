@@ -59,6 +59,9 @@ IN_FLIGHT_PER_WORKER = 2        # chunks queued per worker: it never waits for t
 CHUNK_SECONDS = 0.25
 RECENT = 64                     # the runs whose wall times size the next chunk
 LOW_LEVEL_LOG_LENGTH = 50       # dask's debugging logs, per connection (see _client)
+QUIET = {"distributed.worker.memory.monitor-interval": "1s",       # dask: 100 ms
+         "distributed.admin.system-monitor.interval": "2s",        # 500 ms
+         "distributed.admin.tick.interval": "200ms"}               # 20 ms
 
 
 # --- the output -------------------------------------------------------------------------
@@ -147,10 +150,12 @@ def _local_cluster(workers: int | None):
     # server on a free port (another cluster on this machine may hold 8787)
     try:
         # the workers' statistical profiler samples their stacks every 10 ms
-        # under the GIL: it made each run about 40 % slower
+        # under the GIL: it made each run about 40 % slower; and an idle
+        # cluster of two took 10 % of a core polling (nannies' memory
+        # monitors, system monitors, event-loop ticks), 3 % at QUIET
         with dask.config.set({"distributed.scheduler.allowed-failures": 1,
                               "distributed.worker.profile.enabled": False,
-                              "temporary-directory": scratch}):
+                              "temporary-directory": scratch, **QUIET}):
             cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
                                    processes=True, dashboard_address="127.0.0.1:0",
                                    silence_logs=logging.CRITICAL, local_directory=scratch)
