@@ -53,10 +53,12 @@ EXPERIMENT_BOUNDS = {P_ERR: 4e-3, V_ERR: 0.04}
 SIMULATION_BOUNDS = {P_ERR: 0.25e-3, V_ERR: 1.25e-3, F_ERR: 0.006}
 IN_FLIGHT_PER_WORKER = 2        # chunks queued per worker: it never waits for the client
 # A task runs a chunk of runs: dask costs about 10 ms of CPU a task here
-# (scheduler, client and worker; bench/sweep.py), a quarter of an exp2 run.
-# A chunk lasts about CHUNK_SECONDS, and shrinks towards the end of the
-# sweep so that the workers finish together (guided self-scheduling).
-CHUNK_SECONDS = 0.25
+# (scheduler, client and worker), a quarter of an exp2 run. A chunk lasts
+# about CHUNK_SECONDS, and shrinks towards the end of the sweep so that the
+# workers finish together (guided self-scheduling). The client and its
+# scheduler took 10.4-11.2 / 6.5-9.8 / 4.6-4.8 ms of CPU per exp2 run at
+# 0.1 / 0.25 / 1 s; a chunk is also what a killed worker or Ctrl-C costs.
+CHUNK_SECONDS = 0.5
 RECENT = 64                     # the runs whose wall times size the next chunk
 LOW_LEVEL_LOG_LENGTH = 50       # dask's debugging logs, per connection (see _client)
 QUIET = {"distributed.worker.memory.monitor-interval": "1s",       # dask: 100 ms
