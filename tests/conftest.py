@@ -1,5 +1,6 @@
 """Fixtures shared by the co-simulation and reliability tests."""
 
+import os
 import shutil
 import subprocess
 import tempfile
@@ -9,6 +10,11 @@ from pathlib import Path
 import pytest
 
 from fjr_fmu.app.system import build_system
+
+# The tests' cache of unpacked FMUs (and of the compiled kernels) is a
+# folder of the session's, removed at its end: no test touches the user's
+# cache, and the runs that spawn a process pass it on.
+_CACHE = os.environ["XDG_CACHE_HOME"] = tempfile.mkdtemp(prefix="fjr_test_cache_")
 
 
 @pytest.fixture(scope="session")
@@ -49,6 +55,25 @@ def c_host(tmp_path_factory):
     return exe
 
 
+@pytest.fixture(scope="session")
+def c_fmu(tmp_path_factory):
+    """tests/c_fmu compiled and zipped: Decay.fmu, an FMU written in plain C."""
+    import fmpy
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.fail("the C FMU test needs a C compiler (cc)")
+    here, work = Path(__file__).parent / "c_fmu", tmp_path_factory.mktemp("c_fmu")
+    library = work / "Decay.so"
+    subprocess.run([cc, "-shared", "-fPIC", "-O1", "-Wall", "-Werror", "-Wno-unused-parameter",
+                    f"-I{Path(fmpy.__file__).parent / 'c-code'}", str(here / "decay.c"), "-o",
+                    str(library)], check=True)
+    fmu = work / "Decay.fmu"
+    with zipfile.ZipFile(fmu, "w") as z:
+        z.write(here / "modelDescription.xml", "modelDescription.xml")
+        z.write(library, "binaries/linux64/Decay.so")
+    return fmu
+
+
 @pytest.fixture
 def scratch(tmp_path, monkeypatch):
     """Temporary files of the code under test go to a folder of their own,
@@ -78,6 +103,7 @@ _EXIT_STATUS = {}
 @pytest.hookimpl(trylast=True)
 def pytest_sessionfinish(session, exitstatus):
     _EXIT_STATUS["code"] = int(exitstatus)
+    shutil.rmtree(_CACHE, ignore_errors=True)
 
 
 @pytest.hookimpl(trylast=True)
