@@ -180,6 +180,28 @@ def test_reset_gives_a_fresh_run_that_reproduces_the_first(fmus, name):
     inst.free()
 
 
+@pytest.mark.parametrize("name", NAMES)
+def test_the_state_saved_as_instantiated_gives_a_fresh_run_as_reset_does(fmus, name):
+    """The sweep's reset (Execution.reset with fresh states): fmi2SetFMUstate
+    of the state fmi2GetFMUstate gave right after instantiation, then other
+    parameters, equals a fresh instance with those parameters."""
+    inputs, outputs = DRIVE[name]
+    parameter, first, last = START[name][0]
+    inst = Instance(fmus[name])
+    fresh = inst.fmu.getFMUstate()
+    inst.parameters = {parameter: first}
+    inst.initialize()
+    _run(inst, 100, inputs, outputs)
+    inst.fmu.setFMUstate(fresh)
+    inst.k, inst.parameters = 0, {parameter: last}
+    again = _run(inst.initialize(), 200, inputs, outputs)
+    new = Instance(fmus[name], name="new", parameters={parameter: last}).initialize()
+    np.testing.assert_array_equal(again, _run(new, 200, inputs, outputs))
+    inst.fmu.freeFMUstate(fresh)
+    inst.free()
+    new.free()
+
+
 # A parameter and an input each FMU's start outputs depend on (the plant's
 # do not depend on its inputs), their values at a first read and at the end.
 START = {

@@ -11,6 +11,7 @@ import shutil
 import tempfile
 import threading
 import time
+from contextlib import suppress
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -60,7 +61,7 @@ class WorkerSystem:
 
     def __init__(self, ssp: bytes, settings: Settings):
         from ..cosim.ssp_read import load
-        self.settings, self.execution = settings, None
+        self.settings, self.execution, self.fresh = settings, None, []
         self.folder = tempfile.mkdtemp(prefix="fjr_sweep_")
         try:
             path = Path(self.folder) / "system.ssp"
@@ -78,12 +79,14 @@ class WorkerSystem:
         if self.execution is None:
             self.execution = Execution(self.config, s.parameter_set, s.step_size, s.stop_time,
                                        s.algorithm, s.record, overrides=overrides)
+            self.fresh = [x.fmu.getFMUstate() if x.md.coSimulation.canGetAndSetFMUstate else None
+                          for x in self.execution.slaves]
             # What the worker holds now (dask, the FMUs' code and instances)
             # lives as long as it does: out of the cyclic collector's way,
             # whose full passes over it cost a few ms a run (gc.freeze)
             gc.freeze()
         else:
-            self.execution.reset(overrides)
+            self.execution.reset(overrides, self.fresh)
         columns = self.execution.columns()
         summary, contact = RobotSummary(columns), ContactWatch(columns)
         observers = [summary, contact] + ([CSVObserver(keep, columns)] if keep else [])
@@ -100,6 +103,10 @@ class WorkerSystem:
 
     def close(self) -> None:
         if self.execution is not None:
+            for slave, state in zip(self.execution.slaves, self.fresh):
+                if state is not None and not slave.fatal:
+                    with suppress(Exception):
+                        slave.fmu.freeFMUstate(state)
             self.execution.close()
             self.execution = None
         self.config.close()

@@ -378,13 +378,19 @@ class Execution:
         name = name or self.other_reads[i].calls[stop.call][0]
         self._failed(self.slaves[i], what, t, call_error(name, stop.status))
 
-    def reset(self, overrides: dict[str, str] | None = None) -> None:
+    def reset(self, overrides: dict[str, str] | None = None, fresh: list | None = None) -> None:
         """Make the system fresh for another :meth:`run` with other
         ``overrides`` on the same parameter set: fmi2Reset of every
-        instance, nothing extracted or instantiated again."""
-        for slave in self.slaves:
+        instance, nothing extracted or instantiated again; or, for an
+        instance ``fresh`` holds a state of (fmi2GetFMUstate as instantiated),
+        fmi2SetFMUstate of it: the same fresh instance, where pythonfmu's
+        reset builds the Python object anew (2 ms for the three)."""
+        for slave, state in zip(self.slaves, fresh or [None] * len(self.slaves)):
             slave.logs.clear()
-            self._call(slave, "reset", self.t0, slave.fmu.reset)
+            if state is None:
+                self._call(slave, "reset", self.t0, slave.fmu.reset)
+            else:
+                self._call(slave, "restoring its fresh state", self.t0, slave.fmu.setFMUstate, state)
         self.parameters = self._parameters(self.parameter_set)
         self._override(overrides or {})
 
