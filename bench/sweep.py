@@ -11,6 +11,9 @@ Measured in one run so the ratios hold on a noisy machine:
 - the LocalCluster the sweep starts: its start-up (cluster, workers,
   client) apart, then the 100 runs: wall time, runs/s, and the parallel
   efficiency 100 x stepping time / (workers x wall);
+- the same 100 runs on as many plain processes as cores, without dask
+  (each on a system made once): the efficiency the machine gives at the
+  moment, the ceiling of the sweep's;
 - the same 100 runs on a ``dask scheduler`` and N ``dask worker``
   processes started here as separate processes (N = 1, 2, 3 on this
   2-core machine unless --workers says otherwise).
@@ -101,6 +104,35 @@ def one_run(ssp: Path, settings: sw.Settings, repeat: int = 9) -> dict[str, floa
     finally:
         worker_run._drop_system()
     return {k: statistics.fmean(v) for k, v in parts.items()}
+
+
+def _plain(ssp: str, settings, seeds: list[int], barrier, done) -> None:
+    """One plain process of :func:`plain_processes`."""
+    data = Path(ssp).read_bytes()
+    worker_run.run_point(data, settings, 0, ("plant.noise.seed",), ("1",))      # make the system
+    barrier.wait()
+    for seed in seeds:
+        worker_run.run_point(data, settings, 0, ("plant.noise.seed",), (str(seed),))
+    done.put(time.perf_counter())
+
+
+def plain_processes(ssp: Path, settings, runs: int, cores: int) -> float:
+    """Wall time of ``runs`` runs shared by ``cores`` plain processes (no
+    dask), each on a system made once, from the moment all are ready: what
+    the machine gives at the moment, the ceiling of a sweep's efficiency."""
+    import multiprocessing
+    ctx = multiprocessing.get_context("spawn")
+    barrier, done = ctx.Barrier(cores + 1), ctx.Queue()
+    procs = [ctx.Process(target=_plain, args=(str(ssp), settings, list(range(2 + i, 2 + runs, cores)),
+                                              barrier, done)) for i in range(cores)]
+    for p in procs:
+        p.start()
+    barrier.wait()
+    t0 = time.perf_counter()
+    end = max(done.get() for _ in procs)
+    for p in procs:
+        p.join()
+    return end - t0
 
 
 def cpu_seconds(pid: int) -> float:
@@ -289,6 +321,10 @@ def main() -> None:
               f"wall / (runs x stepping / workers) = {wall / ideal:.3f}: parallel efficiency "
               f"{ideal / wall:.2f}; the workers busy with runs {busy / (cores * wall):.0%} of the time")
         print(f"  {cpu.said(args.runs, wall, cores)}")
+        plain = plain_processes(ssp, settings, args.runs, cores)
+        print(f"{cores} plain processes (no dask), the same {args.runs} runs: {plain:.2f} s: "
+              f"efficiency {ideal / plain:.2f}, what the machine gave then; the LocalCluster's "
+              f"wall time {wall / plain:.2f} x theirs")
         for n in args.workers:
             wall, busy, cpu = separate_processes(ssp, settings, args.runs, n, folder)
             used = min(n, cores)
