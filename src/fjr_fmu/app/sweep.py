@@ -14,7 +14,8 @@ run`` does it (the same parameter set, overrides, recorded signals and
   processes or an existing scheduler. The SSP reaches the workers as the
   archive's bytes (in a worker plugin); each worker thread extracts and
   instantiates the system once and runs every later point after
-  :meth:`~fjr_fmu.cosim.execution.Execution.reset` (fmi2Reset). A task
+  :meth:`~fjr_fmu.cosim.execution.Execution.reset` (back to each
+  instance's state as instantiated, fmi2SetFMUstate). A task
   is a chunk of runs (:class:`Chunks`: about CHUNK_SECONDS of them), as
   dask's per-task cost asks.
 - The output: one CSV line per finished run, the lines of a chunk appended

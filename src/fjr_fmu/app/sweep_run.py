@@ -1,5 +1,6 @@
 """One run of a sweep, on a worker: the system extracted and instantiated
-once per worker thread, every later point after fmi2Reset, its row as
+once per worker thread, every later point from each instance's state as
+instantiated (fmi2SetFMUstate; fmi2Reset where an FMU cannot), its row as
 ``fjr-cosim run`` would summarise it."""
 
 from __future__ import annotations
