@@ -6,6 +6,7 @@ Runs are short (--stop-time 0.3: exp2's noise sets the errors apart from
 one seed to the next well within it), so each sweep takes seconds."""
 
 import csv
+import gc
 import itertools
 import os
 import signal
@@ -145,6 +146,29 @@ def test_ranges_and_lists():
     assert parse_vary("plant.payload.m=0:2:11").values[3] == "0.6"     # not 3 x 0.2 = 0.6000000000000001
     assert parse_vary("plant.payload.m=0, 0.5,0.98").values == ("0", "0.5", "0.98")
     assert parse_vary("plant.payload.m=uniform(0,2)") == Vary("plant.payload.m", distribution=("uniform", 0, 2))
+
+
+def test_fresh_states_and_fmi2reset_give_the_same_rows(system, monkeypatch, scratch):
+    """A worker goes back to each instance's state as instantiated; an FMU
+    that cannot give its state gets fmi2Reset: both make the same rows."""
+    from fjr_fmu.app import sweep_run
+    from fjr_fmu.fmu.components import DIAGNOSTICS
+    settings = sweep_run.Settings(None, (), float(STOP), None, "gauss-seidel", tuple(DIAGNOSTICS))
+    ssp = Path(system).read_bytes()
+
+    def rows():
+        try:
+            return [{k: v for k, v in sweep_run.run_point(ssp, settings, 0, NAMES, values).items()
+                     if k != WALL} for values in [("3", "0.98"), ("4", "0"), ("3", "0.98")]]
+        finally:
+            sweep_run._drop_system()
+            gc.unfreeze()             # the worker's gc.freeze(), here in the test process
+    restored = rows()
+    assert restored[0] == restored[2] and restored[0] != restored[1]
+    assert {r[STATUS] for r in restored} == {"ok"}
+    resets = []
+    monkeypatch.setattr(sweep_run, "_fresh_state", lambda slave: resets.append(slave.name))
+    assert rows() == restored and len(resets) == 3
 
 
 def _chunks(runs: int, workers: int = 2) -> Chunks:

@@ -80,8 +80,7 @@ class WorkerSystem:
         if self.execution is None:
             self.execution = Execution(self.config, s.parameter_set, s.step_size, s.stop_time,
                                        s.algorithm, s.record, overrides=overrides)
-            self.fresh = [x.fmu.getFMUstate() if x.md.coSimulation.canGetAndSetFMUstate else None
-                          for x in self.execution.slaves]
+            self.fresh = [_fresh_state(slave) for slave in self.execution.slaves]
             # What the worker holds now (dask, the FMUs' code and instances)
             # lives as long as it does: out of the cyclic collector's way,
             # whose full passes over it cost a few ms a run (gc.freeze)
@@ -112,6 +111,17 @@ class WorkerSystem:
             self.execution = None
         self.config.close()
         shutil.rmtree(self.folder, ignore_errors=True)
+
+
+def _fresh_state(slave) -> object | None:
+    """The slave's FMU state as instantiated, for :meth:`Execution.reset`;
+    None (fmi2Reset then) where the FMU cannot give it."""
+    if not slave.md.coSimulation.canGetAndSetFMUstate:
+        return None
+    try:
+        return slave.fmu.getFMUstate()
+    except Exception:
+        return None
 
 
 _local = threading.local()
