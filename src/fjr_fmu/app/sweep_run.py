@@ -1,15 +1,18 @@
 """One run of a sweep, on a worker: the system extracted and instantiated
-once per worker thread, every later point after fmi2Reset, its row as
+once per worker thread, every later point from each instance's state as
+instantiated (fmi2SetFMUstate; fmi2Reset where an FMU cannot), its row as
 ``fjr-cosim run`` would summarise it."""
 
 from __future__ import annotations
 
 import atexit
+import gc
 import hashlib
 import shutil
 import tempfile
 import threading
 import time
+from contextlib import suppress
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -59,7 +62,7 @@ class WorkerSystem:
 
     def __init__(self, ssp: bytes, settings: Settings):
         from ..cosim.ssp_read import load
-        self.settings, self.execution = settings, None
+        self.settings, self.execution, self.fresh = settings, None, []
         self.folder = tempfile.mkdtemp(prefix="fjr_sweep_")
         try:
             path = Path(self.folder) / "system.ssp"
@@ -77,8 +80,13 @@ class WorkerSystem:
         if self.execution is None:
             self.execution = Execution(self.config, s.parameter_set, s.step_size, s.stop_time,
                                        s.algorithm, s.record, overrides=overrides)
+            self.fresh = [_fresh_state(slave) for slave in self.execution.slaves]
+            # What the worker holds now (dask, the FMUs' code and instances)
+            # lives as long as it does: out of the cyclic collector's way,
+            # whose full passes over it cost a few ms a run (gc.freeze)
+            gc.freeze()
         else:
-            self.execution.reset(overrides)
+            self.execution.reset(overrides, self.fresh)
         columns = self.execution.columns()
         summary, contact = RobotSummary(columns), ContactWatch(columns)
         observers = [summary, contact] + ([CSVObserver(keep, columns)] if keep else [])
@@ -95,10 +103,25 @@ class WorkerSystem:
 
     def close(self) -> None:
         if self.execution is not None:
+            for slave, state in zip(self.execution.slaves, self.fresh):
+                if state is not None and not slave.fatal:
+                    with suppress(Exception):
+                        slave.fmu.freeFMUstate(state)
             self.execution.close()
             self.execution = None
         self.config.close()
         shutil.rmtree(self.folder, ignore_errors=True)
+
+
+def _fresh_state(slave) -> object | None:
+    """The slave's FMU state as instantiated, for :meth:`Execution.reset`;
+    None (fmi2Reset then) where the FMU cannot give it."""
+    if not slave.md.coSimulation.canGetAndSetFMUstate:
+        return None
+    try:
+        return slave.fmu.getFMUstate()
+    except Exception:
+        return None
 
 
 _local = threading.local()
