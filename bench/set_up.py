@@ -181,10 +181,10 @@ def fresh_run(argv: list[str], env: dict, timed: bool, work: Path) -> dict[str, 
     CPU time (user + system: what other work on the machine changes
     least), and its parts if ``timed``."""
     report = work / "parts.json"
-    exe = shutil.which("fjr-cosim", path=str(Path(sys.executable).parent)) or "fjr-cosim"
     t0, spawned = time.perf_counter(), time.time()
+    # python -m fjr_fmu: what the console script runs, and what --ref's older trees have too
     command = ([sys.executable, "-c", TIMED_RUN, repr(spawned), str(report)] if timed
-               else [exe]) + argv
+               else [sys.executable, "-m", "fjr_fmu"]) + argv
     proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL)
     _, status, usage = os.wait4(proc.pid, 0)
     wall, ended = time.perf_counter() - t0, time.time()
@@ -218,7 +218,9 @@ def fresh_runs(ssp: Path, runs: int, ref: str | None) -> None:
     whole = {name: [] for name in cases}
     cpu = {name: [] for name in cases}
     parts = {name: [] for name in timed}
+    floor = []
     for i in range(runs):                  # interleaved: the machine's load falls on all alike
+        floor.append(_floor(base))
         for name, env in cases.items():
             untimed = fresh_run(argv, env(i), False, work)
             whole[name].append(untimed["whole"])
@@ -236,11 +238,25 @@ def fresh_runs(ssp: Path, runs: int, ref: str | None) -> None:
             line += "  " + "  ".join(f"{median[p]:{max(7, len(p))}.3f}" for p in PARTS)
             line += f"  {median['whole']:13.3f}"
         print(line)
+    print(f"the floor: python importing {', '.join(FLOOR)} (what every run needs): "
+          f"{statistics.median(floor):.3f}; warm cache - floor: "
+          f"{medians['warm cache'] - statistics.median(floor):.3f}")
     for what, m in (("whole", medians), ("CPU", cpus)):
         print(f"{what}, warm cache / --no-cache: {m['warm cache'] / m['--no-cache']:.2f}; "
               f"cold cache / --no-cache: {m['cold cache'] / m['--no-cache']:.2f}"
               + (f"; warm cache / {ref}: {m['warm cache'] / m[ref]:.2f}" if ref else ""))
     shutil.rmtree(work, ignore_errors=True)
+
+
+FLOOR = ("numpy", "fmpy", "fmpy.fmi2", "lxml.etree")
+
+
+def _floor(env: dict) -> float:
+    """Wall time of a fresh python that only imports FLOOR: what the host
+    (and the FMUs' Python, which shares the process) cannot do without."""
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", f"import {', '.join(FLOOR)}"], env=env, check=True)
+    return time.perf_counter() - t0
 
 
 def source_at(ref: str, work: Path) -> Path:
