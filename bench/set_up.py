@@ -22,7 +22,9 @@ every run compile this package's own sources again; the FMUs' sources in
 the cache are compiled when they are unpacked.
 
 ``--ref REF`` adds fresh runs of git revision REF's package (the same
-FMUs, the same machine, interleaved).
+FMUs, the same machine, interleaved). The floor is a fresh python that
+only imports numpy, fmpy and lxml, which every run needs (the FMUs'
+Python shares the process): what a run costs beyond it is ours.
 
 **Set-up against the number of components.**
 A chain of n trivial gains (TrivialGain from tests/trivial, direct
@@ -168,11 +170,14 @@ timed(execution.Execution, "__init__", "instantiate", minus=("extract",))
 timed(execution.Execution, "run", "run")
 for observer in (results.CSVObserver, results.MATObserver):
     timed(observer, "close", "write")
-code = cli.main(sys.argv[3:])
-parts["ended"] = time.time()
-with open(report, "w") as f:
-    json.dump(parts, f)
-sys.exit(code)
+sys.argv[1:] = sys.argv[3:]
+def ended():
+    parts["ended"] = time.time()
+    with open(report, "w") as f:
+        json.dump(parts, f)
+real_exit = cli.os._exit
+cli.os._exit = lambda code: (ended(), real_exit(code))   # fjr-cosim's own exit after a run
+cli.entry()
 """
 
 
