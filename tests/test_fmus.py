@@ -294,6 +294,33 @@ def test_nan_input_is_fmi2_error_with_a_message(fmus):
     assert any(status == 3 and "qdd_hat[2] is not finite" in msg for status, msg in logs), logs
 
 
+@pytest.mark.parametrize("name", NAMES)
+def test_a_read_of_a_wrong_value_reference_is_fmi2_error_and_the_instance_goes_on(fmus, name):
+    # pythonfmu's own getters raise, which its library reports as fmi2Fatal:
+    # the host would have to drop the instance for a typo
+    logs = []
+    inst = Instance(fmus[name], logs=logs).initialize()
+    real = next(v for v in inst.md.modelVariables if v.type == "Real")
+    string = next(v for v in inst.md.modelVariables if v.type == "String")
+    reads = [(inst.fmu.getReal, [99999], "Real", "99999"),
+             (inst.fmu.getReal, [real.valueReference, string.valueReference], "Real",
+              str(string.valueReference)),
+             (inst.fmu.getInteger, [real.valueReference], "Integer", str(real.valueReference)),
+             (inst.fmu.getBoolean, [real.valueReference], "Boolean", str(real.valueReference)),
+             (inst.fmu.getString, [real.valueReference], "String", str(real.valueReference))]
+    for read, vrs, kind, named in reads:
+        logs.clear()
+        with pytest.raises(FMICallException, match="status 3"):
+            read(vrs)
+        assert any(status == 3 and f"no {kind} variable has the value reference {named}" in m
+                   for status, m in logs), logs
+    before = inst.fmu.getReal([real.valueReference])
+    inst.step()                                            # the instance is still usable
+    assert inst.fmu.getReal([real.valueReference]) == before   # a parameter: unchanged
+    assert inst.fmu.getString([string.valueReference])[0]
+    inst.free()
+
+
 def test_unexpected_communication_point_is_fmi2_error(fmus):
     logs = []
     e = Instance(fmus["FjrEstimator"], logs=logs).initialize()

@@ -30,7 +30,7 @@ from typing import Any, ClassVar
 import numpy as np
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
-from pythonfmu.variables import Integer, Real, String
+from pythonfmu.variables import Boolean, Integer, Real, String
 
 from . import state
 from .fast import FastPath
@@ -128,6 +128,11 @@ class Component(FastPath, Snapshots, Fmi2Slave):
             self._fields[group] = (cls, names, [f"{group}.{n}" for n in names])
         self._input_names = [v.name for v in self.inputs]
         self._real_vrs = frozenset(self.values.vr.values())
+        self._integer_vrs, self._boolean_vrs, self._string_vrs = (
+            frozenset(vr for vr, v in self.vars.items() if isinstance(v, kind))
+            for kind in (Integer, Boolean, String))
+        self._status_vr = next(
+            vr for vr, v in self.vars.items() if v.name == STATUS)
         self._fixed_vrs = frozenset(vr for vr, v in self.vars.items()
                                     if v.variability == Fmi2Variability.fixed)
         self._parameter_vrs = frozenset(vr for vr, v in self.vars.items() if vr in self._real_vrs
@@ -198,11 +203,39 @@ class Component(FastPath, Snapshots, Fmi2Slave):
     def get_real(self, vrs):
         """pythonfmu's get_real, without a getter call per variable (in
         initialisation mode the outputs are brought up to date once first)."""
-        if not self._real_vrs.issuperset(vrs):
-            return super().get_real(vrs)
+        if not self._readable(vrs, self._real_vrs, "Real"):
+            return [0.0] * len(vrs)
         if self.initialising:
             self._outputs_in_initialisation()
         return self.values.reals[vrs].tolist()
+
+    def get_integer(self, vrs):
+        if list(vrs) == [self._status_vr]:       # the shim's look at the last call's status
+            return [self.values[STATUS]]
+        return super().get_integer(vrs) if self._readable(vrs, self._integer_vrs, "Integer") \
+            else [0] * len(vrs)
+
+    def get_boolean(self, vrs):
+        return super().get_boolean(vrs) if self._readable(vrs, self._boolean_vrs, "Boolean") \
+            else [False] * len(vrs)
+
+    def get_string(self, vrs):
+        return super().get_string(vrs) if self._readable(vrs, self._string_vrs, "String") \
+            else [""] * len(vrs)
+
+    def _readable(self, vrs, known: frozenset, kind: str) -> bool:
+        """Whether every one of ``vrs`` is a variable of type ``kind``; if
+        not, fmi2Error and a message naming them (pythonfmu's own getters
+        raise, which its library reports as fmi2Fatal: a host that read a
+        wrong reference could not go on with the instance)."""
+        return self._guard("reading variables", self._check_known, vrs, known, kind)
+
+    @staticmethod
+    def _check_known(vrs, known: frozenset, kind: str) -> None:
+        bad = [str(vr) for vr in vrs if vr not in known]
+        if bad:
+            raise ComponentError(f"no {kind} variable has the value reference "
+                                 f"{', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''}")
 
     def set_real(self, vrs, values):
         if not self._real_vrs.issuperset(vrs):

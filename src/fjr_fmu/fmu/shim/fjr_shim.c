@@ -109,6 +109,15 @@ INTERNAL fmi2Status checked(fmi2Component c, fmi2Status s)
         return fn args;                                                  \
     }
 
+/* A read, checked: a value reference of no variable of its type is the
+   slave's fmi2Error (pythonfmu's own getters would raise: fmi2Fatal). */
+#define FORWARD_READ_CHECKED(name, params, args)                         \
+    FMI2_Export fmi2Status name params {                                 \
+        RESOLVE(name, fmi2Error)                                         \
+        if (!c) return fmi2Error;                                        \
+        return checked(c, fn args);                                      \
+    }
+
 #define FORWARD_CHECKED(name, params, args)                              \
     FMI2_Export fmi2Status name params {                                 \
         RESOLVE(name, fmi2Error)                                         \
@@ -298,11 +307,11 @@ FORWARD_CHECKED(fmi2SetupExperiment,
 FORWARD_CHECKED(fmi2EnterInitializationMode, (fmi2Component c), (PY(c)))
 FORWARD_CHECKED(fmi2ExitInitializationMode, (fmi2Component c), (PY(c)))
 FORWARD_C(fmi2Status, fmi2Terminate, fmi2Error, (fmi2Component c), (PY(c)))
-FORWARD_READ(fmi2Status, fmi2GetInteger, fmi2Error,
+FORWARD_READ_CHECKED(fmi2GetInteger,
         (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]), (PY(c), vr, n, v))
-FORWARD_READ(fmi2Status, fmi2GetBoolean, fmi2Error,
+FORWARD_READ_CHECKED(fmi2GetBoolean,
         (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]), (PY(c), vr, n, v))
-FORWARD_READ(fmi2Status, fmi2GetString, fmi2Error,
+FORWARD_READ_CHECKED(fmi2GetString,
         (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]), (PY(c), vr, n, v))
 FORWARD_CHECKED(fmi2SetInteger,
         (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]), (PY(c), vr, n, v))
@@ -342,7 +351,7 @@ FMI2_Export fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[
     size_t i;
     for (i = 0; f && i < n; i++)
         if (vr[i] >= (fmi2ValueReference)f->n_vars || !f->kind[vr[i]]) f = NULL;
-    if (!f) return fn(PY(c), vr, n, v);        /* Python (and its error for a non-Real) */
+    if (!f) return checked(c, fn(PY(c), vr, n, v));   /* Python (and its error for a non-Real) */
     for (i = 0; i < n; i++) v[i] = f->reals[vr[i]];
     return fmi2OK;
 }
