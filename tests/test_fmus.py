@@ -72,7 +72,40 @@ def test_model_structure_lists_real_dependencies(fmus, name):
     initial = root.find("ModelStructure/InitialUnknowns")
     assert {u.get("index") for u in initial} == outputs
     deps = {d for u in initial for d in u.get("dependencies").split()}
-    assert deps == (set() if name == "FjrPlant" else inputs)
+    index = {v.get("name"): str(i + 1) for i, v in enumerate(variables)}
+    # the estimator's start estimate is its first sample's, which has no last v
+    ignored = (inputs if name == "FjrPlant" else
+               {index["v[1]"], index["v[2]"]} if name == "FjrEstimator" else set())
+    assert deps == inputs - ignored
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_start_outputs_depend_on_the_inputs_initial_unknowns_list_and_no_other(fmus, name):
+    """A host may order its initial transfers by InitialUnknowns (our master
+    does): an input left out must leave every start output as it was; each
+    one listed must move some output, in one estimation mode at least (the
+    list is one for all parameter values: the LQE reads no motor angle)."""
+    md = read_model_description(str(fmus[name]))
+    listed = {d.name for u in md.initialUnknowns for d in u.dependencies}
+    outputs = [v.name for v in md.modelVariables if v.causality == "output"]
+    moving = set()
+    for mode in ("transform", "lqe") if name == "FjrEstimator" else (None,):
+        parameters = {"estimation.mode": mode} if mode else {}
+        inst = Instance(fmus[name], parameters=parameters)
+        inst.fmu.setupExperiment(startTime=0.0)
+        inst.fmu.enterInitializationMode()
+        inst.set(parameters)
+        baseline = inst.get(outputs)
+        for v in (v for v in md.modelVariables if v.causality == "input"):
+            start, = inst.get([v.name])          # the FMU's own (the XML has 16 digits)
+            inst.set({v.name: start + 1e-2 * (1 + abs(start))})   # well beyond round-off
+            if inst.get(outputs) != baseline:
+                moving.add(v.name)
+            inst.set({v.name: start})
+            assert inst.get(outputs) == baseline, v.name
+        inst.fmu.exitInitializationMode()
+        inst.free()
+    assert moving == listed
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -149,7 +149,7 @@ def model_description(xml: bytes, component, digest: str) -> bytes:
     root.set("description", component.description)
     _add_units(root, component.units())
     _add_default_experiment(root)
-    _write_structure(root, component.start_outputs_use_inputs)
+    _write_structure(root, component.declaration.start_input_names())
     ET.indent(root)
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
@@ -186,14 +186,14 @@ def _add_default_experiment(root) -> None:
     root.insert(later[0], experiment)
 
 
-def _write_structure(root, start_uses_inputs: bool) -> None:
+def _write_structure(root, start_inputs: list[str]) -> None:
     """Outputs depend on no input directly (they change only in doStep);
-    in initialisation mode they are computed from the input start values."""
+    in initialisation mode they are computed from the start values of
+    ``start_inputs``."""
     variables = list(root.find("ModelVariables"))
     index = {sv.get("name"): i + 1 for i, sv in enumerate(variables)}
     outputs = [sv for sv in variables if sv.get("causality") == "output"]
-    inputs = " ".join(str(index[sv.get("name")]) for sv in variables
-                      if sv.get("causality") == "input") if start_uses_inputs else ""
+    inputs = " ".join(str(index[name]) for name in start_inputs)
     structure = root.find("ModelStructure")
     for child in list(structure):
         structure.remove(child)

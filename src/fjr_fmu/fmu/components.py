@@ -32,6 +32,8 @@ ESTIMATOR = Declaration(
                  + [Var("f_meas", "N", "measured normal force", _F0, "plant")]
                  + vector("v", "rad/s4", "commanded q'''' of the last sample", np.zeros(2),
                           "controller")),
+    # the start estimate is the first sample's, which has no last v yet
+    start_inputs=("q_meas", "qd_meas", "qm_meas", "qmd_meas", "f_meas"),
     outputs=tuple(vector("q_hat", "rad", "estimated link angle")
                   + vector("qd_hat", "rad/s", "estimated link velocity")
                   + vector("qdd_hat", "rad/s2", "estimated link acceleration")
@@ -82,7 +84,7 @@ PLANT = Declaration(
                   + vector("qm_meas", "rad", "measured motor angle")
                   + vector("qmd_meas", "rad/s", "measured motor velocity")
                   + [Var("f_meas", "N", "measured normal force")]),
-    start_outputs_use_inputs=False)
+    start_inputs=())
 
 LOOP = (ESTIMATOR, CONTROLLER, PLANT)                 # the Gauss-Seidel order
 BY_NAME = {d.name: d for d in LOOP}

@@ -40,8 +40,10 @@ class Declaration:
     A ``sampler`` computes in the step from t_k, from its inputs at t_k,
     and holds the result as its output until t_k+1 (its recorded value at
     t_k+1 belongs to t_k); its step size is fixed by the group ``sampling``
-    (``sampling.h``). ``start_outputs_use_inputs``: its outputs in
-    initialisation mode are computed from the input start values."""
+    (``sampling.h``). ``start_inputs``: the inputs whose start values its
+    outputs in initialisation mode are computed from (an input vector by
+    its name: ``q_meas`` for q_meas[1] and q_meas[2]); None: all of them.
+    They are the InitialUnknowns' dependencies of its modelDescription."""
 
     name: str
     identifier: str
@@ -52,11 +54,22 @@ class Declaration:
     outputs: tuple[Var, ...]
     tunable: tuple[str, ...] = ()
     sampler: bool = False
-    start_outputs_use_inputs: bool = True
+    start_inputs: tuple[str, ...] | None = None
 
     @property
     def step_size_group(self) -> str | None:
         return "sampling" if self.sampler else None
+
+    def start_input_names(self) -> list[str]:
+        """The variables of ``start_inputs``, in the order of ``inputs``."""
+        if self.start_inputs is None:
+            return [v.name for v in self.inputs]
+        names = [v.name for v in self.inputs
+                 if v.name in self.start_inputs or v.name.partition("[")[0] in self.start_inputs]
+        unknown = set(self.start_inputs) - {n.partition("[")[0] for n in names} - set(names)
+        if unknown:
+            raise ValueError(f"{self.name}: start_inputs {sorted(unknown)} are no inputs")
+        return names
 
 
 def connections(loop: tuple[Declaration, ...]) -> list[tuple[str, str, str, str]]:

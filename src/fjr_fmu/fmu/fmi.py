@@ -82,14 +82,13 @@ class Component(FastPath, Snapshots, Fmi2Slave):
     outputs: ClassVar[tuple[Var, ...]] = ()
     tunable: ClassVar[tuple[str, ...]] = ()          # groups that may change while running
     step_size_group: ClassVar[str | None] = None     # group.h that fixes the step size
-    start_outputs_use_inputs: ClassVar[bool] = True  # outputs_at_start reads the inputs
 
     def __init_subclass__(cls, declaration: Declaration | None = None, **kwargs):
         super().__init_subclass__(**kwargs)
         if declaration is not None:
             cls.declaration = declaration
             for name in ("description", "groups", "inputs", "outputs", "tunable",
-                         "step_size_group", "start_outputs_use_inputs"):
+                         "step_size_group"):
                 setattr(cls, name, getattr(declaration, name))
 
     def __init__(self, **kwargs):
@@ -119,7 +118,7 @@ class Component(FastPath, Snapshots, Fmi2Slave):
                                        getter=lambda: self.values[STATUS]))
         self._parameter_key = self._key_of([v[0] for v in variables
                                             if v[2] == Fmi2Causality.parameter])
-        self._input_key = self._key_of([v.name for v in self.inputs])
+        self._input_key = self._key_of(self.declaration.start_input_names())
         self.t0, self.h, self.model = 0.0, None, None
         self._groups: dict[str, tuple] = {}
         self._fields = {}                            # group -> (class, fields, FMI names)
@@ -128,6 +127,7 @@ class Component(FastPath, Snapshots, Fmi2Slave):
             self._fields[group] = (cls, names, [f"{group}.{n}" for n in names])
         self._input_names = [v.name for v in self.inputs]
         self._real_vrs = frozenset(self.values.vr.values())
+        self._output_vrs = frozenset(self.values.vr[v.name] for v in self.outputs)
         self._integer_vrs, self._boolean_vrs, self._string_vrs = (
             frozenset(vr for vr, v in self.vars.items() if isinstance(v, kind))
             for kind in (Integer, Boolean, String))
@@ -164,9 +164,10 @@ class Component(FastPath, Snapshots, Fmi2Slave):
 
     def outputs_at_start(self) -> dict[str, float]:
         """Output values in initialisation mode, from the input start values.
-        Where they use the inputs (start_outputs_use_inputs), it is called
-        again on the same model when an input changes: it must leave the
-        model as built (the estimator and the controller work on a copy)."""
+        Where they use inputs (the declaration's start_inputs), it is
+        called again on the same model when one of those changes: it must
+        leave the model as built (the estimator and the controller work on
+        a copy)."""
         raise NotImplementedError
 
     def advance(self, t: float, h: float) -> dict[str, float]:
@@ -202,10 +203,11 @@ class Component(FastPath, Snapshots, Fmi2Slave):
 
     def get_real(self, vrs):
         """pythonfmu's get_real, without a getter call per variable (in
-        initialisation mode the outputs are brought up to date once first)."""
+        initialisation mode the outputs are brought up to date first, if
+        any is read)."""
         if not self._readable(vrs, self._real_vrs, "Real"):
             return [0.0] * len(vrs)
-        if self.initialising:
+        if self.initialising and not self._output_vrs.isdisjoint(vrs):
             self._outputs_in_initialisation()
         return self.values.reals[vrs].tolist()
 
@@ -294,13 +296,13 @@ class Component(FastPath, Snapshots, Fmi2Slave):
         """The model and the start outputs for the current parameters and
         inputs. The model is built again only when a parameter changed
         since it was, the outputs computed again only then or when an input
-        they use changed (start_outputs_use_inputs): the same values give
-        the same model and outputs (the plant's consume one noise draw per
-        build), so what exitInitializationMode leaves does not depend on
-        how often the host read the outputs before."""
+        they use changed (the declaration's start_inputs): the same values
+        give the same model and outputs (the plant's consume one noise draw
+        per build), so what exitInitializationMode leaves does not depend
+        on how often the host read the outputs before."""
         model, built, computed = self._start
         parameters = self._key(self._parameter_key)
-        inputs = self._key(self._input_key) if self.start_outputs_use_inputs else None
+        inputs = self._key(self._input_key)
         fresh = model is None or model is not self.model or built != parameters
         self._start = (None, None, None)             # until both succeeded
         if fresh:
