@@ -6,13 +6,16 @@ import sys
 import zipfile
 from functools import lru_cache
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from fjr_fmu.app.cli import main
 from fjr_fmu.model.closedloop import simulate
+from fjr_fmu.cosim.algorithm import start_order
 from fjr_fmu.cosim.execution import Execution, MasterError
+from fjr_fmu.cosim.transfer import Link
 from fjr_fmu.cosim.results import CSVObserver, load_csv
 from fjr_fmu.model.scenarios import DEFAULT, SCENARIOS
 from fjr_fmu.cosim.ssp_read import NS, load, parse
@@ -256,6 +259,57 @@ def test_each_component_logs_to_its_own_list(system):
     finally:
         execution.close()
         config.close()
+
+
+def _all_reals(execution):
+    return {(s.name, v.name): value for s in execution.slaves
+            for v, value in zip(*_reals_of(s))}
+
+
+def _reals_of(slave):
+    variables = [v for v in slave.md.modelVariables if v.type == "Real"]
+    return variables, slave.fmu.getReal([v.valueReference for v in variables])
+
+
+def test_initial_values_flow_in_their_order_and_settle_in_two_rounds(system, monkeypatch):
+    """The plant's start outputs use no input, the estimator's the plant's
+    readings, the controller's the estimate (InitialUnknowns): in that
+    order one round carries the start values and a second finds no change;
+    the values are those of the SSD's order (three rounds), to the bit."""
+    config = load(system)
+    results = {}
+    for order in ("start", "ssd"):
+        execution = Execution(config, "exp2")
+        try:
+            names = [execution.slaves[i].name
+                     for i in start_order(execution.slaves, execution.links)]
+            assert names == ["plant", "estimator", "controller"]
+            if order == "ssd":
+                execution.start_links = execution.links
+            rounds, transfer = [], execution._transfer
+            monkeypatch.setattr(execution, "_transfer",
+                                lambda links, t: rounds.append(transfer(links, t)) or rounds[-1])
+            execution.initialise()
+            results[order] = rounds, _all_reals(execution)
+        finally:
+            execution.close()
+    config.close()
+    assert results["start"][0] == [True, False]
+    assert len(results["ssd"][0]) > 2
+    assert results["start"][1] == results["ssd"][1]
+
+
+def test_the_start_order_follows_initial_dependencies_and_leaves_cycles_to_the_rounds():
+    def slave(*start_inputs):
+        return SimpleNamespace(start_inputs=lambda: set(start_inputs))
+
+    def link(source, target, name):
+        return Link(source, 0, target, 0, "Real", 1.0, 0.0, "y", name)
+    # 0 <- 1 <- 2 in start values; 3 and 4 wait for each other; 5 for nobody
+    slaves = [slave("a"), slave("b"), slave(), slave("c"), slave("d"), slave()]
+    links = [link(1, 0, "a"), link(2, 1, "b"), link(4, 3, "c"), link(3, 4, "d"),
+             link(0, 5, "not a start input")]
+    assert start_order(slaves, links) == [2, 1, 0, 5, 3, 4]
 
 
 # --- fjr-cosim run against the paper and the in-process loop -------------------------

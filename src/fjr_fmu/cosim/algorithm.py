@@ -52,12 +52,34 @@ ALGORITHMS = {a.name: a for a in (GaussSeidel, Jacobi)}
 def gauss_seidel_order(slaves, links) -> list[int]:
     """Kahn's algorithm on the direct-feedthrough graph, the ready slave
     listed first in the SSD going first; a cycle is an algebraic loop."""
+    order, rest = _topological(len(slaves), links, lambda link: link.target_name in
+                               slaves[link.target].feedthrough())
+    if rest:
+        loop = [slaves[i].name for i in rest]
+        raise MasterError("algebraic loop: " + " -> ".join(loop) + " feed each other "
+                          "through outputs that depend directly on their inputs")
+    return order
+
+
+def start_order(slaves, links) -> list[int]:
+    """The order in which the initial values flow: a slave after those
+    feeding inputs its outputs in initialisation mode are computed from
+    (its InitialUnknowns), so that one round of transfers carries them
+    through and a second finds nothing changed; the slaves of a cycle
+    (each start value waits for another's) last, in the SSD's order."""
+    order, rest = _topological(len(slaves), links, lambda link: link.target_name in
+                               slaves[link.target].start_inputs())
+    return order + rest
+
+
+def _topological(n: int, links, waits_for) -> tuple[list[int], list[int]]:
+    """Kahn's algorithm on the graph of the ``links`` a target ``waits_for``
+    (the ready slave with the lowest index first): the order, and the
+    slaves left on cycles."""
     import heapq
-    n = len(slaves)
-    waits = [set() for _ in range(n)]                 # i must step after these
+    waits = [set() for _ in range(n)]                 # i comes after these
     for link in links:
-        if link.source != link.target and \
-                link.target_name in slaves[link.target].feedthrough():
+        if link.source != link.target and waits_for(link):
             waits[link.target].add(link.source)
     feeds = [[] for _ in range(n)]
     for i, sources in enumerate(waits):
@@ -74,9 +96,5 @@ def gauss_seidel_order(slaves, links) -> list[int]:
             count[j] -= 1
             if not count[j]:
                 heapq.heappush(ready, j)
-    if len(order) < n:
-        done = set(order)
-        loop = [slaves[i].name for i in range(n) if i not in done]
-        raise MasterError("algebraic loop: " + " -> ".join(loop) + " feed each other "
-                          "through outputs that depend directly on their inputs")
-    return order
+    done = set(order)
+    return order, [i for i in range(n) if i not in done]

@@ -10,7 +10,11 @@ plans how values move; :mod:`fjr_fmu.cosim.algorithm` steps them
 
 - Initialisation: every FMU gets setupExperiment, enters initialisation
   mode, gets the chosen parameter set, then values are passed along the
-  connections (value = factor * source + offset) until no input changes.
+  connections (value = factor * source + offset) until no input changes,
+  the sources in the order the start values flow (each FMU's
+  InitialUnknowns, :func:`~fjr_fmu.cosim.algorithm.start_order`): in a
+  loop like the robot's, one round carries them and a second finds no
+  change, and each FMU computes its start outputs once.
 - Time t_k = t0 + k h from the integer k, never by addition. With
   ``time_base="nanoseconds"`` it is computed as libcosim does: integer
   nanoseconds converted to seconds, t_k = (t0_ns + k h_ns) / 1e9, and each
@@ -28,7 +32,7 @@ from typing import Callable
 import numpy as np
 
 from . import fmu_cache
-from .algorithm import ALGORITHMS
+from .algorithm import ALGORITHMS, start_order
 from .compiled import PHASES, compiled_steps
 from .errors import MasterError
 from .rules import check_connections
@@ -93,6 +97,8 @@ class Execution:
             self._override(overrides or {})
             self.recorded = self._recorded(record)
             self.coupling = ALGORITHMS[algorithm](self.slaves, self.links)
+            rank = {i: r for r, i in enumerate(start_order(self.slaves, self.links))}
+            self.start_links = sorted(self.links, key=lambda link: rank[link.source])
             transfers = plan(self.slaves, self.links, self.recorded)
             (self.values, self.record_index, self.ports, self.other_reads,
              self.other_links) = transfers
@@ -275,7 +281,8 @@ class Execution:
             self._call(slave, "enterInitializationMode", t, slave.fmu.enterInitializationMode)
             self._call(slave, "setting parameters", t, self._set_parameters, slave, values, t)
         for _ in range(SETTLE_ROUNDS):
-            if not self._call(self.slaves[0], "initial value transfer", t, self._transfer, self.links, t):
+            if not self._call(self.slaves[0], "initial value transfer", t, self._transfer,
+                              self.start_links, t):
                 break
         else:
             raise MasterError(f"initial values did not settle in {SETTLE_ROUNDS} rounds")

@@ -29,14 +29,28 @@ class Resolved(NamedTuple):
 def feedthrough(md) -> set[str]:
     """Inputs of an FMU (fmpy's ModelDescription) that some output depends
     on directly, per its ModelStructure."""
+    return _inputs_reaching(md, md.outputs)
+
+
+def start_dependencies(md) -> set[str]:
+    """Inputs of an FMU whose start values some output is computed from in
+    initialisation mode, per its ModelStructure/InitialUnknowns; every
+    input where the FMU lists no InitialUnknowns (plain pythonfmu FMUs do
+    not) but has outputs."""
+    if not md.initialUnknowns and any(v.causality == "output" for v in md.modelVariables):
+        return {v.name for v in md.modelVariables if v.causality == "input"}
+    return _inputs_reaching(md, md.initialUnknowns)
+
+
+def _inputs_reaching(md, unknowns) -> set[str]:
     inputs = {v.name for v in md.modelVariables if v.causality == "input"}
-    direct = set()
-    for unknown in md.outputs:
+    reached = set()
+    for unknown in unknowns:
         deps = unknown.dependencies
         if deps is None:                # attribute absent: depends on everything
             return inputs
-        direct |= {d.name for d in deps if d.name in inputs}
-    return direct
+        reached |= {d.name for d in deps if d.name in inputs}
+    return reached
 
 
 def check_connections(config, variables: dict[str, dict], direct: dict[str, set[str]]

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import fmu_cache
-from .rules import feedthrough
+from .rules import feedthrough, start_dependencies
 from .ssp_read import EXTRACT_LIMIT, SSPError, extract
 
 
@@ -27,6 +27,7 @@ class Slave:
     logs: list[tuple[int, str]] = field(default_factory=list)
     fatal: bool = False      # after fmi2Fatal no function of it may be called (FMI 2.0)
     direct: set[str] | None = None                     # feedthrough(), once
+    at_start: set[str] | None = None                   # start_inputs(), once
     by_vr: dict = field(default_factory=dict)         # (type, value reference) -> variable
     cached: bool = False     # folder is a copy in fjr_fmu.cosim.fmu_cache, not a temporary one
 
@@ -44,6 +45,13 @@ class Slave:
         if self.direct is None:
             self.direct = feedthrough(self.md)
         return self.direct
+
+    def start_inputs(self) -> set[str]:
+        """Inputs whose start values some output is computed from in
+        initialisation mode."""
+        if self.at_start is None:
+            self.at_start = start_dependencies(self.md)
+        return self.at_start
 
 
 def callbacks_logging_to(logs: list) -> object:
