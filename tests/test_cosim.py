@@ -1,5 +1,6 @@
 """system.ssp, the master and fjr-cosim run."""
 
+import os
 import re
 import subprocess
 import sys
@@ -11,6 +12,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from fjr_fmu.app import cli
 from fjr_fmu.app.cli import main
 from fjr_fmu.model.closedloop import simulate
 from fjr_fmu.cosim.algorithm import start_order
@@ -395,3 +397,34 @@ def test_the_command_ends_a_run_at_once_with_its_output_whole(system, tmp_path, 
     bad = subprocess.run(command + ["run", str(system), "--stop-time", "0.2", "-o", str(out),
                                     "--set", "plant.robot.k1=-1"], capture_output=True, text=True)
     assert bad.returncode == 1 and "k1" in bad.stderr and bad.stderr.count("\n") == 1, bad.stderr
+
+
+# what the command's process sees once numpy is imported: the BLAS variables, its threads
+_BLAS_PROBE = """
+import os, sys
+from fjr_fmu.app import cli
+def probe():
+    import numpy
+    numpy.ones((8, 8)) @ numpy.ones((8, 8))
+    print(os.environ["OPENBLAS_NUM_THREADS"], os.environ["MKL_NUM_THREADS"],
+          len(os.listdir("/proc/self/task")))
+    return 0
+cli.main = probe
+cli.entry()
+"""
+
+
+@pytest.mark.parametrize("given", [None, "2"])
+def test_the_command_runs_blas_on_one_thread_unless_told_otherwise(given):
+    # OpenBLAS starts a thread per core at numpy's import and they spin
+    # after each call: CPU a parallel user's other runs need, no speed for
+    # our 8 x 8 matrices
+    env = {k: v for k, v in os.environ.items() if k not in cli.BLAS_THREADS}
+    if given:
+        env["OPENBLAS_NUM_THREADS"] = given
+    done = subprocess.run([sys.executable, "-c", _BLAS_PROBE], env=env, capture_output=True,
+                          text=True, check=True)
+    openblas, mkl, threads = done.stdout.split()
+    assert (openblas, mkl) == (given or "1", "1")
+    if not given:
+        assert threads == "1"          # the main thread only: no pool

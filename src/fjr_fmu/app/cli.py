@@ -67,7 +67,14 @@ def entry() -> None:
     after ``run``, the process then ends at once (os._exit, stdout and
     stderr flushed): the interpreter's teardown of numpy and the FMUs'
     Python took 60 - 120 ms, a third of a whole short run, and by then
-    everything the run wrote is closed and in place, its FMUs freed."""
+    everything the run wrote is closed and in place, its FMUs freed.
+
+    The BLAS libraries get one thread unless the environment says
+    otherwise (as dask's nannies do for their workers): the maths is 2 x 2
+    to 8 x 8 matrices, and OpenBLAS's pool of a thread per core spun after
+    each call, 0.12 s of a second core in a 0.3 s run, for no speed."""
+    for name in BLAS_THREADS:                   # before anything imports numpy
+        os.environ.setdefault(name, "1")
     code = main()
     if _ended[-1:] == ["run"]:
         for stream in (sys.stdout, sys.stderr):
@@ -80,6 +87,7 @@ def entry() -> None:
 
 
 _ended: list[str] = []           # the commands main has run (for entry)
+BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -126,18 +126,23 @@ def _component_errors(name: str, path):
 
 def _load(name: str, path, folder: Path) -> Slave:
     """The FMU ``path``, unpacked in ``folder``, read and instantiated."""
-    from fmpy import platform, read_model_description, supported_platforms
+    from fmpy import platform, read_model_description, sharedLibraryExtension, supported_platforms
     from fmpy.fmi2 import FMU2Slave
     with _component_errors(name, path):
         md = read_model_description(str(folder), validate=True)
-        platforms = supported_platforms(str(folder))
     if md.fmiVersion != "2.0" or md.coSimulation is None:
         raise SSPError(f"component {name!r}: {path.name} is FMI {md.fmiVersion} "
                        f"{'co-simulation' if md.coSimulation else 'model exchange only'}; "
                        f"the master runs FMI 2.0 co-simulation FMUs")
-    if platform not in platforms:
-        raise SSPError(f"component {name!r}: {path.name} has binaries for "
-                       f"{', '.join(platforms) or 'no platform'} only; this machine is {platform}")
+    library = Path(folder, "binaries", platform,
+                   md.coSimulation.modelIdentifier + sharedLibraryExtension)
+    if not library.is_file():            # which platforms it has: a walk of the folder
+        with _component_errors(name, path):
+            platforms = supported_platforms(str(folder))
+        if platform not in platforms:
+            raise SSPError(f"component {name!r}: {path.name} has binaries for "
+                           f"{', '.join(platforms) or 'no platform'} only; this machine is "
+                           f"{platform}")
     slave = Slave(name, md, None, str(folder), {v.name: v for v in md.modelVariables},
                   by_vr={(v.type, v.valueReference): v for v in reversed(md.modelVariables)})
     try:
