@@ -201,6 +201,51 @@ DRIVE = {
 LQE = {"FjrEstimator": {"estimation.mode": "lqe"}}
 
 
+# a parameter of each FMU and two values of it (the controller's is tunable)
+OTHER_VALUE = {"FjrPlant": ("noise.seed", 3, 4), "FjrEstimator": ("estimation.q_f1", 0.1, 10.0),
+               "FjrController": ("gains.kp", 30.0, 40.0)}
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_runs_from_a_restored_state_equal_fresh_instances_whatever_ran_before(fmus, name):
+    """A sweep's worker restores its instances to their state as
+    instantiated before each run, and the FMU builds its model from a copy
+    of the last one built for the same parameters: a run must not see what
+    the runs before it did to their models (steps, a gain changed while
+    running) nor the model of other parameters."""
+    inputs, outputs = DRIVE[name]
+    parameter, one, other = OTHER_VALUE[name]
+
+    def run(inst, value, mid_run=None):
+        inst.k = 0
+        inst.parameters = {parameter: value}
+        inst.initialize()
+        first = _run(inst, 100, inputs, outputs)
+        if mid_run is not None:
+            inst.set({parameter: mid_run})
+        return np.vstack([first, _run(inst, 100, lambda k: inputs(k + 100), outputs)])
+    fresh = {}
+    for value in (one, other):
+        inst = Instance(fmus[name])
+        fresh[value] = run(inst, value)
+        inst.free()
+    inst = Instance(fmus[name])
+    instantiated = inst.fmu.getFMUstate()
+    tunable = name == "FjrController"
+    for value, mid_run in [(one, None), (one, 50.0 if tunable else None), (one, None),
+                           (other, None), (one, None)]:
+        inst.fmu.setFMUstate(instantiated)
+        got = run(inst, value, mid_run)
+        if mid_run is None:
+            np.testing.assert_array_equal(got, fresh[value])
+        else:
+            np.testing.assert_array_equal(got[:100], fresh[value][:100])
+            assert not np.array_equal(got[100:], fresh[value][100:])
+    assert not np.array_equal(fresh[one], fresh[other])
+    inst.fmu.freeFMUstate(instantiated)
+    inst.free()
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_reset_gives_a_fresh_run_that_reproduces_the_first(fmus, name):
     inputs, outputs = DRIVE[name]

@@ -21,6 +21,7 @@ no algebraic loop.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import re
@@ -139,6 +140,7 @@ class Component(FastPath, Snapshots, Fmi2Slave):
                                         and v.causality == Fmi2Causality.parameter)
         self.initialising = False
         self._start = (None, None, None)             # (model, parameters, inputs) of the start outputs
+        self._pristine = (None, None)                # (model as built, parameters): _built
         self.held = 0                                # first steps held: inputs still all 0.0
         self._fast_init(kinds + [0])
 
@@ -306,12 +308,26 @@ class Component(FastPath, Snapshots, Fmi2Slave):
         fresh = model is None or model is not self.model or built != parameters
         self._start = (None, None, None)             # until both succeeded
         if fresh:
-            check_own_code(TOP, self.resources)
-            self.model = self.build({g: self.group(g) for g, _ in self.groups})
+            self.model = self._built(parameters)
         if fresh or computed != inputs:
             self.values.update(self.outputs_held() if self.impossible_inputs()
                                else self.outputs_at_start())
         self._start = (self.model, parameters, inputs)
+
+    def _built(self, parameters: tuple):
+        """A model as :meth:`build` makes it for the current ``parameters``
+        (their key): a copy of the one the last build left untouched where
+        the parameters are the same (a sweep's worker, its instances
+        restored to their state as instantiated before each run, builds
+        the same estimator and controller run after run: a deep copy costs
+        a third of a build)."""
+        pristine, built = self._pristine
+        if pristine is None or built != parameters:
+            check_own_code(TOP, self.resources)
+            self._pristine = (None, None)
+            pristine = self.build({g: self.group(g) for g, _ in self.groups})
+            self._pristine = (pristine, parameters)
+        return copy.deepcopy(pristine)
 
     def _key_of(self, names: list[str]) -> tuple:
         """What :meth:`_key` needs to fingerprint the variables ``names``."""
