@@ -232,8 +232,10 @@ def test_runs_from_a_restored_state_equal_fresh_instances_whatever_ran_before(fm
     inst = Instance(fmus[name])
     instantiated = inst.fmu.getFMUstate()
     tunable = name == "FjrController"
+    # the same parameters 4 times (the model is built, built with a twin,
+    # then copied twice), others, the first again
     for value, mid_run in [(one, None), (one, 50.0 if tunable else None), (one, None),
-                           (other, None), (one, None)]:
+                           (one, None), (other, None), (one, None)]:
         inst.fmu.setFMUstate(instantiated)
         got = run(inst, value, mid_run)
         if mid_run is None:

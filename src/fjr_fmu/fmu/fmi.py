@@ -140,7 +140,7 @@ class Component(FastPath, Snapshots, Fmi2Slave):
                                         and v.causality == Fmi2Causality.parameter)
         self.initialising = False
         self._start = (None, None, None)             # (model, parameters, inputs) of the start outputs
-        self._pristine = (None, None)                # (model as built, parameters): _built
+        self._pristine = (None, None)                # (twin of a build, its parameters): _built
         self.held = 0                                # first steps held: inputs still all 0.0
         self._fast_init(kinds + [0])
 
@@ -316,18 +316,21 @@ class Component(FastPath, Snapshots, Fmi2Slave):
 
     def _built(self, parameters: tuple):
         """A model as :meth:`build` makes it for the current ``parameters``
-        (their key): a copy of the one the last build left untouched where
-        the parameters are the same (a sweep's worker, its instances
-        restored to their state as instantiated before each run, builds
-        the same estimator and controller run after run: a deep copy costs
-        a third of a build)."""
-        pristine, built = self._pristine
-        if pristine is None or built != parameters:
-            check_own_code(TOP, self.resources)
-            self._pristine = (None, None)
-            pristine = self.build({g: self.group(g) for g, _ in self.groups})
-            self._pristine = (pristine, parameters)
-        return copy.deepcopy(pristine)
+        (their key). A sweep's worker restores its instances to their state
+        as instantiated before each run, so the estimator and the
+        controller are asked for the same model run after run: from the
+        second time on, the model is a copy of an untouched twin kept at
+        that build (a deep copy of the estimator costs a third of a build,
+        the controller's too), while parameters that change at every run
+        (the plant's noise seed in a sweep of seeds) cost a build alone."""
+        twin, built = self._pristine
+        if twin is not None and built == parameters:
+            return copy.deepcopy(twin)
+        check_own_code(TOP, self.resources)
+        self._pristine = (None, None)
+        model = self.build({g: self.group(g) for g, _ in self.groups})
+        self._pristine = (copy.deepcopy(model) if built == parameters else None, parameters)
+        return model
 
     def _key_of(self, names: list[str]) -> tuple:
         """What :meth:`_key` needs to fingerprint the variables ``names``."""
