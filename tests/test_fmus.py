@@ -394,10 +394,34 @@ def test_a_read_of_a_wrong_value_reference_is_fmi2_error_and_the_instance_goes_o
             read(vrs)
         assert any(status == 3 and f"no {kind} variable has the value reference {named}" in m
                    for status, m in logs), logs
+    for vr in (2 ** 31, 2 ** 32 - 1):             # unsigned, named as such
+        logs.clear()
+        with pytest.raises(FMICallException, match="status 3"):
+            inst.fmu.getReal([real.valueReference, vr])
+        assert any(f"no Real variable has the value reference {vr}" in m for _, m in logs), logs
     before = inst.fmu.getReal([real.valueReference])
     inst.step()                                            # the instance is still usable
     assert inst.fmu.getReal([real.valueReference]) == before   # a parameter: unchanged
     assert inst.fmu.getString([string.valueReference])[0]
+    inst.free()
+
+
+def test_the_status_variable_reads_the_last_failed_call_whatever_is_read_with_it(fmus):
+    # after a failed doStep the host may still read (FMI 2.0's error state);
+    # a read, good or refused, is not the call the status variable reports
+    logs = []
+    inst = Instance(fmus["FjrPlant"], logs=logs).initialize()
+    status, seed = inst.vr["status"], inst.vr["noise.seed"]
+    assert inst.fmu.getInteger([status]) == [0]
+    inst.set({"tau[1]": float("nan")})
+    with pytest.raises(FMICallException, match="status 3"):
+        inst.step()
+    assert inst.fmu.getInteger([status]) == [3]
+    assert inst.fmu.getInteger([status, seed]) == [3, 1]
+    with pytest.raises(FMICallException, match="status 3"):
+        inst.fmu.getInteger([99999])
+    assert inst.fmu.getInteger([seed, status]) == [1, 3]
+    assert np.isnan(inst.get(["tau[1]"])[0])              # a Real read: fmi2OK too
     inst.free()
 
 

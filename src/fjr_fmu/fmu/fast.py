@@ -69,6 +69,11 @@ class FastPath:
     k = property(lambda self: self.fast.k, lambda self, k: setattr(self.fast, "k", k),
                  doc="steps done (shared with the compiled step)")
 
+    @staticmethod
+    def kind(name: str) -> int:
+        """fast.h's code of a kind of variable (FJR_REAL_INPUT ...)."""
+        return layout.header().enums[name]
+
     def _fast_init(self, kinds: list[int]) -> None:
         self.fast = layout.struct("fjr_fast_t")(n_vars=len(kinds))
         self._fast_keep = {"kind": np.array(kinds, dtype=np.int8)}

@@ -142,7 +142,7 @@ class Component(FastPath, Snapshots, Fmi2Slave):
         self._start = (None, None, None)             # (model, parameters, inputs) of the start outputs
         self._pristine = (None, None)                # (twin of a build, its parameters): _built
         self.held = 0                                # first steps held: inputs still all 0.0
-        self._fast_init(kinds + [0])
+        self._fast_init(kinds + [self.kind("FJR_INTEGER")])
 
     def _register(self, name, start, causality, variability, doc) -> int:
         """Register one variable; its kind for the shim (fast.h: fjr_fast_t.kind)."""
@@ -156,7 +156,8 @@ class Component(FastPath, Snapshots, Fmi2Slave):
         setter = (lambda value: self.values.__setitem__(name, value))
         self.register_variable(kind(name, causality=causality, variability=variability,
                                     description=doc, getter=getter, setter=setter))
-        return 0 if kind is not Real else 1 if causality == Fmi2Causality.input else 2
+        return self.kind("FJR_REAL_INPUT" if kind is Real and causality == Fmi2Causality.input
+                         else {Real: "FJR_REAL", Integer: "FJR_INTEGER", String: "FJR_STRING"}[kind])
 
     # --- hooks --------------------------------------------------------------
 
@@ -229,14 +230,18 @@ class Component(FastPath, Snapshots, Fmi2Slave):
 
     def _readable(self, vrs, known: frozenset, kind: str) -> bool:
         """Whether every one of ``vrs`` is a variable of type ``kind``; if
-        not, fmi2Error and a message naming them (pythonfmu's own getters
-        raise, which its library reports as fmi2Fatal: a host that read a
-        wrong reference could not go on with the instance)."""
-        return self._guard("reading variables", self._check_known, vrs, known, kind)
+        not, a logged error naming them (pythonfmu's own getters raise,
+        which its library reports as fmi2Fatal: a host that read a wrong
+        reference could not go on with the instance). The shim refuses such
+        a read itself, as fmi2Error; this is for a host that loads
+        pythonfmu's library without it. A good read leaves the status
+        variable as the last other call left it."""
+        return known.issuperset(vrs) or \
+            self._guard("reading variables", self._check_known, vrs, known, kind)
 
     @staticmethod
     def _check_known(vrs, known: frozenset, kind: str) -> None:
-        bad = [str(vr) for vr in vrs if vr not in known]
+        bad = [str(vr & 0xFFFFFFFF) for vr in vrs if vr not in known]   # pythonfmu: signed
         if bad:
             raise ComponentError(f"no {kind} variable has the value reference "
                                  f"{', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''}")

@@ -18,12 +18,16 @@
 
 enum { FJR_PLANT, FJR_LQE, FJR_TRANSFORM, FJR_CONTROLLER };
 
+/* What a value reference is (fjr_fast_t.kind): the shim checks a host's
+   reads against it before Python sees them. */
+enum { FJR_NO_VARIABLE, FJR_REAL_INPUT, FJR_REAL, FJR_INTEGER, FJR_BOOLEAN, FJR_STRING };
+
 typedef struct fjr_fast fjr_fast_t;
 struct fjr_fast {
     int ready;                     /* 1: the shim may serve this instance */
     int n_vars;                    /* value references 0 .. n_vars - 1 */
     double *reals;                 /* every Real variable, by value reference */
-    const signed char *kind;       /* per reference: 1 Real input, 2 other Real, 0 not Real */
+    const signed char *kind;       /* per reference: FJR_REAL_INPUT ... FJR_STRING */
     int (*step)(fjr_fast_t *f, double t, double h);   /* 0: done; else Python's to take */
     /* what the step needs (set by Python, fjr_fmu.fmu.fast) */
     int component;                 /* FJR_PLANT ... */

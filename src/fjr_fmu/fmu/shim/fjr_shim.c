@@ -109,13 +109,34 @@ INTERNAL fmi2Status checked(fmi2Component c, fmi2Status s)
         return fn args;                                                  \
     }
 
-/* A read, checked: a value reference of no variable of its type is the
-   slave's fmi2Error (pythonfmu's own getters would raise: fmi2Fatal). */
-#define FORWARD_READ_CHECKED(name, params, args)                         \
+/* Whether every one of the n references is a variable of a kind from lo
+   to hi (fast.h); if not, fmi2Error's message names the first that is not,
+   and Python never sees the read (pythonfmu's getters would raise:
+   fmi2Fatal). A good read leaves the slave's status variable alone, so a
+   host can still read it after a failed call. Without the table (a slave
+   that never handed one over) Python's own check logs the error. */
+static int readable(fmi2Component c, const fmi2ValueReference vr[], size_t n, int lo, int hi,
+                    const char *type)
+{
+    const fjr_fast_t *f = ((instance_t *)c)->fast;
+    size_t i;
+    for (i = 0; f && i < n; i++) {
+        int kind = vr[i] < (fmi2ValueReference)f->n_vars ? f->kind[vr[i]] : FJR_NO_VARIABLE;
+        if (kind < lo || kind > hi) {
+            shim_log((instance_t *)c, fmi2Error, "%s: reading variables failed: no %s variable "
+                     "has the value reference %u", ((instance_t *)c)->name, type, vr[i]);
+            return 0;
+        }
+    }
+    return 1;
+}
+
+#define FORWARD_READ_CHECKED(name, kind, type, params, args)             \
     FMI2_Export fmi2Status name params {                                 \
         RESOLVE(name, fmi2Error)                                         \
         if (!c) return fmi2Error;                                        \
-        return checked(c, fn args);                                      \
+        if (!readable(c, vr, n, kind, kind, type)) return fmi2Error;      \
+        return fn args;                                                  \
     }
 
 #define FORWARD_CHECKED(name, params, args)                              \
@@ -307,11 +328,11 @@ FORWARD_CHECKED(fmi2SetupExperiment,
 FORWARD_CHECKED(fmi2EnterInitializationMode, (fmi2Component c), (PY(c)))
 FORWARD_CHECKED(fmi2ExitInitializationMode, (fmi2Component c), (PY(c)))
 FORWARD_C(fmi2Status, fmi2Terminate, fmi2Error, (fmi2Component c), (PY(c)))
-FORWARD_READ_CHECKED(fmi2GetInteger,
+FORWARD_READ_CHECKED(fmi2GetInteger, FJR_INTEGER, "Integer",
         (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]), (PY(c), vr, n, v))
-FORWARD_READ_CHECKED(fmi2GetBoolean,
+FORWARD_READ_CHECKED(fmi2GetBoolean, FJR_BOOLEAN, "Boolean",
         (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]), (PY(c), vr, n, v))
-FORWARD_READ_CHECKED(fmi2GetString,
+FORWARD_READ_CHECKED(fmi2GetString, FJR_STRING, "String",
         (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]), (PY(c), vr, n, v))
 FORWARD_CHECKED(fmi2SetInteger,
         (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]), (PY(c), vr, n, v))
@@ -347,12 +368,10 @@ FMI2_Export fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[
 {
     RESOLVE(fmi2GetReal, fmi2Error)
     if (!c) return fmi2Error;
+    if (!readable(c, vr, n, FJR_REAL_INPUT, FJR_REAL, "Real")) return fmi2Error;
     fjr_fast_t *f = ready(c);
-    size_t i;
-    for (i = 0; f && i < n; i++)
-        if (vr[i] >= (fmi2ValueReference)f->n_vars || !f->kind[vr[i]]) f = NULL;
-    if (!f) return checked(c, fn(PY(c), vr, n, v));   /* Python (and its error for a non-Real) */
-    for (i = 0; i < n; i++) v[i] = f->reals[vr[i]];
+    if (!f) return fn(PY(c), vr, n, v);
+    for (size_t i = 0; i < n; i++) v[i] = f->reals[vr[i]];
     return fmi2OK;
 }
 
@@ -364,7 +383,7 @@ FMI2_Export fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[
     fjr_fast_t *f = ready(c);
     size_t i;
     for (i = 0; f && i < n; i++)
-        if (vr[i] >= (fmi2ValueReference)f->n_vars || f->kind[vr[i]] != 1) f = NULL;
+        if (vr[i] >= (fmi2ValueReference)f->n_vars || f->kind[vr[i]] != FJR_REAL_INPUT) f = NULL;
     if (!f) {                                  /* a parameter: Python sees it before the next step */
         to_python(c);
         return checked(c, fn(PY(c), vr, n, v));
