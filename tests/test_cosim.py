@@ -15,7 +15,7 @@ import pytest
 from fjr_fmu.app import cli
 from fjr_fmu.app.cli import main
 from fjr_fmu.model.closedloop import simulate
-from fjr_fmu.cosim.algorithm import start_order
+from fjr_fmu.cosim.algorithm import start_links
 from fjr_fmu.cosim.execution import Execution, MasterError
 from fjr_fmu.cosim.transfer import Link
 from fjr_fmu.cosim.results import CSVObserver, load_csv
@@ -283,9 +283,9 @@ def test_initial_values_flow_in_their_order_and_settle_in_two_rounds(system, mon
     for order in ("start", "ssd"):
         execution = Execution(config, "exp2")
         try:
-            names = [execution.slaves[i].name
-                     for i in start_order(execution.slaves, execution.links)]
-            assert names == ["plant", "estimator", "controller"]
+            sources = [execution.slaves[link.source].name
+                       for link in start_links(execution.slaves, execution.links)]
+            assert list(dict.fromkeys(sources)) == ["plant", "estimator", "controller"]
             if order == "ssd":
                 execution.start_links = execution.links
             rounds, transfer = [], execution._transfer
@@ -301,17 +301,21 @@ def test_initial_values_flow_in_their_order_and_settle_in_two_rounds(system, mon
     assert results["start"][1] == results["ssd"][1]
 
 
-def test_the_start_order_follows_initial_dependencies_and_leaves_cycles_to_the_rounds():
+def test_the_start_order_follows_initial_dependencies_and_leaves_cycles_in_the_ssds_order():
     def slave(*start_inputs):
         return SimpleNamespace(start_inputs=lambda: set(start_inputs))
 
     def link(source, target, name):
         return Link(source, 0, target, 0, "Real", 1.0, 0.0, "y", name)
-    # 0 <- 1 <- 2 in start values; 3 and 4 wait for each other; 5 for nobody
-    slaves = [slave("a"), slave("b"), slave(), slave("c"), slave("d"), slave()]
-    links = [link(1, 0, "a"), link(2, 1, "b"), link(4, 3, "c"), link(3, 4, "d"),
-             link(0, 5, "not a start input")]
-    assert start_order(slaves, links) == [2, 1, 0, 5, 3, 4]
+    # 0 <- 1 <- 2 in start values; 3 for nobody (its input is no start input)
+    slaves = [slave("a"), slave("b"), slave(), slave()]
+    links = [link(1, 0, "a"), link(0, 3, "not a start input"), link(2, 1, "b")]
+    assert [(k.source, k.target) for k in start_links(slaves, links)] == [(2, 1), (1, 0), (0, 3)]
+    # 0 and 1 wait for each other: a cycle may have several fixed points, and
+    # the SSD's order picks the one the rounds settle on (as it always did)
+    slaves = [slave("a"), slave("b", "c"), slave()]
+    links = [link(1, 0, "a"), link(0, 1, "b"), link(2, 1, "c")]
+    assert start_links(slaves, links) == links
 
 
 # --- fjr-cosim run against the paper and the in-process loop -------------------------

@@ -61,15 +61,21 @@ def gauss_seidel_order(slaves, links) -> list[int]:
     return order
 
 
-def start_order(slaves, links) -> list[int]:
-    """The order in which the initial values flow: a slave after those
-    feeding inputs its outputs in initialisation mode are computed from
-    (its InitialUnknowns), so that one round of transfers carries them
-    through and a second finds nothing changed; the slaves of a cycle
-    (each start value waits for another's) last, in the SSD's order."""
+def start_links(slaves, links) -> list:
+    """The links in the order the initial values flow: a source after
+    those feeding the inputs its outputs in initialisation mode are
+    computed from (its InitialUnknowns), so that one round of transfers
+    carries the values and a second finds nothing changed. Such a graph
+    without a cycle has one fixed point, whatever the order; where the
+    start values wait for each other in a cycle, which may have several,
+    the links keep the SSD's order, so the rounds settle where they
+    always did."""
     order, rest = _topological(len(slaves), links, lambda link: link.target_name in
                                slaves[link.target].start_inputs())
-    return order + rest
+    if rest:
+        return list(links)
+    rank = {i: r for r, i in enumerate(order)}
+    return sorted(links, key=lambda link: rank[link.source])
 
 
 def _topological(n: int, links, waits_for) -> tuple[list[int], list[int]]:

@@ -12,7 +12,7 @@ plans how values move; :mod:`fjr_fmu.cosim.algorithm` steps them
   mode, gets the chosen parameter set, then values are passed along the
   connections (value = factor * source + offset) until no input changes,
   the sources in the order the start values flow (each FMU's
-  InitialUnknowns, :func:`~fjr_fmu.cosim.algorithm.start_order`): in a
+  InitialUnknowns, :func:`~fjr_fmu.cosim.algorithm.start_links`): in a
   loop like the robot's, one round carries them and a second finds no
   change, and each FMU computes its start outputs once.
 - Time t_k = t0 + k h from the integer k, never by addition. With
@@ -32,7 +32,7 @@ from typing import Callable
 import numpy as np
 
 from . import fmu_cache
-from .algorithm import ALGORITHMS, start_order
+from .algorithm import ALGORITHMS, start_links
 from .compiled import PHASES, compiled_steps
 from .errors import MasterError
 from .rules import check_connections
@@ -97,8 +97,7 @@ class Execution:
             self._override(overrides or {})
             self.recorded = self._recorded(record)
             self.coupling = ALGORITHMS[algorithm](self.slaves, self.links)
-            rank = {i: r for r, i in enumerate(start_order(self.slaves, self.links))}
-            self.start_links = sorted(self.links, key=lambda link: rank[link.source])
+            self.start_links = start_links(self.slaves, self.links)
             transfers = plan(self.slaves, self.links, self.recorded)
             (self.values, self.record_index, self.ports, self.other_reads,
              self.other_links) = transfers
