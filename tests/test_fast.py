@@ -136,10 +136,10 @@ def test_an_output_read_between_fast_steps_is_the_step_just_taken(fmus):
     assert len({s[1] for s in seen}) == 5                 # the motor answers every new torque
 
 
-def _apart(system, tmp_path, identifier="FjrPlant", logs=None):
+def _apart(system, tmp_path, identifier="FjrPlant", logs=None, probe=None):
     """FjrPlant instantiated by fmpy through the binary ``identifier`` with
     the resources in a folder of their own: the resource location is no
-    way to the binary."""
+    way to the binary; ``probe(fmu)`` after the steps."""
     import zipfile
     from ctypes import byref
 
@@ -167,6 +167,8 @@ def _apart(system, tmp_path, identifier="FjrPlant", logs=None):
     fmu.exitInitializationMode()
     for k in range(50):
         fmu.doStep(currentCommunicationPoint=k * H, communicationStepSize=H)
+    if probe is not None:
+        probe(fmu)
     fmu.terminate()
     fmu.freeInstance()
 
@@ -185,3 +187,28 @@ def test_a_host_that_bypasses_the_shim_is_told_every_step_runs_in_python(system,
     _apart(system, tmp_path, "FjrPlant_pythonfmu", logs)
     assert python_steps == {"FjrPlant": 50}
     assert [m for s, m in logs if s == 1 and "every step runs in Python" in m], logs
+
+
+def test_without_the_shim_a_wrong_read_is_an_error_logged_and_no_made_up_value(
+        system, python_steps, tmp_path):
+    # pythonfmu's library alone (as the win64 binaries are): its status is
+    # fmi2OK whatever the slave does short of raising (which it answers
+    # with fmi2Fatal and an unstable interpreter), so the error is in the
+    # log and the status variable, and the Reals read are NaN, not zeros
+    logs, seen = [], {}
+
+    def probe(fmu):
+        status = md_vr(fmu, "status")
+        seen["real"] = fmu.getReal([99999, md_vr(fmu, "q[1]")])
+        seen["status"] = fmu.getInteger([status])
+        seen["integer"] = fmu.getInteger([md_vr(fmu, "q[1]")])
+    _apart(system, tmp_path, "FjrPlant_pythonfmu", logs, probe)
+    assert np.isnan(seen["real"]).all() and seen["status"] == [3] and seen["integer"] == [0]
+    assert [m for s, m in logs if s == 3 and "no Real variable has the value reference 99999" in m]
+    assert [m for s, m in logs if s == 3 and "no Integer variable has the value reference" in m]
+
+
+def md_vr(fmu, name):
+    from fmpy import read_model_description
+    md = read_model_description(fmu.unzipDirectory)
+    return next(v.valueReference for v in md.modelVariables if v.name == name)

@@ -209,7 +209,7 @@ class Component(FastPath, Snapshots, Fmi2Slave):
         initialisation mode the outputs are brought up to date first, if
         any is read)."""
         if not self._readable(vrs, self._real_vrs, "Real"):
-            return [0.0] * len(vrs)
+            return [math.nan] * len(vrs)
         if self.initialising and not self._output_vrs.isdisjoint(vrs):
             self._outputs_in_initialisation()
         return self.values.reals[vrs].tolist()
@@ -229,22 +229,23 @@ class Component(FastPath, Snapshots, Fmi2Slave):
             else [""] * len(vrs)
 
     def _readable(self, vrs, known: frozenset, kind: str) -> bool:
-        """Whether every one of ``vrs`` is a variable of type ``kind``; if
-        not, a logged error naming them (pythonfmu's own getters raise,
-        which its library reports as fmi2Fatal: a host that read a wrong
-        reference could not go on with the instance). The shim refuses such
-        a read itself, as fmi2Error; this is for a host that loads
-        pythonfmu's library without it. A good read leaves the status
-        variable as the last other call left it."""
+        """Whether every one of ``vrs`` is a variable of type ``kind``.
+        Through the shim a read that is not never gets here: the shim
+        answers it with fmi2Error. Without the shim (a host that loads
+        pythonfmu's library itself, as the win64 binaries are) it is an
+        error logged with the references, the status variable at 3, and
+        NaN (0, False, "") for the values: pythonfmu's own answer to a
+        getter that raises, fmi2Fatal, left its interpreter unstable (a
+        segfault in a later garbage collection). A good read leaves the
+        status variable alone."""
         return known.issuperset(vrs) or \
             self._guard("reading variables", self._check_known, vrs, known, kind)
 
     @staticmethod
     def _check_known(vrs, known: frozenset, kind: str) -> None:
         bad = [str(vr & 0xFFFFFFFF) for vr in vrs if vr not in known]   # pythonfmu: signed
-        if bad:
-            raise ComponentError(f"no {kind} variable has the value reference "
-                                 f"{', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''}")
+        raise ComponentError(f"no {kind} variable has the value reference "
+                             f"{', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''}")
 
     def set_real(self, vrs, values):
         if not self._real_vrs.issuperset(vrs):
