@@ -264,13 +264,13 @@ def test_each_component_logs_to_its_own_list(system):
 
 
 def _all_reals(execution):
-    return {(s.name, v.name): value for s in execution.slaves
-            for v, value in zip(*_reals_of(s))}
-
-
-def _reals_of(slave):
-    variables = [v for v in slave.md.modelVariables if v.type == "Real"]
-    return variables, slave.fmu.getReal([v.valueReference for v in variables])
+    """(component, variable) -> value of every Real of every slave."""
+    out = {}
+    for s in execution.slaves:
+        reals = [v for v in s.md.modelVariables if v.type == "Real"]
+        out.update(zip([(s.name, v.name) for v in reals],
+                       s.fmu.getReal([v.valueReference for v in reals])))
+    return out
 
 
 def test_initial_values_flow_in_their_order_and_settle_in_two_rounds(system, monkeypatch):

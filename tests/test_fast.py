@@ -198,17 +198,13 @@ def test_without_the_shim_a_wrong_read_is_an_error_logged_and_no_made_up_value(
     logs, seen = [], {}
 
     def probe(fmu):
-        status = md_vr(fmu, "status")
-        seen["real"] = fmu.getReal([99999, md_vr(fmu, "q[1]")])
-        seen["status"] = fmu.getInteger([status])
-        seen["integer"] = fmu.getInteger([md_vr(fmu, "q[1]")])
+        from fmpy import read_model_description
+        vr = {v.name: v.valueReference
+              for v in read_model_description(fmu.unzipDirectory).modelVariables}
+        seen["real"] = fmu.getReal([99999, vr["q[1]"]])
+        seen["status"] = fmu.getInteger([vr["status"]])
+        seen["integer"] = fmu.getInteger([vr["q[1]"]])
     _apart(system, tmp_path, "FjrPlant_pythonfmu", logs, probe)
     assert np.isnan(seen["real"]).all() and seen["status"] == [3] and seen["integer"] == [0]
     assert [m for s, m in logs if s == 3 and "no Real variable has the value reference 99999" in m]
     assert [m for s, m in logs if s == 3 and "no Integer variable has the value reference" in m]
-
-
-def md_vr(fmu, name):
-    from fmpy import read_model_description
-    md = read_model_description(fmu.unzipDirectory)
-    return next(v.valueReference for v in md.modelVariables if v.name == name)

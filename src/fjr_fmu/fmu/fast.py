@@ -70,7 +70,7 @@ class FastPath:
                  doc="steps done (shared with the compiled step)")
 
     @staticmethod
-    def kind(name: str) -> int:
+    def kind_code(name: str) -> int:
         """fast.h's code of a kind of variable (FJR_REAL_INPUT ...)."""
         return layout.header().enums[name]
 

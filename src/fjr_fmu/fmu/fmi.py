@@ -31,7 +31,7 @@ from typing import Any, ClassVar
 import numpy as np
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
-from pythonfmu.variables import Boolean, Integer, Real, String
+from pythonfmu.variables import Integer, Real, String
 
 from . import state
 from .fast import FastPath
@@ -113,6 +113,7 @@ class Component(FastPath, Snapshots, Fmi2Slave):
         for name, start, causality, variability, doc in variables:
             kinds.append(self._register(name, start, causality, variability, doc))
         self.values.add(STATUS, len(self.vars), 0, real=False)
+        kinds.append(self.kind_code("FJR_INTEGER"))
         self.register_variable(Integer(STATUS, causality=Fmi2Causality.local,
                                        variability=Fmi2Variability.discrete,
                                        description="fmi2Status of the last call (0 ok, 3 error)",
@@ -129,9 +130,9 @@ class Component(FastPath, Snapshots, Fmi2Slave):
         self._input_names = [v.name for v in self.inputs]
         self._real_vrs = frozenset(self.values.vr.values())
         self._output_vrs = frozenset(self.values.vr[v.name] for v in self.outputs)
-        self._integer_vrs, self._boolean_vrs, self._string_vrs = (
-            frozenset(vr for vr, v in self.vars.items() if isinstance(v, kind))
-            for kind in (Integer, Boolean, String))
+        self._integer_vrs, self._boolean_vrs, self._string_vrs = (   # as the shim sees them
+            frozenset(vr for vr, k in enumerate(kinds) if k == self.kind_code(name))
+            for name in ("FJR_INTEGER", "FJR_BOOLEAN", "FJR_STRING"))
         self._status_vr = next(
             vr for vr, v in self.vars.items() if v.name == STATUS)
         self._fixed_vrs = frozenset(vr for vr, v in self.vars.items()
@@ -142,7 +143,7 @@ class Component(FastPath, Snapshots, Fmi2Slave):
         self._start = (None, None, None)             # (model, parameters, inputs) of the start outputs
         self._pristine = (None, None)                # (twin of a build, its parameters): _built
         self.held = 0                                # first steps held: inputs still all 0.0
-        self._fast_init(kinds + [self.kind("FJR_INTEGER")])
+        self._fast_init(kinds)
 
     def _register(self, name, start, causality, variability, doc) -> int:
         """Register one variable; its kind for the shim (fast.h: fjr_fast_t.kind)."""
@@ -156,8 +157,8 @@ class Component(FastPath, Snapshots, Fmi2Slave):
         setter = (lambda value: self.values.__setitem__(name, value))
         self.register_variable(kind(name, causality=causality, variability=variability,
                                     description=doc, getter=getter, setter=setter))
-        return self.kind("FJR_REAL_INPUT" if kind is Real and causality == Fmi2Causality.input
-                         else {Real: "FJR_REAL", Integer: "FJR_INTEGER", String: "FJR_STRING"}[kind])
+        return self.kind_code("FJR_REAL_INPUT" if kind is Real and causality == Fmi2Causality.input
+                              else {Real: "FJR_REAL", Integer: "FJR_INTEGER", String: "FJR_STRING"}[kind])
 
     # --- hooks --------------------------------------------------------------
 

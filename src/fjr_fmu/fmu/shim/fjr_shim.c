@@ -115,13 +115,18 @@ INTERNAL fmi2Status checked(fmi2Component c, fmi2Status s)
    fmi2Fatal). A good read leaves the slave's status variable alone, so a
    host can still read it after a failed call. Without the table (a slave
    that never handed one over) Python's own check logs the error. */
+static int kind_of(const fjr_fast_t *f, fmi2ValueReference vr)
+{
+    return vr < (fmi2ValueReference)f->n_vars ? f->kind[vr] : FJR_NO_VARIABLE;
+}
+
 static int readable(fmi2Component c, const fmi2ValueReference vr[], size_t n, int lo, int hi,
                     const char *type)
 {
     const fjr_fast_t *f = ((instance_t *)c)->fast;
     size_t i;
     for (i = 0; f && i < n; i++) {
-        int kind = vr[i] < (fmi2ValueReference)f->n_vars ? f->kind[vr[i]] : FJR_NO_VARIABLE;
+        int kind = kind_of(f, vr[i]);
         if (kind < lo || kind > hi) {
             shim_log((instance_t *)c, fmi2Error, "%s: reading variables failed: no %s variable "
                      "has the value reference %u", ((instance_t *)c)->name, type, vr[i]);
@@ -383,7 +388,7 @@ FMI2_Export fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[
     fjr_fast_t *f = ready(c);
     size_t i;
     for (i = 0; f && i < n; i++)
-        if (vr[i] >= (fmi2ValueReference)f->n_vars || f->kind[vr[i]] != FJR_REAL_INPUT) f = NULL;
+        if (kind_of(f, vr[i]) != FJR_REAL_INPUT) f = NULL;
     if (!f) {                                  /* a parameter: Python sees it before the next step */
         to_python(c);
         return checked(c, fn(PY(c), vr, n, v));
