@@ -13,9 +13,6 @@ from fjr_fmu.fmu.components import CONTROLLER
 from fjr_fmu.model.controller import Controller
 from fjr_fmu.fmu.fmi import Component, stretched
 from fjr_fmu.fmu.values import flatten
-from fjr_fmu.model.parameters import Setup
-from fjr_fmu.model.plant import initial_state
-from fjr_fmu.model.trajectory import X_d, f_d
 
 
 class FjrController(Component, declaration=CONTROLLER):
@@ -32,13 +29,7 @@ class FjrController(Component, declaration=CONTROLLER):
 
     def outputs_held(self):
         # before the first sample: the static preload torque at A of its own model, v = 0
-        c = self.model
-        rest = initial_state(Setup(robot=c.robot, wall=c.wall, task=c.task))
-        return flatten({"tau": c.robot.K @ (rest.qm - rest.q), "v": np.zeros(2),
-                        "P_d": X_d(c.task, c.wall.x_w, self.t0)[0] @ c.wall.t,
-                        "f_d": f_d(c.task, self.t0)[0] if c.contact else 0.0,
-                        "S_p": 0.0, "S_f": 0.0, "e_P": 0.0, "e_f": 0.0,
-                        "P_d_dot": X_d(c.task, c.wall.x_w, self.t0)[1] @ c.wall.t})
+        return flatten(controller_signals(self.model.held(self.t0)))
 
     def impossible_inputs(self):
         return stretched("q_hat", self.vec("q_hat"))

@@ -146,6 +146,16 @@ class Controller:
         return Output(tau, v, float(Xd[0] @ tg), float(fdj[0]), S_p, float(S_f), z[0],
                       float(z_f[0]), float(Xd[1] @ tg))
 
+    @native.twin("controller_held")
+    def held(self, t: float) -> Output:
+        """The outputs before the first sample, at time t: the torque that
+        holds the arm at A (:func:`hold_torque`), v = 0, the desired
+        position, rate and force; surfaces and errors 0."""
+        Xd, m = X_d(self.task, self.wall.x_w, t), self.E.shape[1]
+        return Output(self.hold.copy(), np.zeros(2), float(Xd[0] @ self.wall.t),
+                      float(f_d(self.task, t)[0]) if self.contact else 0.0, np.zeros(m), 0.0,
+                      np.zeros(m), 0.0, float(Xd[1] @ self.wall.t))
+
     def _integrate(self, z_p: np.ndarray, z_f: float) -> tuple[np.ndarray, float]:
         """I_p, I_f by the trapezoid rule up to this sample (kept in the state)."""
         s, m = layout.View("fjr_controller_state_t", self.kernel.state), len(z_p)

@@ -51,6 +51,7 @@ class Estimate(NamedTuple):
     fd: float          # its time derivative
 
 
+@native.twin("chain_matrices")
 def chain_matrices(order: int, h: float, q_psd: float) -> tuple[np.ndarray, ...]:
     """Exact discretisation of the integrator chain x^(order) = u + w, white
     w of spectral density q_psd, u held over the sample (eq 54 per joint).
@@ -62,7 +63,8 @@ def chain_matrices(order: int, h: float, q_psd: float) -> tuple[np.ndarray, ...]
         Qd_ij = q int_0^h s^a s^b / (a! b!) ds = q h^(a+b+1) / ((a+b+1) a! b!).
 
     (Van Loan's expm form gives the same up to a cancellation that costs
-    digits in Qd's smallest entries.)"""
+    digits in Qd's smallest entries.) setup.c's fjr_chain_matrices in
+    production (numpy's power differs from C's pow in the last bit)."""
     n = order
     i, j = np.indices((n, n))
     A = np.where(j >= i, h ** np.clip(j - i, 0, None) / _factorial(np.clip(j - i, 0, None)), 0.0)

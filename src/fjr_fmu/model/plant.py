@@ -317,15 +317,22 @@ def _check_diverged(plant: Plant, state: PlantState) -> None:
 
 
 def initial_state(setup: Setup) -> PlantState:
-    """At rest at A, pressing the wall with the preload f0 (notes 2):
+    """At rest at A, pressing the wall with the preload f0 (notes 2), for
+    the arm the plant simulates: :func:`rest_state` of the plant's robot."""
+    Y, contact = rest_state(setup.plant_robot, setup.wall, setup.task)
+    return PlantState(Y, contact)
+
+
+@native.twin("rest_state")
+def rest_state(robot: Robot, wall: Wall, task) -> tuple[np.ndarray, bool]:
+    """Y and the contact flag at rest at A pressing with the preload f0:
     qm0 = q0 + K^-1 J(q0)^T n f0, all velocities zero. A compliant wall is
     entered by f0 / k_w so that it carries the preload; without a wall the
-    preload is zero."""
-    robot, wall, task = setup.plant_robot, setup.wall, setup.task
+    preload is zero. (setup.c's fjr_rest_state in production.)"""
     f0 = task.f0 if wall.model != "none" else 0.0
     depth = f0 / wall.k_w if wall.model == "compliant" else 0.0
     q0 = model.inverse_kinematics(robot, wall.x_w + depth, task.y_A)
     Jn = model.J(robot, q0[None])[0].T @ wall.n
     qm0 = q0 + Jn * f0 / np.array([robot.k1, robot.k2])
     contact = wall.model != "none" and (wall.model == "rigid" or depth > 0)
-    return PlantState(np.concatenate([q0, qm0, np.zeros(4)]), contact)
+    return np.concatenate([q0, qm0, np.zeros(4)]), contact

@@ -53,7 +53,8 @@ import numpy as np
 
 from . import layout
 
-SOURCES = tuple(Path(__file__).with_name(n) for n in ("kernels.c", "arm.c", "fast.c", "master.c"))
+SOURCES = tuple(Path(__file__).with_name(n) for n in ("kernels.c", "arm.c", "setup.c", "fast.c",
+                                                     "master.c"))
 SOURCE = SOURCES[0]
 SHIPPED = Path(__file__).with_name("fjr_kernels.so")     # where the FMU build puts it
 CFLAGS = ["-shared", "-fPIC", "-O2", "-ffp-contract=off", "-Wall", "-Werror"]
@@ -67,6 +68,9 @@ SIGNATURES = {
     "fjr_controller_update": ([_p, _p, _d, _p, _d, _d, _p], _i),
     "fjr_transform": ([_p, _p, _p], None),
     "fjr_fast_step": ([_p, _d, _d], _i),
+    "fjr_rest_state": ([_p, _p, _p, _p, _p, ctypes.c_char_p, _i], _i),
+    "fjr_chain_matrices": ([_i, _d, _p, _p, _p], None),
+    "fjr_controller_held": ([_p, _d, _p], None),
 }
 
 _loaded: dict = {}           # the library, the CSV formatter, the adapters

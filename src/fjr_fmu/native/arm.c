@@ -260,6 +260,25 @@ int fjr_controller_update(const fjr_controller_t *c, fjr_controller_state_t *s, 
     return 0;
 }
 
+/* FjrController.outputs_held: before its first sample the controller shows
+ * the torque that holds the arm at A (c->hold), v = 0, and the desired
+ * position, rate and force at t; its surfaces and errors are 0. */
+void fjr_controller_held(const fjr_controller_t *c, double t, fjr_sample_t *out)
+{
+    const fjr_task_t *task = &c->task;
+    const double *tg = c->wall.t;
+    double tm = t - task->t_rest, P[5], fdj[3] = {0.0, 0.0, 0.0};
+    if (tm < task->T_move) move(c, tm, task->y_A, task->y_B, 1, P);   /* trajectory.X_d */
+    else move(c, tm - task->T_move, task->y_B, task->y_A, 1, P);
+    if (c->wall.model != FJR_NONE) move(c, tm, task->f0, task->f_max, 0, fdj);
+    memset(out, 0, sizeof *out);
+    out->tau[0] = c->hold[0];
+    out->tau[1] = c->hold[1];
+    out->P_d = c->wall.x_w * tg[0] + P[0] * tg[1];
+    out->P_d_dot = 0.0 * tg[0] + P[1] * tg[1];
+    out->f_d = fdj[0];
+}
+
 /* --- transform estimator (estimator.transform, the inverse of T, eq 19) ----- */
 
 /* From the measured y: out = x = [q, q', q'', q'''] and f'. */

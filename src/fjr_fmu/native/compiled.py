@@ -11,6 +11,7 @@ the shim's fast path works on the same arrays.
 
 from __future__ import annotations
 
+import ctypes
 import sys
 
 import numpy as np
@@ -51,6 +52,17 @@ def rk4_guard(lib, plant, Y, tau, contact, h) -> tuple[np.ndarray, float]:
     return b.out.copy(), g
 
 
+def rest_state(lib, robot, wall, task) -> tuple[np.ndarray, bool]:
+    """plant.rest_state: fjr_rest_state (setup.c)."""
+    Y, contact, msg = np.zeros(8), ctypes.c_double(), ctypes.create_string_buffer(256)
+    params = [layout.pack(name, source) for name, source in
+              (("fjr_robot_t", robot), ("fjr_wall_t", wall), ("fjr_task_t", task))]
+    if lib.fjr_rest_state(*(p.ctypes.data for p in params), Y.ctypes.data, ctypes.byref(contact),
+                          msg, len(msg)):
+        raise ValueError(msg.value.decode())
+    return Y, bool(contact.value)
+
+
 # --- estimator.py -------------------------------------------------------------------
 
 def kf_step(lib, kf, y, u) -> np.ndarray:
@@ -61,6 +73,13 @@ def kf_step(lib, kf, y, u) -> np.ndarray:
     lib.fjr_kf_update(ws.x.shape[0], len(y), ws.x.shape[1], at["A"], at["B"], at["Qd"], at["R"],
                       at["y"], at["u"], at["x"], at["P"], at["L"])
     return ws.x
+
+
+def chain_matrices(lib, order, h, q_psd) -> tuple[np.ndarray, ...]:
+    """estimator.chain_matrices: fjr_chain_matrices (setup.c), times q_psd."""
+    A, B, Qd = np.zeros((order, order)), np.zeros((order, 1)), np.zeros((order, order))
+    lib.fjr_chain_matrices(order, h, A.ctypes.data, B.ctypes.data, Qd.ctypes.data)
+    return A, B, q_psd * Qd
 
 
 _MEASUREMENT = {name: layout.field("fjr_measurement_t", name)      # sensors.Measurement's fields
@@ -94,5 +113,18 @@ def controller_update(lib, controller, t, x, f, fd):
         controller.check_finite(x, f, fd)
         raise reference.singular_error(x, layout.View("fjr_sample_t", b.out).cond)
     o, m = layout.View("fjr_sample_t", b.out), controller.E.shape[1]
+    return reference.Output(o.tau.copy(), o.v.copy(), o.P_d, o.f_d, o.S_p[:m].copy(), o.S_f,
+                            o.e_P[:m].copy(), o.e_f, o.P_d_dot)
+
+
+def controller_held(lib, controller, t):
+    """Controller.held: fjr_controller_held (arm.c)."""
+    b, reference = controller.kernel, _module_of(controller)
+    if controller.packed_gains is not controller.gains:
+        b.params[:] = controller.params()
+        controller.packed_gains = controller.gains
+    out = np.zeros_like(b.out)
+    lib.fjr_controller_held(b.at["params"], t, out.ctypes.data)
+    o, m = layout.View("fjr_sample_t", out), controller.E.shape[1]
     return reference.Output(o.tau.copy(), o.v.copy(), o.P_d, o.f_d, o.S_p[:m].copy(), o.S_f,
                             o.e_P[:m].copy(), o.e_f, o.P_d_dot)

@@ -95,5 +95,12 @@ void fjr_kf_update(int n, int p, int m, const double *A, const double *B, const 
 int fjr_controller_update(const fjr_controller_t *c, fjr_controller_state_t *s, double t,
                           const double *x, double f, double fd, fjr_sample_t *out);
 void fjr_transform(const fjr_transform_t *p, const fjr_measurement_t *y, fjr_estimate_t *out);
+void fjr_controller_held(const fjr_controller_t *c, double t, fjr_sample_t *out);
+
+/* --- the set-up (setup.c) ------------------------------------------------------ */
+
+int fjr_rest_state(const fjr_robot_t *r, const fjr_wall_t *w, const fjr_task_t *task,
+                   double Y[8], double *contact, char *msg, int size);
+void fjr_chain_matrices(int order, double h, double *A, double *B, double *Qd);
 
 #endif
