@@ -44,4 +44,4 @@ class FjrPlant(Component, declaration=PLANT):
         plant, draws = self.model["plant"], self.model["sensors"].draws
         return "FJR_PLANT", {"params": plant.kernel_buffers.params, "Y": self.model["Y"],
                              "contact": self.model["contact"], "scale": draws.scale,
-                             "rows": draws.rows, "cursor": draws.cursor}
+                             "rows": draws.rows, "cursor": draws.cursor, "rng": draws.rng}

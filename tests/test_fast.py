@@ -45,10 +45,12 @@ def test_after_the_first_step_the_shim_takes_the_steps(system, python_steps):
     _run(system, "exp2", steps * H)
     # The first step is Python's in each FMU (it arms the fast path; the
     # estimator's first sample starts the Kalman filters). The plant's
-    # Python also draws each new block of noise: the first block is drawn
-    # at initialisation, one sample per step after it. exp2 presses the
-    # wall throughout: no contact event sends a step to Python.
-    assert python_steps == {"FjrEstimator": 1, "FjrController": 1, "FjrPlant": 1 + steps // BLOCK}
+    # compiled step draws each new block of noise itself (noise.c): the
+    # first block is drawn at initialisation, one sample per step after it,
+    # the second by the C at step 1000. exp2 presses the wall throughout:
+    # no contact event sends a step to Python.
+    assert steps > BLOCK
+    assert python_steps == {"FjrEstimator": 1, "FjrController": 1, "FjrPlant": 1}
 
 
 @pytest.mark.parametrize("scenario", ["exp2", "exp1-payload", "free"])

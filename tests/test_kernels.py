@@ -189,7 +189,7 @@ def test_a_nearly_singular_jacobian_is_refused_with_the_same_condition_number(py
 def _twins() -> dict:
     """Every function marked @native.twin in the maths modules, by its twin's name."""
     found = {}
-    for name in ("plant", "estimator", "controller"):
+    for name in ("plant", "estimator", "controller", "sensors"):
         module = importlib.import_module(f"fjr_fmu.model.{name}")
         for owner in [module] + [v for v in vars(module).values() if isinstance(v, type)]:
             for value in vars(owner).values():
@@ -204,7 +204,7 @@ def test_every_reference_has_its_adapter_and_every_adapter_a_reference():
                  and getattr(value, "__module__", None) == adapters.__name__}
     assert set(_twins()) == made_here
     assert made_here == {"rk4_guard", "contact_force", "end_effector", "kf_step", "transform",
-                         "controller_update"}
+                         "controller_update", "seeded", "draw"}
     for name in ("plant", "estimator", "controller", "closedloop", "sensors", "arm"):
         source = Path(importlib.import_module(f"fjr_fmu.model.{name}").__file__).read_text()
         assert "kernels()" not in source, f"{name}.py chooses between C and Python itself"

@@ -410,9 +410,11 @@ def test_the_state_format_refuses_well_formed_states_that_do_not_fit():
         "field t0 is a str": signed({**items, "t0": "0"}),
         "unexpected fields ['evil']": signed({**items, "evil": 1}),
         "model.kernel.state has shape (2,)": signed({**items, "model.kernel.state": np.zeros(2)}),
-        "format version 2": good[:8] + b"\x02\x00" + good[10:-32],
+        "format version 3": good[:8] + b"\x03\x00" + good[10:-32],
+        "format version 1": good[:8] + b"\x01\x00" + good[10:-32],    # had numpy generators
     }
-    cases["format version 2"] += state.hashlib.sha256(cases["format version 2"]).digest()
+    for old in ("format version 3", "format version 1"):
+        cases[old] += state.hashlib.sha256(cases[old]).digest()
     for fragment, data in cases.items():
         serialized = cls._fmu_state_from_bytes(data)
         inst.log_queue.clear()

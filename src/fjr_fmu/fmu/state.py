@@ -16,21 +16,22 @@ would run code in its process. The format instead holds plain fields only
             4 none    (nothing)
             5 text    text
             6 array   u8 ndim (<= 4), u32 per dimension, f64 per element
-            7 rng     text: numpy bit generator state as JSON
+            (7 was format version 1's numpy generator state, as JSON: the
+            noise generator is an array now, model.sensors.draws.rng)
     checksum 32 bytes SHA-256 of everything before it
     (text = u32 byte length, then UTF-8)
 
 :func:`leaves` walks a component's maths objects into named fields (the
 layer adds the values and the step counter); :func:`apply` writes decoded
 fields back into a freshly built twin after checking that every name,
-type and shape is the one the twin has. Any mismatch is a StateError.
+type and shape is the one the twin has, and lets each part of the model
+check what it holds (``check_state``). Any mismatch is a StateError.
 """
 
 from __future__ import annotations
 
 import functools
 import hashlib
-import json
 import struct
 
 import numpy as np
@@ -39,10 +40,11 @@ from .. import native
 from ..model.parameters import Validated
 
 MAGIC = b"FJRSTATE"
-FORMAT_VERSION = 1
-_FLOAT, _INT, _BOOL, _NONE, _TEXT, _ARRAY, _RNG = range(1, 8)
+FORMAT_VERSION = 2            # 2: the noise generator is an array (1 had type 7, rng)
+_FLOAT, _INT, _BOOL, _NONE, _TEXT, _ARRAY = range(1, 7)
+_RETIRED_RNG = 7
 _TYPE_NAMES = {_FLOAT: "float", _INT: "int", _BOOL: "bool", _NONE: "none", _TEXT: "text",
-               _ARRAY: "array", _RNG: "rng"}
+               _ARRAY: "array"}
 MAX_NDIM = 4
 
 
@@ -65,15 +67,13 @@ def _type_of(value) -> int:
         return _TEXT
     if isinstance(value, np.ndarray) and value.dtype == np.float64:
         return _ARRAY
-    if isinstance(value, np.random.Generator):
-        return _RNG
     raise StateError(f"cannot serialise a {type(value).__name__}")
 
 
 def leaves(obj, prefix: str, out: dict) -> dict:
     """Named leaves of a maths object, name -> (value, write(value)): float
     arrays (written in place, so the addresses the kernels hold stay
-    valid), kernel buffers by array name, scalars, a noise generator.
+    valid), kernel buffers by array name, scalars.
     Parameter dataclasses, tuples and lists (directions) and the kernels'
     packed parameters (``params``) are rebuilt from the parameters, so they
     are not state; the addresses of kernel buffers belong to the process."""
@@ -88,12 +88,10 @@ def leaves(obj, prefix: str, out: dict) -> dict:
         if isinstance(value, (Validated, tuple, list)):
             continue
         if isinstance(value, (dict, native.Buffers)) or (
-                hasattr(value, "__dict__") and not isinstance(value, (np.ndarray, np.random.Generator))):
+                hasattr(value, "__dict__") and not isinstance(value, np.ndarray)):
             leaves(value, name, out)
         elif isinstance(value, np.ndarray):
             out[name] = (value, lambda v, a=value: np.copyto(a, v))
-        elif isinstance(value, np.random.Generator):
-            out[name] = (value, lambda v, g=value: _set_rng(g, v))
         else:
             _type_of(value)                        # a leaf we can write, or StateError
             write = (lambda v, o=obj, k=key: o.__setitem__(k, v)) if isinstance(obj, dict) \
@@ -110,13 +108,6 @@ def _attributes(obj) -> dict:
             if isinstance(attr, functools.cached_property):
                 getattr(obj, key)
     return vars(obj)
-
-
-def _set_rng(generator, state: dict) -> None:
-    try:
-        generator.bit_generator.state = state
-    except (TypeError, ValueError, KeyError) as e:
-        raise StateError(f"the noise generator's state is not valid ({e})") from None
 
 
 def apply(model, decoded: dict[str, tuple[int, object]]) -> None:
@@ -137,6 +128,21 @@ def apply(model, decoded: dict[str, tuple[int, object]]) -> None:
         if kind == _ARRAY and value.shape != current.shape:
             raise StateError(f"field {name} has shape {value.shape}, expected {current.shape}")
         write(value)
+    _check_parts(model)
+
+
+def _check_parts(model) -> None:
+    """Each part of the model that can check what it now holds does
+    (Sensors: the noise generator's words and cursor); its ValueError is a
+    StateError."""
+    parts = model.values() if isinstance(model, dict) else [model]
+    for part in parts:
+        check = getattr(part, "check_state", None)
+        if callable(check):
+            try:
+                check()
+            except ValueError as e:
+                raise StateError(str(e)) from None
 
 
 # --- bytes ---------------------------------------------------------------------
@@ -159,8 +165,6 @@ def _encode_value(value) -> bytes:
         return head
     if kind == _TEXT:
         return head + _text(value)
-    if kind == _RNG:
-        return head + _text(json.dumps(value.bit_generator.state))
     if value.ndim > MAX_NDIM:
         raise StateError(f"cannot serialise an array of {value.ndim} dimensions")
     return (head + struct.pack(f"<B{value.ndim}I", value.ndim, *value.shape)
@@ -213,14 +217,9 @@ class _Reader:
             return kind, None
         if kind == _TEXT:
             return kind, self.text(name)
-        if kind == _RNG:
-            try:
-                state = json.loads(self.text(name))
-            except ValueError:
-                raise StateError(f"field {name}: the noise generator's state is not JSON") from None
-            if not isinstance(state, dict):
-                raise StateError(f"field {name}: the noise generator's state is not an object")
-            return kind, state
+        if kind == _RETIRED_RNG:
+            raise StateError(f"field {name}: type 7 (a numpy generator's state) belongs to "
+                             f"format version 1; the noise generator is an array since version 2")
         if kind == _ARRAY:
             (ndim,) = self.unpack("<B", name)
             if ndim > MAX_NDIM:

@@ -8,11 +8,12 @@ estimator.py, controller.py on top of them) is the reference, written once
 for reading against the paper, and runs wherever the library is missing;
 kernels.c spells the hot parts (the plant's RK4 step, contact force and
 end effector, the Kalman step, the transform estimator, the controller's
-sample) out in C for speed. Each hot Python function is marked with its
+sample) out in C for speed, and noise.c numpy's seeded normals (so that a
+step in C can draw them). Each hot Python function is marked with its
 compiled twin by :func:`twin`, which calls the twin's adapter (compiled.py:
 the code that fills the kernels' buffers and calls the library) while the
 library is in use, else the reference. tests/test_kernels.py holds the two
-to rounding. The same library holds fjr_fast_step, a whole FMU step that
+to rounding, tests/test_noise.py the noise to the bit. The same library holds fjr_fast_step, a whole FMU step that
 an FMU's shim calls without Python (fast.c, fast.h; :mod:`fjr_fmu.fmu.fast`), the
 CSV formatter (:func:`format_rows`) and the co-simulation master's fixed-step
 loop for any FMUs (master.c, master.h; :func:`master_run`). Every struct they
@@ -53,7 +54,7 @@ import numpy as np
 
 from . import layout
 
-SOURCES = tuple(Path(__file__).with_name(n) for n in ("kernels.c", "arm.c", "fast.c", "master.c"))
+SOURCES = tuple(Path(__file__).with_name(n) for n in ("kernels.c", "arm.c", "fast.c", "master.c", "noise.c"))
 SOURCE = SOURCES[0]
 SHIPPED = Path(__file__).with_name("fjr_kernels.so")     # where the FMU build puts it
 CFLAGS = ["-shared", "-fPIC", "-O2", "-ffp-contract=off", "-Wall", "-Werror"]
@@ -67,6 +68,8 @@ SIGNATURES = {
     "fjr_controller_update": ([_p, _p, _d, _p, _d, _d, _p], _i),
     "fjr_transform": ([_p, _p, _p], None),
     "fjr_fast_step": ([_p, _d, _d], _i),
+    "fjr_rng_seed": ([_p, ctypes.c_ulonglong], None),
+    "fjr_rng_normals": ([_p, _p, ctypes.c_long], _i),
 }
 
 _loaded: dict = {}           # the library, the CSV formatter, the adapters

@@ -5,7 +5,7 @@ Only :func:`fjr_fmu.native.twin` calls them, with the loaded library
 first and then the reference's own arguments; the reference each one
 stands in for carries ``@native.twin("<its name>")``. The buffers belong
 to the objects (``Plant.kernel_buffers``, ``ChainKF.ws``,
-``Transform.kernel``, ``Controller.kernel``): they are their state too, and
+``Transform.kernel``, ``Controller.kernel``, ``Sensors.draws``): they are their state too, and
 the shim's fast path works on the same arrays.
 """
 
@@ -49,6 +49,23 @@ def rk4_guard(lib, plant, Y, tau, contact, h) -> tuple[np.ndarray, float]:
     b.tau[:] = tau
     g = lib.fjr_plant_rk4(b.at["params"], b.at["Y"], b.at["tau"], int(contact), h, b.at["out"])
     return b.out.copy(), g
+
+
+# --- sensors.py ---------------------------------------------------------------------
+
+def seeded(lib, seed) -> np.ndarray:
+    """sensors._seeded: fjr_rng_seed (the seed checked by sensors.seeded)."""
+    rng = np.zeros(8)
+    lib.fjr_rng_seed(rng.ctypes.data, seed)
+    return rng
+
+
+def draw(lib, sensors) -> None:
+    """Sensors.draw: fjr_rng_normals, on the sensors' own arrays."""
+    d = sensors.draws
+    if lib.fjr_rng_normals(d.at["rng"], d.at["rows"], d.rows.size):
+        _module_of(sensors).check_words(d.rng)          # says what is wrong with it
+        raise RuntimeError(f"fjr_rng_normals refused the noise state {d.rng}")
 
 
 # --- estimator.py -------------------------------------------------------------------

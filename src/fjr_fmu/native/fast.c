@@ -13,6 +13,7 @@
 #include "fast.h"
 #include "kernels.h"
 #include "master.h"
+#include "noise.h"
 
 /* --- a whole FMU step: the C shim's fast path (fast.h) ---------------------- */
 
@@ -34,17 +35,22 @@ typedef union {
 static const int AS_MEASURED[8] = {0, 1, 4, 5, 2, 3, 6, 7};   /* sensors._AS_MEASURED */
 
 /* FjrPlant.advance and _signals: plant.advance without contact events,
- * then Plant.contact_force, Sensors.measure and Plant.end_effector.
- * Declines an event, a diverged state (Python names it) and an empty
- * noise block (Python draws the next). */
+ * then Plant.contact_force, Sensors.measure (which draws the next block of
+ * noise when one is used up, Sensors.draw) and Plant.end_effector.
+ * Declines an event, a diverged state and a bad cursor or generator state
+ * (Python names them), before it changes anything. */
 static int plant_step(fjr_fast_t *f, const fjr_plant_in_t *in, fjr_plant_out_t *o, double h)
 {
     const fjr_plant_args_t *a = f->args;
     const fjr_plant_t *p = a->params;
     double Y[8], Y1[8], m[9];
     int contact = a->contact[0] != 0.0, n = (int)p->integration.substeps, i;
-    long used = (long)a->cursor[0];
-    if (used >= (long)a->cursor[1]) return FJR_FAST_DECLINED;
+    long used, size;
+    if (!(a->cursor[0] >= 0.0 && a->cursor[0] <= a->cursor[1]))   /* a restored state is */
+        return FJR_FAST_DECLINED;             /* checked (Sensors.check_state): a NaN here is a bug */
+    used = (long)a->cursor[0];
+    size = (long)a->cursor[1];
+    if (used == size && fjr_rng_check(a->rng)) return FJR_FAST_DECLINED;
     memcpy(Y, a->Y, sizeof Y);
     for (i = 0; i < n; i++) {                /* plant.advance and substep, no event */
         double t_i = (double)i * h / (double)n, t_next = (double)(i + 1) * h / (double)n;
@@ -58,6 +64,10 @@ static int plant_step(fjr_fast_t *f, const fjr_plant_in_t *in, fjr_plant_out_t *
             return FJR_FAST_DECLINED;
     memcpy(a->Y, Y, sizeof Y);
     double force = fjr_plant_force(p, Y, contact);
+    if (used == size) {                      /* Sensors.draw: the next block */
+        fjr_rng_normals(a->rng, a->rows, 9 * size);
+        used = 0;
+    }
     const double *z = a->rows + 9 * used;    /* in sensors.Measurement order */
     for (i = 0; i < 9; i++) m[i] = a->scale[i] * z[i];
     for (i = 0; i < 8; i++) m[i] += Y[AS_MEASURED[i]];

@@ -71,7 +71,8 @@ typedef struct { double tau[2], v[2], P_d, f_d, S_p, S_f, e_P, e_f, P_d_dot; } f
 typedef struct {
     fjr_plant_t *params;
     double *Y, *contact;       /* PlantState: Y = [q, qm, q', qm'], the contact flag */
-    double *scale, *rows, *cursor;   /* Sensors.draws: std, a block of normals, [used, size] */
+    double *scale, *rows, *cursor;   /* Sensors.draws: std, a block of normals, [used, size], */
+    double *rng;                     /* and the noise generator's state (noise.h) */
 } fjr_plant_args_t;
 typedef struct { double *A, *B, *Qd, *R, *y, *u, *x, *P, *L; } fjr_kf_args_t;   /* ChainKF.ws */
 typedef struct { fjr_kf_args_t arm, force; } fjr_lqe_args_t;
