@@ -181,10 +181,11 @@ def test_a_restored_plant_state_with_a_hostile_generator_is_refused():
     inst.log_queue.clear()
     inst._set_fmu_state(cls._fmu_state_from_bytes(old))
     assert inst.values["status"] == 3
-    assert "type 7 (a numpy generator's state) belongs to format version 1" in inst.log_queue[-1].msg
+    assert "type 7 (a numpy generator's state) belongs to format version 1" in \
+        inst.log_queue[-1].msg
     inst._set_fmu_state(cls._fmu_state_from_bytes(good))
     assert inst.values["status"] == 0
-    started = np.random.default_rng(1)                  # the first block, drawn for the start outputs
+    started = np.random.default_rng(1)          # the first block, drawn for the start outputs
     started.standard_normal((BLOCK, 9))
     assert rng.tolist() == numpy_words(started.bit_generator) and cursor.tolist() == [1.0, BLOCK]
 

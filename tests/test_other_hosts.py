@@ -413,8 +413,8 @@ def test_the_state_format_refuses_well_formed_states_that_do_not_fit():
         "format version 3": good[:8] + b"\x03\x00" + good[10:-32],
         "format version 1": good[:8] + b"\x01\x00" + good[10:-32],    # had numpy generators
     }
-    for old in ("format version 3", "format version 1"):
-        cases[old] += state.hashlib.sha256(cases[old]).digest()
+    for version in ("format version 3", "format version 1"):
+        cases[version] += state.hashlib.sha256(cases[version]).digest()
     for fragment, data in cases.items():
         serialized = cls._fmu_state_from_bytes(data)
         inst.log_queue.clear()

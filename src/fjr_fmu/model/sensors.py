@@ -76,7 +76,8 @@ def _pcg64(rng: np.ndarray) -> np.random.PCG64:
 
 def seeded(seed: int) -> np.ndarray:
     """The 8 words of ``np.random.default_rng(seed)``'s state (SeedSequence(seed) -> PCG64)."""
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2 ** 64:
+    integer = isinstance(seed, (int, np.integer)) and not isinstance(seed, bool)
+    if not (integer and 0 <= seed < 2 ** 64):
         raise ValueError(f"a noise seed is an integer in [0, 2**64), not {seed!r}")
     return _seeded(int(seed))
 

@@ -13,9 +13,9 @@ step in C can draw them). Each hot Python function is marked with its
 compiled twin by :func:`twin`, which calls the twin's adapter (compiled.py:
 the code that fills the kernels' buffers and calls the library) while the
 library is in use, else the reference. tests/test_kernels.py holds the two
-to rounding, tests/test_noise.py the noise to the bit. The same library holds fjr_fast_step, a whole FMU step that
-an FMU's shim calls without Python (fast.c, fast.h; :mod:`fjr_fmu.fmu.fast`), the
-CSV formatter (:func:`format_rows`) and the co-simulation master's fixed-step
+to rounding, tests/test_noise.py the noise to the bit. The same library
+holds fjr_fast_step, a whole FMU step that an FMU's shim calls without
+Python (fast.c, fast.h; :mod:`fjr_fmu.fmu.fast`), the CSV formatter (:func:`format_rows`) and the co-simulation master's fixed-step
 loop for any FMUs (master.c, master.h; :func:`master_run`). Every struct they
 share with the Python is named in kernels.h, fast.h or master.h and filled
 by name (:mod:`fjr_fmu.native.layout`).
@@ -54,7 +54,8 @@ import numpy as np
 
 from . import layout
 
-SOURCES = tuple(Path(__file__).with_name(n) for n in ("kernels.c", "arm.c", "fast.c", "master.c", "noise.c"))
+SOURCES = tuple(Path(__file__).with_name(n)
+                for n in ("kernels.c", "arm.c", "fast.c", "master.c", "noise.c"))
 SOURCE = SOURCES[0]
 SHIPPED = Path(__file__).with_name("fjr_kernels.so")     # where the FMU build puts it
 CFLAGS = ["-shared", "-fPIC", "-O2", "-ffp-contract=off", "-Wall", "-Werror"]

@@ -5,8 +5,8 @@ Only :func:`fjr_fmu.native.twin` calls them, with the loaded library
 first and then the reference's own arguments; the reference each one
 stands in for carries ``@native.twin("<its name>")``. The buffers belong
 to the objects (``Plant.kernel_buffers``, ``ChainKF.ws``,
-``Transform.kernel``, ``Controller.kernel``, ``Sensors.draws``): they are their state too, and
-the shim's fast path works on the same arrays.
+``Transform.kernel``, ``Controller.kernel``, ``Sensors.draws``): they are
+their state too, and the shim's fast path works on the same arrays.
 """
 
 from __future__ import annotations

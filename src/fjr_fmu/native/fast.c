@@ -46,8 +46,8 @@ static int plant_step(fjr_fast_t *f, const fjr_plant_in_t *in, fjr_plant_out_t *
     double Y[8], Y1[8], m[9];
     int contact = a->contact[0] != 0.0, n = (int)p->integration.substeps, i;
     long used, size;
-    if (!(a->cursor[0] >= 0.0 && a->cursor[0] <= a->cursor[1]))   /* a restored state is */
-        return FJR_FAST_DECLINED;             /* checked (Sensors.check_state): a NaN here is a bug */
+    /* a restored cursor was checked (Sensors.check_state): this is a guard, not a rule */
+    if (!(a->cursor[0] >= 0.0 && a->cursor[0] <= a->cursor[1])) return FJR_FAST_DECLINED;
     used = (long)a->cursor[0];
     size = (long)a->cursor[1];
     if (used == size && fjr_rng_check(a->rng)) return FJR_FAST_DECLINED;
