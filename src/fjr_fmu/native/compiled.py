@@ -5,8 +5,8 @@ Only :func:`fjr_fmu.native.twin` calls them, with the loaded library
 first and then the reference's own arguments; the reference each one
 stands in for carries ``@native.twin("<its name>")``. The buffers belong
 to the objects (``Plant.kernel_buffers``, ``ChainKF.ws``,
-``Transform.kernel``, ``Controller.kernel``): they are their state too, and
-the shim's fast path works on the same arrays.
+``Transform.kernel``, ``Controller.kernel``, ``Sensors.draws``): they are
+their state too, and the shim's fast path works on the same arrays.
 """
 
 from __future__ import annotations
@@ -61,6 +61,23 @@ def rest_state(lib, robot, wall, task) -> tuple[np.ndarray, bool]:
                           msg, len(msg)):
         raise ValueError(msg.value.decode())
     return Y, bool(contact.value)
+
+
+# --- sensors.py ---------------------------------------------------------------------
+
+def seeded(lib, seed) -> np.ndarray:
+    """sensors._seeded: fjr_rng_seed (the seed checked by sensors.seeded)."""
+    rng = np.zeros(8)
+    lib.fjr_rng_seed(rng.ctypes.data, seed)
+    return rng
+
+
+def draw(lib, sensors) -> None:
+    """Sensors.draw: fjr_rng_normals, on the sensors' own arrays."""
+    d = sensors.draws
+    if lib.fjr_rng_normals(d.at["rng"], d.at["rows"], d.rows.size):
+        _module_of(sensors).check_words(d.rng)          # says what is wrong with it
+        raise RuntimeError(f"fjr_rng_normals refused the noise state {d.rng}")
 
 
 # --- estimator.py -------------------------------------------------------------------
