@@ -287,6 +287,24 @@ def test_without_a_compiler_the_python_runs(tmp_path, monkeypatch):
     assert loop.k == 20 and np.isfinite(loop.state.Y).all()
 
 
+def test_a_kernel_that_does_not_compile_fails_loudly_with_the_compilers_message(tmp_path,
+                                                                               monkeypatch):
+    # a failed compile is not "no compiler here": the tests and the FMU
+    # build must fail, not pass on the Python reference
+    broken = tmp_path / "src"
+    broken.mkdir()
+    for source in native.SOURCE.parent.glob("*.[ch]"):
+        (broken / source.name).write_text(source.read_text())
+    (broken / "kernels.c").write_text((broken / "kernels.c").read_text()
+                                      + "\nint fjr_broken(void) { return undeclared_name; }\n")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    monkeypatch.setattr(native, "_loaded", {})
+    monkeypatch.setattr(native, "SOURCE", broken / "kernels.c")
+    monkeypatch.setattr(native, "SOURCES", tuple(broken / p.name for p in native.SOURCES))
+    with pytest.raises(RuntimeError, match="undeclared_name"):
+        native.kernels()
+
+
 def test_FJR_KERNELS_python_switches_them_off():
     code = "from fjr_fmu import native; print(native.kernels() is None)"
     for env, expected in (({"FJR_KERNELS": "python"}, "True"), ({}, "False")):

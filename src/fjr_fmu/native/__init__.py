@@ -129,8 +129,10 @@ def _load():
         return None
     try:
         lib = ctypes.PyDLL(str(path))
-    except OSError:
-        return None
+    except OSError as e:
+        if path == SHIPPED:                # an FMU's copy elsewhere: every step in Python
+            return None
+        raise RuntimeError(f"the compiled kernels {path} do not load: {e}") from None
     for name, (argtypes, restype) in SIGNATURES.items():
         function = getattr(lib, name)
         function.argtypes, function.restype = argtypes, restype
@@ -158,22 +160,31 @@ def cache_root() -> Path:
 
 
 def _compiled() -> Path | None:
-    """The cached library for these C sources, compiled if need be; None if
-    that fails (the Python reference then runs)."""
+    """The cached library for these C sources, compiled if need be; None
+    where there is no C compiler (the Python reference then runs). A
+    compile that fails is a RuntimeError with the compiler's message: a
+    broken kernel must not pass as "no compiler here"."""
     digest = hashlib.sha256(b"".join(p.read_bytes() for p in sorted(SOURCE.parent.glob("*.[ch]")))
-                            + " ".join(CFLAGS).encode()).hexdigest()[:16]
+                            + " ".join(CFLAGS + [p.name for p in SOURCES]).encode()).hexdigest()[:16]
     cache = cache_root()
     path = cache / f"kernels-{digest}.so"
     if path.is_file():
         return path
+    if shutil.which(os.environ.get("CC", "cc")) is None:
+        return None
     try:
         cache.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=cache) as tmp:
-            part = Path(tmp) / path.name
-            compile_to(part)
-            part.replace(path)             # atomic: a concurrent process sees all or nothing
-    except (OSError, RuntimeError):
-        return None
+        tmp = tempfile.TemporaryDirectory(dir=cache)
+    except OSError:                        # no cache to write: compile for this process only
+        tmp = tempfile.TemporaryDirectory(prefix="fjr_kernels_")
+        path = Path(tmp.name) / path.name
+        _loaded["scratch"] = tmp
+        compile_to(path)
+        return path
+    with tmp:
+        part = Path(tmp.name) / path.name
+        compile_to(part)
+        part.replace(path)                 # atomic: a concurrent process sees all or nothing
     return path
 
 
