@@ -1,4 +1,4 @@
-"""Fixtures shared by the co-simulation and reliability tests."""
+"""Fixtures shared by the tests: the kernels switch, built systems, hosts, scratch folders."""
 
 import os
 import shutil
@@ -9,12 +9,23 @@ from pathlib import Path
 
 import pytest
 
+from fjr_fmu import native
 from fjr_fmu.app.system import build_system
 
 # The tests' cache of unpacked FMUs (and of the compiled kernels) is a
 # folder of the session's, removed at its end: no test touches the user's
 # cache, and the runs that spawn a process pass it on.
 _CACHE = os.environ["XDG_CACHE_HOME"] = tempfile.mkdtemp(prefix="fjr_test_cache_")
+
+
+@pytest.fixture
+def python_only(monkeypatch):
+    """python_only(True) switches the compiled kernels off (the Python
+    reference runs), python_only(False) on; both return what is then in use."""
+    def switch(off=True):
+        monkeypatch.setattr(native, "PYTHON_ONLY", off)
+        return native.kernels()
+    return switch
 
 
 @pytest.fixture(scope="session")

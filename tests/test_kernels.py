@@ -1,7 +1,7 @@
-"""kernels.c against the Python reference it stands in for (plant.rk4,
-Plant.guard, contact_force and end_effector, ChainKF.update,
+"""The compiled kernels against the Python reference they stand in for
+(plant.rk4, Plant.guard, contact_force and end_effector, ChainKF.update,
 estimator.transform, Controller.update: every function marked
-@native.twin), the one place that chooses between them, where the library
+@native.twin; plant.advance in tests/test_plant_advance.py), the one place that chooses between them, where the library
 comes from, and what runs without it. The physics tests elsewhere run
 whichever is in use (the compiled kernels wherever a C compiler is);
 these hold the other to it."""
@@ -28,16 +28,6 @@ from fjr_fmu.model.scenarios import SCENARIOS
 from fjr_fmu.model.sensors import Measurement
 
 pytestmark = pytest.mark.skipif(native.kernels() is None, reason="no C compiler here")
-
-
-@pytest.fixture
-def python_only(monkeypatch):
-    """python_only(True) switches the kernels off, python_only(False) on;
-    both return what is then in use."""
-    def switch(off=True):
-        monkeypatch.setattr(native, "PYTHON_ONLY", off)
-        return native.kernels()
-    return switch
 
 
 @pytest.mark.parametrize("wall", ["rigid", "compliant", "none"])
@@ -203,8 +193,8 @@ def test_every_reference_has_its_adapter_and_every_adapter_a_reference():
                  if callable(value) and not name.startswith("_")
                  and getattr(value, "__module__", None) == adapters.__name__}
     assert set(_twins()) == made_here
-    assert made_here == {"rk4_guard", "contact_force", "end_effector", "kf_step", "transform",
-                         "controller_update"}
+    assert made_here == {"advance", "rk4_guard", "contact_force", "end_effector", "kf_step",
+                         "transform", "controller_update"}
     for name in ("plant", "estimator", "controller", "closedloop", "sensors", "arm"):
         source = Path(importlib.import_module(f"fjr_fmu.model.{name}").__file__).read_text()
         assert "kernels()" not in source, f"{name}.py chooses between C and Python itself"

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
-from math import cos, isfinite, sin
+from math import cos, isfinite, nan, sin
 from typing import NamedTuple
 
 import numpy as np
@@ -75,7 +75,8 @@ class Plant:
         params = layout.pack("fjr_plant_t", robot=self.robot, wall=self.wall,
                              integration=self.integration)
         return native.Buffers(params=params, Y=np.zeros(8), tau=np.zeros(2), out=np.zeros(8),
-                              X=np.zeros((2, 2)))
+                              X=np.zeros((2, 2)), contact=np.zeros(1),
+                              events=np.zeros((MAX_EVENTS_PER_STEP, 2)))
 
     # --- the right-hand side, written out for 2x2 speed ----------------------
     # The integrator calls this 4 times per sub-step; generic jets cost ~100x
@@ -90,8 +91,11 @@ class Plant:
         n.J q' and n.J' q'."""
         r, (nx, ny) = self.robot, self.wall.n
         q1, q2, qm1, qm2, w1, w2, _, _ = Y.tolist()
-        s1, c1, s2, c2 = sin(q1), cos(q1), sin(q2), cos(q2)
-        s12, c12 = sin(q1 + q2), cos(q1 + q2)
+        try:
+            s1, c1, s2, c2 = sin(q1), cos(q1), sin(q2), cos(q2)
+            s12, c12 = sin(q1 + q2), cos(q1 + q2)
+        except ValueError:      # an infinite angle: NaN, as C's sin gives, so the step
+            s1 = c1 = s2 = c2 = s12 = c12 = nan      # fails as a PlantError, not here
         D11, D12, D22 = r.d1 + 2 * r.d2 * c2, r.d3 + r.d2 * c2, r.d3
         h1 = (r.k1 * (qm1 - q1) + r.d2 * s2 * (2 * w1 * w2 + w2 * w2) - r.bl1 * w1,
               r.k2 * (qm2 - q2) - r.d2 * s2 * w1 * w1 - r.bl2 * w2)
@@ -284,6 +288,7 @@ def brentq(f, a: float, b: float, xtol: float, rtol: float, maxiter: int = 100) 
     raise PlantError(f"event location did not converge in {maxiter} iterations")
 
 
+@native.twin("advance")
 def advance(plant: Plant, state: PlantState, tau, h: float) -> tuple[PlantState, list[Event]]:
     """Advance the plant over one communication step of length h with the
     torque ``tau`` held constant (zero-order hold). Returns the new state and

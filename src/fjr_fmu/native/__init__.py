@@ -53,7 +53,8 @@ import numpy as np
 
 from . import layout
 
-SOURCES = tuple(Path(__file__).with_name(n) for n in ("kernels.c", "arm.c", "fast.c", "master.c"))
+SOURCES = tuple(Path(__file__).with_name(n)
+                for n in ("kernels.c", "plant.c", "arm.c", "fast.c", "master.c"))
 SOURCE = SOURCES[0]
 SHIPPED = Path(__file__).with_name("fjr_kernels.so")     # where the FMU build puts it
 CFLAGS = ["-shared", "-fPIC", "-O2", "-ffp-contract=off", "-Wall", "-Werror"]
@@ -63,6 +64,7 @@ SIGNATURES = {
     "fjr_plant_rk4": ([_p, _p, _p, _i, _d, _p], _d),
     "fjr_plant_force": ([_p, _p, _i], _d),
     "fjr_plant_end_effector": ([_p, _p, _p], None),
+    "fjr_plant_advance": ([_p, _p, _p, _p, _d, _p, _i, _p, ctypes.c_char_p, _i], _i),
     "fjr_kf_update": ([_i, _i, _i, _p, _p, _p, _p, _p, _p, _p, _p, _p], None),
     "fjr_controller_update": ([_p, _p, _d, _p, _d, _d, _p], _i),
     "fjr_transform": ([_p, _p, _p], None),

@@ -11,6 +11,7 @@ the shim's fast path works on the same arrays.
 
 from __future__ import annotations
 
+import ctypes
 import sys
 
 import numpy as np
@@ -49,6 +50,26 @@ def rk4_guard(lib, plant, Y, tau, contact, h) -> tuple[np.ndarray, float]:
     b.tau[:] = tau
     g = lib.fjr_plant_rk4(b.at["params"], b.at["Y"], b.at["tau"], int(contact), h, b.at["out"])
     return b.out.copy(), g
+
+
+def advance(lib, plant, state, tau, h):
+    """plant.advance: fjr_plant_advance; its failure as the PlantError it names."""
+    reference = _module_of(plant)
+    tau = np.asarray(tau, dtype=float)
+    if tau.shape != (2,):           # the C takes two numbers: the reference says what is wrong
+        return reference.advance.reference(plant, state, tau, h)
+    b, n, msg = plant.kernel_buffers, ctypes.c_int(), ctypes.create_string_buffer(256)
+    events = b.events
+    while True:
+        b.Y[:], b.contact[0], b.tau[:] = state.Y, state.contact, tau
+        if lib.fjr_plant_advance(b.at["params"], b.at["Y"], b.at["contact"], b.at["tau"], h,
+                                 events.ctypes.data, len(events), ctypes.byref(n), msg, len(msg)):
+            raise reference.PlantError(msg.value.decode())
+        if n.value <= len(events):
+            break
+        events = np.zeros((n.value, 2))   # more than the buffer holds (many sub-steps): again
+    return (reference.PlantState(b.Y.copy(), bool(b.contact[0])),
+            [reference.Event(t, bool(c)) for t, c in events[:n.value].tolist()])
 
 
 # --- estimator.py -------------------------------------------------------------------

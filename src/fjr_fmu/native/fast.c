@@ -5,7 +5,7 @@
  * and writes are kernels.h's _in_t and _out_t, mapped by name
  * (fjr_fmu.fmu.fast); its arrays are the _args_t.
  *
- * Compiled with kernels.c into one library (fjr_fmu.native).
+ * Compiled with kernels.c, plant.c, arm.c into one library (fjr_fmu.native).
  */
 #include <math.h>
 #include <string.h>
@@ -33,30 +33,22 @@ typedef union {
 
 static const int AS_MEASURED[8] = {0, 1, 4, 5, 2, 3, 6, 7};   /* sensors._AS_MEASURED */
 
-/* FjrPlant.advance and _signals: plant.advance without contact events,
- * then Plant.contact_force, Sensors.measure and Plant.end_effector.
- * Declines an event, a diverged state (Python names it) and an empty
- * noise block (Python draws the next). */
+/* FjrPlant.advance and _signals: plant.advance, then Plant.contact_force,
+ * Sensors.measure and Plant.end_effector. Declines a failed step (Python
+ * takes it again and names the failure) and an empty noise block (Python
+ * draws the next). */
 static int plant_step(fjr_fast_t *f, const fjr_plant_in_t *in, fjr_plant_out_t *o, double h)
 {
     const fjr_plant_args_t *a = f->args;
     const fjr_plant_t *p = a->params;
-    double Y[8], Y1[8], m[9];
-    int contact = a->contact[0] != 0.0, n = (int)p->integration.substeps, i;
+    double m[9];
+    const double *Y = a->Y;
+    int contact, i;
     long used = (long)a->cursor[0];
     if (used >= (long)a->cursor[1]) return FJR_FAST_DECLINED;
-    memcpy(Y, a->Y, sizeof Y);
-    for (i = 0; i < n; i++) {                /* plant.advance and substep, no event */
-        double t_i = (double)i * h / (double)n, t_next = (double)(i + 1) * h / (double)n;
-        double h_i = t_next - t_i, left = (t_i + h_i) - t_i;
-        if (!(fjr_plant_rk4(p, Y, in->tau, contact, left, Y1) <= 0.0))
-            return FJR_FAST_DECLINED;
-        memcpy(Y, Y1, sizeof Y);
-    }
-    for (i = 0; i < 8; i++)                  /* plant._check_diverged */
-        if (!isfinite(Y[i]) || (i >= 4 && fabs(Y[i]) > p->integration.omega_max))
-            return FJR_FAST_DECLINED;
-    memcpy(a->Y, Y, sizeof Y);
+    if (fjr_plant_advance(p, a->Y, a->contact, in->tau, h, NULL, 0, NULL, NULL, 0))
+        return FJR_FAST_DECLINED;            /* a->Y, a->contact untouched */
+    contact = a->contact[0] != 0.0;
     double force = fjr_plant_force(p, Y, contact);
     const double *z = a->rows + 9 * used;    /* in sensors.Measurement order */
     for (i = 0; i < 9; i++) m[i] = a->scale[i] * z[i];
@@ -210,7 +202,8 @@ size_t fjr_sizeof(const char *name)
 {
 #define SIZE(type) if (!strcmp(name, #type)) return sizeof(type)
     SIZE(fjr_robot_t); SIZE(fjr_wall_t); SIZE(fjr_task_t); SIZE(fjr_gains_t);
-    SIZE(fjr_sampling_t); SIZE(fjr_integration_t); SIZE(fjr_plant_t); SIZE(fjr_transform_t);
+    SIZE(fjr_sampling_t); SIZE(fjr_integration_t); SIZE(fjr_plant_t); SIZE(fjr_event_t);
+    SIZE(fjr_transform_t);
     SIZE(fjr_measurement_t); SIZE(fjr_estimate_t); SIZE(fjr_controller_t);
     SIZE(fjr_controller_state_t); SIZE(fjr_sample_t); SIZE(fjr_plant_in_t); SIZE(fjr_plant_out_t);
     SIZE(fjr_estimator_in_t); SIZE(fjr_estimator_out_t); SIZE(fjr_controller_in_t);

@@ -6,9 +6,10 @@
  * and fmi2DoStep itself, from `reals`, without entering Python. The shim
  * clears `ready` before it forwards any other call to Python; Python sets
  * it again after a step it took itself. A step the C cannot take exactly
- * as the Python would (a contact event, new noise to draw, the first
- * sample, a bad input or communication point) it declines, untouched, and
- * Python takes it.
+ * as the Python would (new noise to draw, the first sample, a bad input or
+ * communication point) or that fails (a diverged plant, a refused sample:
+ * the Python names the failure) it declines, untouched, and Python takes
+ * it.
  */
 #ifndef FJR_FAST_H
 #define FJR_FAST_H

@@ -32,6 +32,7 @@ typedef struct { double substeps, alpha, beta, omega_max; } fjr_integration_t;
 /* --- each kernel's parameters, state and results ---------------------------- */
 
 typedef struct { fjr_robot_t robot; fjr_wall_t wall; fjr_integration_t integration; } fjr_plant_t;
+typedef struct { double t, contact; } fjr_event_t;   /* plant.Event: t from the step's start, flag after */
 
 typedef struct { fjr_robot_t robot; fjr_wall_t wall; } fjr_transform_t;
 typedef struct { double q[2], qd[2], qm[2], qmd[2], f; } fjr_measurement_t;   /* sensors.Measurement */
@@ -83,12 +84,15 @@ typedef struct {
     fjr_sample_t *out;
 } fjr_controller_args_t;
 
-/* --- the kernels (kernels.c), as fast.c and fjr_fmu.native call them --------- */
+/* --- the kernels (plant.c, kernels.c, arm.c), as fast.c and fjr_fmu.native call them */
 
 double fjr_plant_force(const fjr_plant_t *p, const double *Y, int contact);
 void fjr_plant_end_effector(const fjr_plant_t *p, const double *Y, double *X);
 double fjr_plant_rk4(const fjr_plant_t *p, const double *Y, const double *tau, int contact,
                      double h, double *out);
+int fjr_plant_advance(const fjr_plant_t *p, double Y[8], double *contact, const double tau[2],
+                      double h, fjr_event_t *events, int max_events, int *n_events, char *msg,
+                      int msg_size);
 void fjr_kf_update(int n, int p, int m, const double *A, const double *B, const double *Qd,
                    const double *R, const double *y, const double *u, double *x, double *P,
                    double *L);

@@ -1,4 +1,4 @@
-/* Small maths the kernels share (kernels.c, arm.c); private to them. */
+/* Small maths the kernels share (plant.c, arm.c); private to them. */
 #ifndef FJR_SMALL_H
 #define FJR_SMALL_H
 
