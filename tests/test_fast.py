@@ -46,8 +46,7 @@ def test_after_the_first_step_the_shim_takes_the_steps(system, python_steps):
     # The first step is Python's in each FMU (it arms the fast path; the
     # estimator's first sample starts the Kalman filters). The plant's
     # Python also draws each new block of noise: the first block is drawn
-    # at initialisation, one sample per step after it. exp2 presses the
-    # wall throughout: no contact event sends a step to Python.
+    # at initialisation, one sample per step after it.
     assert python_steps == {"FjrEstimator": 1, "FjrController": 1, "FjrPlant": 1 + steps // BLOCK}
 
 
@@ -76,15 +75,14 @@ def _lift_off_and_back(fmus):
     return np.array(rows)
 
 
-def test_contact_events_go_to_python_and_agree_bit_for_bit(fmus, python_steps, monkeypatch):
+def test_contact_events_are_taken_in_c_and_agree_bit_for_bit(fmus, python_steps, monkeypatch):
     fast = _lift_off_and_back(fmus)
     contact = fast[:, 5]
     assert contact[0] == 1 and contact[-1] == 1 and (contact == 0).any()
-    changes = int(np.count_nonzero(np.diff(contact)))
-    assert changes == 2
-    # Python's first step, and each step with a contact event in it (the
-    # 601 noise samples fit in the first block)
-    assert python_steps["FjrPlant"] == 1 + changes
+    assert int(np.count_nonzero(np.diff(contact))) == 2
+    # Python takes only the first step: the steps with a contact event in
+    # them are the C's too (the 601 noise samples fit in the first block)
+    assert python_steps["FjrPlant"] == 1
     monkeypatch.setattr(_fmu_module("fmu.fmi").Component, "_arm", lambda self: None)
     np.testing.assert_array_equal(_lift_off_and_back(fmus), fast)
 

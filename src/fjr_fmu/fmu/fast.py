@@ -6,9 +6,10 @@ shim serves fmi2GetReal, fmi2SetReal of inputs and fmi2DoStep itself, from
 that array, through the compiled step (native/fast.c, ``fjr_fast_step``),
 without entering Python; the shim drops *ready* before it forwards any
 other call. The compiled step declines, untouched, every step it cannot
-take exactly as the Python would (the first sample, a contact event, a new
-block of noise, a bad input or communication point, a refused sample), and
-Python takes it and arms the path again. Python stays the authority.
+take exactly as the Python would (the first sample, a new block of noise,
+a bad input or communication point) and every step that fails (a refused
+sample, a plant that diverged or chatters: the Python names the failure),
+and Python takes it and arms the path again. Python stays the authority.
 
 Here: the hand-over of an instance's ``fjr_fast_t`` to the shim that is
 instantiating it (:func:`hand_over`), and :class:`FastPath`, the part of

@@ -80,7 +80,7 @@ class Plant:
 
     # --- the right-hand side, written out for 2x2 speed ----------------------
     # The integrator calls this 4 times per sub-step; generic jets cost ~100x
-    # more. Its only Python spelling (kernels.c follows it operation by
+    # more. Its only Python spelling (plant.c follows it operation by
     # operation): tests/test_model.py holds its free motion to an independent
     # Lagrangian, tests/test_plant.py's inverse-dynamics round trip its
     # contact force to fjr_fmu.model.arm.
@@ -292,7 +292,8 @@ def brentq(f, a: float, b: float, xtol: float, rtol: float, maxiter: int = 100) 
 def advance(plant: Plant, state: PlantState, tau, h: float) -> tuple[PlantState, list[Event]]:
     """Advance the plant over one communication step of length h with the
     torque ``tau`` held constant (zero-order hold). Returns the new state and
-    the contact events inside the step (times relative to its start)."""
+    the contact events inside the step (times relative to its start).
+    Compiled: plant.c's fjr_plant_advance, these steps in C."""
     tau = np.asarray(tau, dtype=float)
     if tau.shape != (2,) or not all(map(isfinite, tau.tolist())):
         raise PlantError(f"torque must be two finite numbers, got {tau.tolist()}")

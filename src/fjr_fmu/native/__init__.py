@@ -1,18 +1,19 @@
-"""The compiled kernels of kernels.c, and the one place that chooses
-between them and the Python reference.
+"""The compiled kernels (kernels.c, plant.c, arm.c), and the one place
+that chooses between them and the Python reference.
 
 Each step's maths is a few hundred floating-point operations on 2-vectors
 and 4x4 matrices; interpreted, that is ~100 us per part and per step, most
 of a co-simulation step. The Python (model/arm.py's jets, and plant.py,
 estimator.py, controller.py on top of them) is the reference, written once
 for reading against the paper, and runs wherever the library is missing;
-kernels.c spells the hot parts (the plant's RK4 step, contact force and
-end effector, the Kalman step, the transform estimator, the controller's
-sample) out in C for speed. Each hot Python function is marked with its
-compiled twin by :func:`twin`, which calls the twin's adapter (compiled.py:
-the code that fills the kernels' buffers and calls the library) while the
-library is in use, else the reference. tests/test_kernels.py holds the two
-to rounding. The same library holds fjr_fast_step, a whole FMU step that
+the C spells the hot parts (the plant's whole step with its contact
+events, its RK4 step, contact force and end effector, the Kalman step, the
+transform estimator, the controller's sample) out for speed. Each hot
+Python function is marked with its compiled twin by :func:`twin`, which
+calls the twin's adapter (compiled.py: the code that fills the kernels'
+buffers and calls the library) while the library is in use, else the
+reference. tests/test_kernels.py and tests/test_plant_advance.py hold the
+two to rounding. The same library holds fjr_fast_step, a whole FMU step that
 an FMU's shim calls without Python (fast.c, fast.h; :mod:`fjr_fmu.fmu.fast`), the
 CSV formatter (:func:`format_rows`) and the co-simulation master's fixed-step
 loop for any FMUs (master.c, master.h; :func:`master_run`). Every struct they

@@ -1,5 +1,5 @@
 """The C adapters: each fills a kernel's buffers (kernels.h, by name), calls
-kernels.c and gives back what its Python reference returns.
+the compiled kernels and gives back what its Python reference returns.
 
 Only :func:`fjr_fmu.native.twin` calls them, with the loaded library
 first and then the reference's own arguments; the reference each one
