@@ -58,18 +58,28 @@ def advance(lib, plant, state, tau, h):
     tau = np.asarray(tau, dtype=float)
     if tau.shape != (2,):           # the C takes two numbers: the reference says what is wrong
         return reference.advance.reference(plant, state, tau, h)
-    b, n, msg = plant.kernel_buffers, ctypes.c_int(), ctypes.create_string_buffer(256)
-    events = b.events
+    b, n = plant.kernel_buffers, ctypes.c_int()
+    events, at = b.events, b.at["events"]
     while True:
         b.Y[:], b.contact[0], b.tau[:] = state.Y, state.contact, tau
-        if lib.fjr_plant_advance(b.at["params"], b.at["Y"], b.at["contact"], b.at["tau"], h,
-                                 events.ctypes.data, len(events), ctypes.byref(n), msg, len(msg)):
-            raise reference.PlantError(msg.value.decode())
+        if lib.fjr_plant_advance(b.at["params"], b.at["Y"], b.at["contact"], b.at["tau"], h, at,
+                                 len(events), ctypes.byref(n), None, 0):
+            raise reference.PlantError(_failure(lib, b, h))
         if n.value <= len(events):
             break
         events = np.zeros((n.value, 2))   # more than the buffer holds (many sub-steps): again
+        at = events.ctypes.data
     return (reference.PlantState(b.Y.copy(), bool(b.contact[0])),
-            [reference.Event(t, bool(c)) for t, c in events[:n.value].tolist()])
+            [reference.Event(t, bool(c)) for t, c in events[:n.value].tolist()] if n.value else [])
+
+
+def _failure(lib, b, h) -> str:
+    """What the step that just failed on the buffers b says: the same step
+    again (it left them as they were), with room for its message."""
+    msg = ctypes.create_string_buffer(256)
+    lib.fjr_plant_advance(b.at["params"], b.at["Y"], b.at["contact"], b.at["tau"], h, None, 0,
+                          None, msg, len(msg))
+    return msg.value.decode()
 
 
 # --- estimator.py -------------------------------------------------------------------
