@@ -11,6 +11,9 @@
  * tests/test_plant_advance.py hold them together. See kernels.c for how
  * the kernels stand to the Python reference.
  */
+#if defined(__MINGW32__) && !defined(__USE_MINGW_ANSI_STDIO)
+#define __USE_MINGW_ANSI_STDIO 1    /* C99's printf ("1e-05", not msvcrt's "1e-005") */
+#endif
 #include <float.h>
 #include <math.h>
 #include <stdarg.h>
