@@ -1,4 +1,7 @@
-"""The three FMUs: compliance, behaviour a host relies on, other hosts."""
+"""The three FMUs: compliance, behaviour a host relies on, other hosts.
+
+Every test here runs on both flavours, the pythonfmu FMUs and the
+standalone C ones (``fmus.flavour``): they are one component to a host."""
 
 import dataclasses
 import subprocess
@@ -15,6 +18,7 @@ from fmpy.validation import validate_fmu
 
 from fmu_host import Instance
 from fjr_fmu.fmu.build import build_all, source_hash
+from fjr_fmu.fmu.standalone import build_all_standalone
 from fjr_fmu.model.closedloop import simulate
 from fjr_fmu.model.controller import Controller
 from fjr_fmu.model.estimator import make_estimator
@@ -30,10 +34,20 @@ COMPONENT = {d.identifier: d.name for d in LOOP}
 H = 1e-3
 
 
-@pytest.fixture(scope="session")
-def fmus(tmp_path_factory):
-    out = tmp_path_factory.mktemp("fmus")
-    return {p.stem: p for p in build_all(out)}
+BUILDERS = {"pythonfmu": build_all, "standalone": build_all_standalone}
+
+
+class Built(dict):
+    """The three FMUs of one flavour, by model identifier."""
+    flavour: str
+
+
+@pytest.fixture(scope="session", params=list(BUILDERS))
+def fmus(request, tmp_path_factory):
+    out = tmp_path_factory.mktemp(request.param)
+    built = Built({p.stem: p for p in BUILDERS[request.param](out)})
+    built.flavour = request.param
+    return built
 
 
 def _md_root(path):
@@ -141,7 +155,7 @@ def test_reals_carry_units_defined_in_unit_definitions(fmus, name):
 
 
 def test_builds_are_reproducible(fmus, tmp_path):
-    again = {p.stem: p for p in build_all(tmp_path)}
+    again = {p.stem: p for p in BUILDERS[fmus.flavour](tmp_path)}
     for name in NAMES:
         assert again[name].read_bytes() == fmus[name].read_bytes(), name
 
@@ -150,6 +164,11 @@ def test_builds_are_reproducible(fmus, tmp_path):
 def test_each_fmu_carries_the_code_it_runs(fmus, name, tmp_path):
     with zipfile.ZipFile(fmus[name]) as z:
         names = z.namelist()
+    if fmus.flavour == "standalone":            # its binaries and nothing to interpret
+        assert "modelDescription.xml" in names and f"binaries/linux64/{name}.so" in names
+        assert set(names) <= {"modelDescription.xml", f"binaries/linux64/{name}.so",
+                              f"binaries/win64/{name}.dll"}, names
+        return
     vendored = f"resources/fjr_fmu_{source_hash()}/"
     assert vendored + "model/plant.py" in names and vendored + "fmu/fmi.py" in names
     assert not any(n.startswith((vendored + "app/", vendored + "cosim/")) for n in names)
@@ -516,7 +535,8 @@ def test_a_c_host_runs_each_fmu_and_matches_fmpy(fmus, name, c_host, tmp_path):
     outputs = [v for v in md.modelVariables if v.causality == "output"][:6]
     with zipfile.ZipFile(fmus[name]) as z:
         z.extractall(tmp_path)
-    env = {"PATH": str(Path(sys.executable).parent)}      # a clean environment
+    # a clean environment: the pythonfmu FMUs need a python3 on PATH, the standalone none
+    env = {"PATH": str(Path(sys.executable).parent)} if fmus.flavour == "pythonfmu" else {}
     done = subprocess.run([str(c_host), str(tmp_path / "binaries" / "linux64" / f"{name}.so"),
                            (tmp_path / "resources").as_uri(), md.guid, "3000", repr(H)]
                           + [str(v.valueReference) for v in outputs],

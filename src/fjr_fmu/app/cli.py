@@ -25,6 +25,10 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     build = sub.add_parser("build", help="build the three FMUs and system.ssp")
     build.add_argument("dest", nargs="?", default="build", help="output folder (default: build)")
+    build.add_argument("--standalone", nargs="?", const="build/standalone", metavar="DIR",
+                       help="build the standalone C FMUs instead (nothing to install on the "
+                            "host; linux64, and win64 where x86_64-w64-mingw32-gcc is present) "
+                            "and their system.ssp into DIR (default: build/standalone)")
     run = sub.add_parser("run", help="co-simulate an SSP system")
     run.add_argument("ssp", help="an .ssp archive or a folder with SystemStructure.ssd")
     run.add_argument("--parameter-set", help="named parameter set (default: each component's first)")
@@ -109,7 +113,11 @@ def main(argv: list[str] | None = None) -> int:
 
 def _build(args) -> int:
     from .system import build_system
-    ssp = build_system(args.dest)
+    if args.standalone:
+        ssp = build_system(args.standalone, standalone=True,
+                           progress=lambda line: print(line, file=sys.stderr))
+    else:
+        ssp = build_system(args.dest)
     for path in sorted(ssp.parent.glob("*.fmu")) + [ssp]:
         print(path)
     return 0

@@ -85,10 +85,15 @@ def ssd(stop_time: float, step_size: float) -> bytes:
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
 
-def build_system(dest: str | Path = "build") -> Path:
-    """The three FMUs and system.ssp (with every scenario) into ``dest``."""
-    from ..fmu.build import build_all
-    fmus = {p.stem: p for p in build_all(dest)}
+def build_system(dest: str | Path = "build", standalone: bool = False, progress=None) -> Path:
+    """The three FMUs and system.ssp (with every scenario) into ``dest``:
+    the pythonfmu flavour, or the standalone C FMUs."""
+    if standalone:
+        from ..fmu.standalone import build_all_standalone as build_all
+        fmus = {p.stem: p for p in build_all(dest, progress=progress)}
+    else:
+        from ..fmu.build import build_all
+        fmus = {p.stem: p for p in build_all(dest)}
     return write_ssp(fmus, Path(dest) / "system.ssp")
 
 

@@ -1,21 +1,23 @@
-"""The compiled kernels of kernels.c, and the one place that chooses
-between them and the Python reference.
+"""The compiled kernels (kernels.c, plant.c, arm.c), and the one place
+that chooses between them and the Python reference.
 
 Each step's maths is a few hundred floating-point operations on 2-vectors
 and 4x4 matrices; interpreted, that is ~100 us per part and per step, most
 of a co-simulation step. The Python (model/arm.py's jets, and plant.py,
 estimator.py, controller.py on top of them) is the reference, written once
 for reading against the paper, and runs wherever the library is missing;
-kernels.c spells the hot parts (the plant's RK4 step, contact force and
-end effector, the Kalman step, the transform estimator, the controller's
-sample) out in C for speed, and noise.c numpy's seeded normals (so that a
-step in C can draw them). Each hot Python function is marked with its
-compiled twin by :func:`twin`, which calls the twin's adapter (compiled.py:
-the code that fills the kernels' buffers and calls the library) while the
-library is in use, else the reference. tests/test_kernels.py holds the two
-to rounding, tests/test_noise.py the noise to the bit. The same library
-holds fjr_fast_step, a whole FMU step that an FMU's shim calls without
-Python (fast.c, fast.h; :mod:`fjr_fmu.fmu.fast`), the CSV formatter (:func:`format_rows`) and the co-simulation master's fixed-step
+the C spells the hot parts (the plant's whole step with its contact
+events, its RK4 step, contact force and end effector, the Kalman step, the
+transform estimator, the controller's sample, the set-up) out for speed,
+and noise.c numpy's seeded normals (so that a step in C can draw them).
+Each hot Python function is marked with its compiled twin by :func:`twin`,
+which calls the twin's adapter (compiled.py: the code that fills the
+kernels' buffers and calls the library) while the library is in use, else
+the reference. tests/test_kernels.py, test_plant_advance.py and
+test_setup.py hold the two to rounding, tests/test_noise.py the noise to the
+bit. The same library holds fjr_fast_step, a whole FMU step that an FMU's
+shim calls without Python (fast.c, fast.h; :mod:`fjr_fmu.fmu.fast`), the
+CSV formatter (:func:`format_rows`) and the co-simulation master's fixed-step
 loop for any FMUs (master.c, master.h; :func:`master_run`). Every struct they
 share with the Python is named in kernels.h, fast.h or master.h and filled
 by name (:mod:`fjr_fmu.native.layout`).
@@ -55,7 +57,8 @@ import numpy as np
 from . import layout
 
 SOURCES = tuple(Path(__file__).with_name(n)
-                for n in ("kernels.c", "arm.c", "setup.c", "fast.c", "master.c", "noise.c"))
+                for n in ("kernels.c", "plant.c", "arm.c", "setup.c", "fast.c", "master.c",
+                          "noise.c"))
 SOURCE = SOURCES[0]
 SHIPPED = Path(__file__).with_name("fjr_kernels.so")     # where the FMU build puts it
 CFLAGS = ["-shared", "-fPIC", "-O2", "-ffp-contract=off", "-Wall", "-Werror"]
@@ -65,6 +68,7 @@ SIGNATURES = {
     "fjr_plant_rk4": ([_p, _p, _p, _i, _d, _p], _d),
     "fjr_plant_force": ([_p, _p, _i], _d),
     "fjr_plant_end_effector": ([_p, _p, _p], None),
+    "fjr_plant_advance": ([_p, _p, _p, _p, _d, _p, _i, _p, ctypes.c_char_p, _i], _i),
     "fjr_kf_update": ([_i, _i, _i, _p, _p, _p, _p, _p, _p, _p, _p, _p], None),
     "fjr_controller_update": ([_p, _p, _d, _p, _d, _d, _p], _i),
     "fjr_transform": ([_p, _p, _p], None),

@@ -1,5 +1,5 @@
 """The C adapters: each fills a kernel's buffers (kernels.h, by name), calls
-kernels.c and gives back what its Python reference returns.
+the compiled kernels and gives back what its Python reference returns.
 
 Only :func:`fjr_fmu.native.twin` calls them, with the loaded library
 first and then the reference's own arguments; the reference each one
@@ -78,6 +78,36 @@ def draw(lib, sensors) -> None:
     if lib.fjr_rng_normals(d.at["rng"], d.at["rows"], d.rows.size):
         _module_of(sensors).check_words(d.rng)          # says what is wrong with it
         raise RuntimeError(f"fjr_rng_normals refused the noise state {d.rng}")
+
+
+def advance(lib, plant, state, tau, h):
+    """plant.advance: fjr_plant_advance; its failure as the PlantError it names."""
+    reference = _module_of(plant)
+    tau = np.asarray(tau, dtype=float)
+    if tau.shape != (2,):           # the C takes two numbers: the reference says what is wrong
+        return reference.advance.reference(plant, state, tau, h)
+    b, n = plant.kernel_buffers, ctypes.c_int()
+    events, at = b.events, b.at["events"]
+    while True:
+        b.Y[:], b.contact[0], b.tau[:] = state.Y, state.contact, tau
+        if lib.fjr_plant_advance(b.at["params"], b.at["Y"], b.at["contact"], b.at["tau"], h, at,
+                                 len(events), ctypes.byref(n), None, 0):
+            raise reference.PlantError(_failure(lib, b, h))
+        if n.value <= len(events):
+            break
+        events = np.zeros((n.value, 2))   # more than the buffer holds (many sub-steps): again
+        at = events.ctypes.data
+    return (reference.PlantState(b.Y.copy(), bool(b.contact[0])),
+            [reference.Event(t, bool(c)) for t, c in events[:n.value].tolist()] if n.value else [])
+
+
+def _failure(lib, b, h) -> str:
+    """What the step that just failed on the buffers b says: the same step
+    again (it left them as they were), with room for its message."""
+    msg = ctypes.create_string_buffer(256)
+    lib.fjr_plant_advance(b.at["params"], b.at["Y"], b.at["contact"], b.at["tau"], h, None, 0,
+                          None, msg, len(msg))
+    return msg.value.decode()
 
 
 # --- estimator.py -------------------------------------------------------------------

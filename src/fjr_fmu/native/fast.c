@@ -5,7 +5,7 @@
  * and writes are kernels.h's _in_t and _out_t, mapped by name
  * (fjr_fmu.fmu.fast); its arrays are the _args_t.
  *
- * Compiled with kernels.c into one library (fjr_fmu.native).
+ * Compiled with kernels.c, plant.c, arm.c into one library (fjr_fmu.native).
  */
 #include <math.h>
 #include <string.h>
@@ -34,46 +34,27 @@ typedef union {
 
 static const int AS_MEASURED[8] = {0, 1, 4, 5, 2, 3, 6, 7};   /* sensors._AS_MEASURED */
 
-/* FjrPlant.advance and _signals: plant.advance without contact events,
- * then Plant.contact_force, Sensors.measure (which draws the next block of
- * noise when one is used up, Sensors.draw) and Plant.end_effector.
- * Declines an event, a diverged state and a bad cursor or generator state
- * (Python names them), before it changes anything. */
-static int plant_step(fjr_fast_t *f, const fjr_plant_in_t *in, fjr_plant_out_t *o, double h)
+/* FjrPlant._signals: Plant.contact_force, Sensors.measure (which draws
+ * the next block of noise when one is used up, Sensors.draw) and
+ * Plant.end_effector, at the state in a. The cursor and, for a new block,
+ * the generator's state must have been checked. */
+void fjr_plant_signals(const fjr_plant_args_t *a, fjr_plant_out_t *o)
 {
-    const fjr_plant_args_t *a = f->args;
     const fjr_plant_t *p = a->params;
-    double Y[8], Y1[8], m[9];
-    int contact = a->contact[0] != 0.0, n = (int)p->integration.substeps, i;
-    long used, size;
-    /* a restored cursor was checked (Sensors.check_state): this is a guard, not a rule */
-    if (!(a->cursor[0] >= 0.0 && a->cursor[0] <= a->cursor[1])) return FJR_FAST_DECLINED;
-    used = (long)a->cursor[0];
-    size = (long)a->cursor[1];
-    if (used == size && fjr_rng_check(a->rng)) return FJR_FAST_DECLINED;
-    memcpy(Y, a->Y, sizeof Y);
-    for (i = 0; i < n; i++) {                /* plant.advance and substep, no event */
-        double t_i = (double)i * h / (double)n, t_next = (double)(i + 1) * h / (double)n;
-        double h_i = t_next - t_i, left = (t_i + h_i) - t_i;
-        if (!(fjr_plant_rk4(p, Y, in->tau, contact, left, Y1) <= 0.0))
-            return FJR_FAST_DECLINED;
-        memcpy(Y, Y1, sizeof Y);
-    }
-    for (i = 0; i < 8; i++)                  /* plant._check_diverged */
-        if (!isfinite(Y[i]) || (i >= 4 && fabs(Y[i]) > p->integration.omega_max))
-            return FJR_FAST_DECLINED;
-    memcpy(a->Y, Y, sizeof Y);
-    double force = fjr_plant_force(p, Y, contact);
+    const double *Y = a->Y;
+    int contact = a->contact[0] != 0.0, i;
+    long used = (long)a->cursor[0], size = (long)a->cursor[1];
+    double m[9], X[4], force = fjr_plant_force(p, Y, contact);
+    const double *z;
     if (used == size) {                      /* Sensors.draw: the next block */
         fjr_rng_normals(a->rng, a->rows, 9 * size);
         used = 0;
     }
-    const double *z = a->rows + 9 * used;    /* in sensors.Measurement order */
+    z = a->rows + 9 * used;                  /* in sensors.Measurement order */
     for (i = 0; i < 9; i++) m[i] = a->scale[i] * z[i];
     for (i = 0; i < 8; i++) m[i] += Y[AS_MEASURED[i]];
     m[8] += force;
     a->cursor[0] = (double)(used + 1);
-    double X[4];
     fjr_plant_end_effector(p, Y, X);
     for (i = 0; i < 2; i++) {
         o->q[i] = Y[i];
@@ -92,6 +73,28 @@ static int plant_step(fjr_fast_t *f, const fjr_plant_in_t *in, fjr_plant_out_t *
     o->f = force;
     o->contact = (double)contact;
     o->f_meas = m[8];
+}
+
+/* Whether the noise of a can be read: the cursor within the block, and
+ * for a new block the generator's state (Sensors.check_state). A restored
+ * state was checked: here it is a guard, not the rule. */
+int fjr_plant_noise_ok(const fjr_plant_args_t *a)
+{
+    if (!(a->cursor[0] >= 0.0 && a->cursor[0] <= a->cursor[1] && a->cursor[0] == floor(a->cursor[0])))
+        return 0;
+    return !(a->cursor[0] == a->cursor[1] && fjr_rng_check(a->rng));
+}
+
+/* FjrPlant.advance: plant.advance (its contact events included), then its
+ * signals. Declines a failed step (Python takes it again and names the
+ * failure) and noise it cannot read, before it changes anything. */
+static int plant_step(fjr_fast_t *f, const fjr_plant_in_t *in, fjr_plant_out_t *o, double h)
+{
+    const fjr_plant_args_t *a = f->args;
+    if (!fjr_plant_noise_ok(a)) return FJR_FAST_DECLINED;
+    if (fjr_plant_advance(a->params, a->Y, a->contact, in->tau, h, NULL, 0, NULL, NULL, 0))
+        return FJR_FAST_DECLINED;            /* a->Y, a->contact untouched */
+    fjr_plant_signals(a, o);
     return 0;
 }
 
@@ -102,7 +105,7 @@ static void kf_update(const fjr_kf_args_t *kf, int n, int p, int m)
 }
 
 /* x_hat of the estimate's (4, 2) row-major jet, as the FMU's outputs */
-static void estimate_out(const double *x, double f, double fd, fjr_estimator_out_t *o)
+void fjr_estimate_out(const double *x, double f, double fd, fjr_estimator_out_t *o)
 {
     int i;
     for (i = 0; i < 2; i++) {
@@ -131,7 +134,7 @@ static int lqe_step(fjr_fast_t *f, const fjr_estimator_in_t *in, fjr_estimator_o
     a->force.y[0] = in->f_meas;
     a->force.u[0] = 0.0;
     kf_update(&a->force, 2, 1, 1);
-    estimate_out(a->arm.x, a->force.x[0], a->force.x[1], o);
+    fjr_estimate_out(a->arm.x, a->force.x[0], a->force.x[1], o);
     return 0;
 }
 
@@ -148,8 +151,24 @@ static int transform_step(fjr_fast_t *f, const fjr_estimator_in_t *in, fjr_estim
     }
     a->y->f = in->f_meas;
     fjr_transform(a->params, a->y, a->out);
-    estimate_out(&a->out->x[0][0], in->f_meas, a->out->fd, o);
+    fjr_estimate_out(&a->out->x[0][0], in->f_meas, a->out->fd, o);
     return 0;
+}
+
+/* controller_signals: a sample's outputs, S_p and e_P along the path (the
+ * last position direction: the tangent, also in free motion). */
+void fjr_controller_out(const fjr_controller_t *c, const fjr_sample_t *s, fjr_controller_out_t *o)
+{
+    int ndir = c->wall.model != FJR_NONE ? 1 : 2;
+    memcpy(o->tau, s->tau, sizeof o->tau);
+    memcpy(o->v, s->v, sizeof o->v);
+    o->P_d = s->P_d;
+    o->f_d = s->f_d;
+    o->S_p = s->S_p[ndir - 1];
+    o->S_f = s->S_f;
+    o->e_P = s->e_P[ndir - 1];
+    o->e_f = s->e_f;
+    o->P_d_dot = s->P_d_dot;
 }
 
 /* FjrController.advance with unchanged gains (a new gain reaches Python
@@ -159,7 +178,7 @@ static int controller_step(fjr_fast_t *f, double t, const fjr_controller_in_t *i
 {
     const fjr_controller_args_t *a = f->args;
     const fjr_sample_t *s = a->out;
-    int ndir = a->params->wall.model != FJR_NONE ? 1 : 2, i;
+    int i;
     for (i = 0; i < 2; i++) {
         a->x[i] = in->q_hat[i];
         a->x[2 + i] = in->qd_hat[i];
@@ -168,15 +187,7 @@ static int controller_step(fjr_fast_t *f, double t, const fjr_controller_in_t *i
     }
     if (fjr_controller_update(a->params, a->state, t, a->x, in->f_meas, in->fd_hat, a->out))
         return FJR_FAST_DECLINED;
-    memcpy(o->tau, s->tau, sizeof o->tau);
-    memcpy(o->v, s->v, sizeof o->v);
-    o->P_d = s->P_d;
-    o->f_d = s->f_d;
-    o->S_p = s->S_p[ndir - 1];      /* along the path: the last position direction */
-    o->S_f = s->S_f;
-    o->e_P = s->e_P[ndir - 1];
-    o->e_f = s->e_f;
-    o->P_d_dot = s->P_d_dot;
+    fjr_controller_out(a->params, s, o);
     return 0;
 }
 
@@ -201,6 +212,7 @@ int fjr_fast_step(fjr_fast_t *f, double t, double h)
     if ((f->component == FJR_LQE || f->component == FJR_TRANSFORM) && sin(in.estimator.q_meas[1]) == 0.0)
         return FJR_FAST_DECLINED;
     if (f->component == FJR_CONTROLLER && sin(in.controller.q_hat[1]) == 0.0) return FJR_FAST_DECLINED;
+    for (i = 0; i < f->n_out; i++) out.v[i] = NAN;   /* an output the step forgets shows */
     switch (f->component) {
     case FJR_PLANT: declined = plant_step(f, &in.plant, &out.plant, h); break;
     case FJR_LQE: declined = lqe_step(f, &in.estimator, &out.estimator); break;
@@ -220,7 +232,8 @@ size_t fjr_sizeof(const char *name)
 {
 #define SIZE(type) if (!strcmp(name, #type)) return sizeof(type)
     SIZE(fjr_robot_t); SIZE(fjr_wall_t); SIZE(fjr_task_t); SIZE(fjr_gains_t);
-    SIZE(fjr_sampling_t); SIZE(fjr_integration_t); SIZE(fjr_plant_t); SIZE(fjr_transform_t);
+    SIZE(fjr_sampling_t); SIZE(fjr_integration_t); SIZE(fjr_plant_t); SIZE(fjr_event_t);
+    SIZE(fjr_transform_t);
     SIZE(fjr_measurement_t); SIZE(fjr_estimate_t); SIZE(fjr_controller_t);
     SIZE(fjr_controller_state_t); SIZE(fjr_sample_t); SIZE(fjr_plant_in_t); SIZE(fjr_plant_out_t);
     SIZE(fjr_estimator_in_t); SIZE(fjr_estimator_out_t); SIZE(fjr_controller_in_t);

@@ -1,0 +1,175 @@
+"""Build the standalone FMUs: the three components as self-contained C
+binaries, with nothing to install on the host (no Python, no numpy).
+
+Each FMU's binary is the FMI 2.0 layer written once for all three
+(native/fmi2.c), the instance (native/instance.c, instance_state.c: what
+fmi.Component and the slaves do in Python), the kernels every FMU runs
+(kernels.c, arm.c, setup.c, fast.c, noise.c, validate.c), and the
+component's own tables generated here from its declaration: its variables
+(:func:`fjr_fmu.fmu.description.c_source`), the variables its compiled step
+reads and writes (kernels.h's ``_in_t``, ``_out_t``, by name), the inputs
+its start outputs use, and its GUID. Binaries are compiled for every
+platform whose compiler is present: ``linux64`` with the C compiler
+(``$CC``, else ``cc``), ``win64`` with ``x86_64-w64-mingw32-gcc``.
+
+The model description is the pythonfmu flavour's (:mod:`fjr_fmu.fmu.build`
+derives it from the same declarations), with this flavour's GUID and
+generation tool: the two flavours are one component to a host.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import tempfile
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+from .. import native
+from ..native import layout
+from .build import BuildError, ZIP_DATE, build_one, source_hash
+from .components import LOOP
+from .description import c_source, rows
+from .snapshot import guid
+
+NATIVE = Path(native.__file__).parent
+# the FMI layer, the instance and the parameter checks, on top of the kernels
+# every FMU runs (native.SOURCES, but the co-simulation master's loop)
+SOURCES = ("fmi2.c", "instance.c", "instance_state.c", "validate.c") + tuple(
+    p.name for p in native.SOURCES if p.name != "master.c")
+FLAGS = ["-shared", "-O2", "-ffp-contract=off", "-std=c99", "-Wall", "-Werror"]
+# platform -> (compiler, its Debian package, binary suffix, flags, libraries)
+PLATFORMS = {
+    "linux64": (os.environ.get("CC", "cc"), "gcc", ".so",
+                ["-fPIC", "-fvisibility=hidden", "-D_POSIX_C_SOURCE=200809L"], ["-lm"]),
+    "win64": ("x86_64-w64-mingw32-gcc", "gcc-mingw-w64-x86-64", ".dll",
+              ["-D__USE_MINGW_ANSI_STDIO=1", "-static-libgcc"], []),
+}
+GENERATION_TOOL = "fjr-cosim standalone (C)"
+
+
+def standalone_guid(identifier: str) -> str:
+    return guid(f"{identifier}/standalone", source_hash())
+
+
+def _c_number(x: float) -> str:
+    return repr(float(x)) if x == x and abs(x) != float("inf") else ("INFINITY" if x > 0 else "-INFINITY")
+
+
+def io_source(declaration) -> str:
+    """fjr_io and fjr_guid of one component (native/instance.h)."""
+    from ..model.controller import COND_MAX
+    from ..model.trajectory import S9_DERIVATIVES
+    vr = {row.name: i for i, row in enumerate(rows(declaration))}
+
+    def refs(names):
+        return ", ".join(str(vr[n]) for n in names) or "0"
+
+    ins = list(layout.slots(f"fjr_{declaration.name}_in_t"))
+    outs = list(layout.slots(f"fjr_{declaration.name}_out_t"))
+    for end, names, declared in (("in", ins, declaration.inputs), ("out", outs, declaration.outputs)):
+        if sorted(names) != sorted(v.name for v in declared):
+            raise BuildError(f"fjr_{declaration.name}_{end}_t of kernels.h does not name the "
+                             f"{declaration.name}'s {end}puts: {', '.join(names)}")
+    start = declaration.start_input_names()
+    s9 = ",\n    ".join("{" + ", ".join(_c_number(a) for a in [0.0] * (10 - len(c)) + c) + "}"
+                        for c in S9_DERIVATIVES[:5])
+    return f"""
+static const int in_vr[] = {{{refs(ins)}}};
+static const int out_vr[] = {{{refs(outs)}}};
+static const int start_vr[] = {{{refs(start)}}};
+static const double s9[5][10] = {{
+    {s9}}};
+const fjr_io_t fjr_io = {{{len(ins)}, {len(outs)}, in_vr, out_vr, {len(start)}, start_vr, s9,
+                          {_c_number(COND_MAX)}}};
+const char fjr_guid[] = "{standalone_guid(declaration.identifier)}";
+"""
+
+
+def generated_source(declaration) -> str:
+    """The component's generated C: its description and its io."""
+    return c_source(declaration) + '\n#include "instance.h"\n' + io_source(declaration)
+
+
+def compilers() -> dict[str, str]:
+    """The platforms whose compiler is here -> compiler; a line for each that is not."""
+    return {p: spec[0] for p, spec in PLATFORMS.items() if shutil.which(spec[0])}
+
+
+def missing_platforms() -> list[str]:
+    """One line per platform left out, naming the package that brings its compiler."""
+    return [f"{p}: no {spec[0]} (Debian package {spec[1]}): left out"
+            for p, spec in PLATFORMS.items() if not shutil.which(spec[0])]
+
+
+def compile_binary(declaration, platform: str) -> bytes:
+    """The FMU binary of ``declaration`` for ``platform``; a compile error is a
+    BuildError with the compiler's message."""
+    from ..model.sensors import BLOCK
+    cc, package, suffix, flags, libs = PLATFORMS[platform]
+    if shutil.which(cc) is None:
+        raise BuildError(f"no C compiler {cc} for {platform} (apt-get install {package})")
+    import fmpy
+    headers = Path(fmpy.__file__).parent / "c-code"
+    with tempfile.TemporaryDirectory(prefix="fjr_standalone_") as tmp:
+        generated = Path(tmp) / f"{declaration.identifier}_tables.c"
+        generated.write_text(generated_source(declaration))
+        out = Path(tmp) / f"{declaration.identifier}{suffix}"
+        cmd = [cc, *FLAGS, *flags, f"-I{headers}", f"-I{NATIVE}", f"-DFJR_NOISE_BLOCK={BLOCK}",
+               *(str(NATIVE / s) for s in SOURCES), str(generated), "-o", str(out), *libs]
+        done = subprocess.run(cmd, capture_output=True, text=True)
+        if done.returncode:
+            raise BuildError(f"compiling the standalone {declaration.identifier} for {platform} "
+                             f"failed:\n{done.stderr.strip()}")
+        return out.read_bytes()
+
+
+def model_description(pythonfmu_xml: bytes, identifier: str) -> bytes:
+    """The pythonfmu flavour's model description with this flavour's GUID and tool."""
+    root = ET.fromstring(pythonfmu_xml)
+    root.set("guid", standalone_guid(identifier))
+    root.set("generationTool", GENERATION_TOOL)
+    ET.indent(root)
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+
+
+def build_one_standalone(declaration, dest: Path, platforms: list[str], descriptions: Path) -> Path:
+    with zipfile.ZipFile(build_one(declaration.identifier, descriptions)) as z:
+        xml = z.read("modelDescription.xml")
+    entries = {"modelDescription.xml": model_description(xml, declaration.identifier)}
+    for platform in platforms:
+        suffix = PLATFORMS[platform][2]
+        entries[f"binaries/{platform}/{declaration.identifier}{suffix}"] = \
+            compile_binary(declaration, platform)
+    target = dest / f"{declaration.identifier}.fmu"
+    part = target.with_suffix(".fmu.part")
+    with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as zout:
+        for name in sorted(entries):
+            info = zipfile.ZipInfo(name, ZIP_DATE)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            zout.writestr(info, entries[name])
+    part.replace(target)
+    return target
+
+
+def build_all_standalone(dest: str | Path = "build/standalone", progress=None) -> list[Path]:
+    """FjrPlant.fmu, FjrEstimator.fmu, FjrController.fmu as standalone FMUs in
+    ``dest``, for every platform whose compiler is here."""
+    dest = Path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    platforms = list(compilers())
+    if "linux64" not in platforms:
+        raise BuildError(f"no C compiler ({PLATFORMS['linux64'][0]}) found: apt-get install gcc")
+    for line in missing_platforms():
+        if progress:
+            progress(line)
+    built = []
+    with tempfile.TemporaryDirectory(prefix="fjr_descriptions_") as tmp:
+        for d in LOOP:
+            built.append(build_one_standalone(d, dest, platforms, Path(tmp)))
+            if progress:
+                progress(f"{built[-1]} ({', '.join(platforms)})")
+    return built
