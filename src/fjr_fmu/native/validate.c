@@ -12,12 +12,16 @@
  * pow (as CPython's float_pow, which is not always x * x), math.hypot is
  * correctly rounded (as CPython's; libm's hypot is not).
  *
- * Differences that remain (none reachable through FMI): Python's "not a
- * number" (a field holding no int or float) has no C twin, since
- * values[] holds numbers only; repr of a string escapes non-printable
- * characters as Python does for ASCII and the common non-ASCII ones only
- * (fjr_repr_string); _fmu_names's \b and \w take every byte >= 0x80 for a
- * letter.
+ * Compile with -ffp-contract=off (as all the project's C): a fused
+ * multiply-add would round d1 d3 - d3^2 otherwise than Python does.
+ *
+ * Differences that remain: Python's "not a number" (a field holding no
+ * int or float) has no C twin, values[] holds numbers only (FMI gives
+ * the Python no other either). With unusual strings set into a String
+ * parameter: repr of a string escapes the non-printable characters as
+ * Python does for ASCII and the common non-ASCII ones only
+ * (fjr_repr_string), and _fmu_names's \b and \w take every byte >= 0x80
+ * for a letter.
  */
 #if defined(__MINGW32__) && !defined(__USE_MINGW_ANSI_STDIO)
 #define __USE_MINGW_ANSI_STDIO 1     /* C99 printf and strtod, correctly rounded */
