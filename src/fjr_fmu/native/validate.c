@@ -384,14 +384,22 @@ static void choices_into(const char *const *choices, text_t *t)
     add(t, i == 1 ? ",)" : ")");
 }
 
-/* validated.fail up to its range: "Owner.name = value is outside the
-   allowed range " (the caller adds the range and fail_why the reason) */
+/* validated.fail up to its value: "Owner.name = " (the caller adds the
+   value, then " is outside the allowed range ", the range, fail_why) */
 static void fail_start(text_t *t, const char *owner, const char *name)
 {
     add(t, owner);
     add(t, ".");
     add(t, name);
     add(t, " = ");
+}
+
+/* validated.fail up to the range, of a float value */
+static void fail_real(text_t *t, const char *owner, const char *name, double x)
+{
+    fail_start(t, owner, name);
+    repr_into(x, t);
+    add(t, " is outside the allowed range ");
 }
 
 static void fail_why(text_t *t, const char *why)
@@ -434,34 +442,42 @@ static void value_into(const fjr_variable_t *var, const view_t *v, int vr, text_
         int_into(x, t);
 }
 
+/* Whether a String is one of its choices (an int or a float is none) */
+static int chosen(const fjr_variable_t *var, const view_t *v, int vr)
+{
+    const char *s = v->strings && v->strings[vr] ? v->strings[vr] : "";
+    int i;
+    for (i = 0; var->choices[i]; i++)
+        if (var->type == FJR_T_STRING && strcmp(s, var->choices[i]) == 0)
+            return 1;
+    return 0;
+}
+
+/* Range.__contains__ */
+static int inside(const fjr_variable_t *var, double x)
+{
+    int above = var->lo_open ? x > var->lo : x >= var->lo;
+    int below = var->hi_open ? x < var->hi : x <= var->hi;
+    return above && below;
+}
+
 /* One field against its metadata (Validated.__post_init__'s loop body) */
 static int check_field(const fjr_description_t *d, const view_t *v, int vr, text_t *t)
 {
     const fjr_variable_t *var = &d->vars[vr];
     const char *why = var->doc;
-    if (var->choices) {
-        const char *s = v->strings && v->strings[vr] ? v->strings[vr] : "";
-        int i;
-        for (i = 0; var->choices[i]; i++)
-            if (var->type == FJR_T_STRING && strcmp(s, var->choices[i]) == 0)
-                return 0;
-        fail_start(t, var->owner, var->field);
-        value_into(var, v, vr, t);
-        add(t, " is outside the allowed range ");
+    double x = value_of(v, vr);
+    if (var->choices ? chosen(var, v, vr) : isfinite(x) && inside(var, x))
+        return 0;
+    if (!var->choices && !isfinite(x))
+        why = "not a finite number";
+    fail_start(t, var->owner, var->field);
+    value_into(var, v, vr, t);
+    add(t, " is outside the allowed range ");
+    if (var->choices)
         choices_into(var->choices, t);
-    } else {
-        double x = value_of(v, vr);
-        int above = var->lo_open ? x > var->lo : x >= var->lo;
-        int below = var->hi_open ? x < var->hi : x <= var->hi;
-        if (isfinite(x) && above && below)
-            return 0;
-        if (!isfinite(x))
-            why = "not a finite number";
-        fail_start(t, var->owner, var->field);
-        value_into(var, v, vr, t);
-        add(t, " is outside the allowed range ");
+    else
         range_into(var->lo, var->hi, var->lo_open, var->hi_open, var->lo_int, var->hi_int, t);
-    }
     fail_why(t, why);
     return 1;
 }
@@ -507,9 +523,8 @@ static int robot_check(const robot_t *r, text_t *t)
     }
     if (!(det_min <= 0))
         return 0;
-    fail_start(t, "Robot", "d1");
-    repr_into(r->d1, t);
-    add(t, " is outside the allowed range ((");
+    fail_real(t, "Robot", "d1", r->d1);
+    add(t, "((");
     g_into(d3_2 + d2_2, t);
     add(t, ")/d3, inf): D(q) must be positive definite for every q2: d1 d3 - d3^2 - d2^2 = ");
     g_into(det_min, t);
@@ -549,9 +564,7 @@ static int reach_check(const robot_t *r, double x_w, double y, const char *name,
     double r_in = fabs(r->l1 - r->l2), r_out = r->l1 + r->l2, dist = py_hypot(x_w, y);
     if (r_in < dist && dist < r_out)
         return 0;
-    fail_start(t, "Wall", "x_w");
-    repr_into(x_w, t);
-    add(t, " is outside the allowed range ");
+    fail_real(t, "Wall", "x_w", x_w);
     range_into(r_in, r_out, 1, 1, 0, 0, t);
     add(t, ": task point (");
     g_into(x_w, t);
@@ -577,9 +590,7 @@ static int payload_check(const fjr_description_t *d, const view_t *v, int g_robo
     int overflow = 0, i;
     view_t w = *v;
     if (m > 0 && !(lo < a2 && a2 < hi)) {
-        fail_start(t, "Payload", "a2");
-        repr_into(a2, t);
-        add(t, " is outside the allowed range ");
+        fail_real(t, "Payload", "a2", a2);
         range_into(lo, hi, 1, 1, 0, 0, t);
         add(t, ": link 2 centre of mass must give I2 > 0 and a positive link-1 inertia "
                "for this robot");
