@@ -616,7 +616,7 @@ static int setup_check(const fjr_description_t *d, const view_t *v, int payload,
 {
     static const char *const needed[] = {"robot", "wall", "task"};
     int g[3], i, g_payload = payload ? find_group(d, "payload") : -1;
-    int x_w, y_A, y_B;
+    int vr_x_w, vr_y_A, vr_y_B;
     double m = 0.0, a2 = 0.0, side = 0.0;     /* NO_PAYLOAD: with m = 0 its a2, side count not */
     robot_t r;
     for (i = 0; i < 3; i++) {
@@ -628,24 +628,25 @@ static int setup_check(const fjr_description_t *d, const view_t *v, int payload,
             return 1;
         }
     }
-    x_w = find_field(d, g[1], "x_w"), y_A = find_field(d, g[2], "y_A"), y_B = find_field(d, g[2], "y_B");
+    vr_x_w = find_field(d, g[1], "x_w");
+    vr_y_A = find_field(d, g[2], "y_A"), vr_y_B = find_field(d, g[2], "y_B");
     if (read_robot(d, v, g[0], &r, t))
         return 1;
-    if (x_w < 0 || y_A < 0 || y_B < 0) {
+    if (vr_x_w < 0 || vr_y_A < 0 || vr_y_B < 0) {
         add(t, "the description lacks wall.x_w, task.y_A or task.y_B");
         return 1;
     }
-    if (reach_check(&r, value_of(v, x_w), value_of(v, y_A), "y_A", t) ||
-        reach_check(&r, value_of(v, x_w), value_of(v, y_B), "y_B", t))
+    if (reach_check(&r, value_of(v, vr_x_w), value_of(v, vr_y_A), "y_A", t) ||
+        reach_check(&r, value_of(v, vr_x_w), value_of(v, vr_y_B), "y_B", t))
         return 1;
     if (g_payload >= 0) {
-        int vm = find_field(d, g_payload, "m"), va2 = find_field(d, g_payload, "a2");
-        int vside = find_field(d, g_payload, "side");
-        if (vm < 0 || va2 < 0 || vside < 0) {
+        int vr_m = find_field(d, g_payload, "m"), vr_a2 = find_field(d, g_payload, "a2");
+        int vr_side = find_field(d, g_payload, "side");
+        if (vr_m < 0 || vr_a2 < 0 || vr_side < 0) {
             add(t, "the description lacks payload.m, payload.a2 or payload.side");
             return 1;
         }
-        m = value_of(v, vm), a2 = value_of(v, va2), side = value_of(v, vside);
+        m = value_of(v, vr_m), a2 = value_of(v, vr_a2), side = value_of(v, vr_side);
     }
     return payload_check(d, v, g[0], &r, m, a2, side, t);
 }
