@@ -450,6 +450,8 @@ def test_the_edges_are_edges(checks):
 
 # --- strings in messages ---------------------------------------------------------------
 
+# no NUL (an fmi2String ends there) and no unassigned code point (Python
+# escapes those, fjr_repr_string does not: description.h)
 ODD_STRINGS = ["", "Rigid", "it's", 'say "hi"', "both ' and \"", "back\\slash", "tab\tnew\nret\r",
                "\x01\x1f\x7f", "caf\u00e9 \u00fc", "nb\u00a0sp\u00ad", "\u2028\u200b\ufeff",
                "\ue000 private", "\U0001f600 smile", "Robot.x Wall.x_w", "xRobot.l1", "Robot.",
