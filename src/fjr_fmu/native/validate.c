@@ -12,12 +12,16 @@
  * pow (as CPython's float_pow, which is not always x * x), math.hypot is
  * correctly rounded (as CPython's; libm's hypot is not).
  *
- * Differences that remain (none reachable through FMI): Python's "not a
- * number" (a field holding no int or float) has no C twin, since
- * values[] holds numbers only; repr of a string escapes non-printable
- * characters as Python does for ASCII and the common non-ASCII ones only
- * (fjr_repr_string); _fmu_names's \b and \w take every byte >= 0x80 for a
- * letter.
+ * Compile with -ffp-contract=off (as all the project's C): a fused
+ * multiply-add would round d1 d3 - d3^2 otherwise than Python does.
+ *
+ * Differences that remain: Python's "not a number" (a field holding no
+ * int or float) has no C twin, values[] holds numbers only (FMI gives
+ * the Python no other either). With unusual strings set into a String
+ * parameter: repr of a string escapes the non-printable characters as
+ * Python does for ASCII and the common non-ASCII ones only
+ * (fjr_repr_string), and _fmu_names's \b and \w take every byte >= 0x80
+ * for a letter.
  */
 #if defined(__MINGW32__) && !defined(__USE_MINGW_ANSI_STDIO)
 #define __USE_MINGW_ANSI_STDIO 1     /* C99 printf and strtod, correctly rounded */
@@ -380,14 +384,22 @@ static void choices_into(const char *const *choices, text_t *t)
     add(t, i == 1 ? ",)" : ")");
 }
 
-/* validated.fail up to its range: "Owner.name = value is outside the
-   allowed range " (the caller adds the range and fail_why the reason) */
+/* validated.fail up to its value: "Owner.name = " (the caller adds the
+   value, then " is outside the allowed range ", the range, fail_why) */
 static void fail_start(text_t *t, const char *owner, const char *name)
 {
     add(t, owner);
     add(t, ".");
     add(t, name);
     add(t, " = ");
+}
+
+/* validated.fail up to the range, of a float value */
+static void fail_real(text_t *t, const char *owner, const char *name, double x)
+{
+    fail_start(t, owner, name);
+    repr_into(x, t);
+    add(t, " is outside the allowed range ");
 }
 
 static void fail_why(text_t *t, const char *why)
@@ -430,34 +442,42 @@ static void value_into(const fjr_variable_t *var, const view_t *v, int vr, text_
         int_into(x, t);
 }
 
+/* Whether a String is one of its choices (an int or a float is none) */
+static int chosen(const fjr_variable_t *var, const view_t *v, int vr)
+{
+    const char *s = v->strings && v->strings[vr] ? v->strings[vr] : "";
+    int i;
+    for (i = 0; var->choices[i]; i++)
+        if (var->type == FJR_T_STRING && strcmp(s, var->choices[i]) == 0)
+            return 1;
+    return 0;
+}
+
+/* Range.__contains__ */
+static int inside(const fjr_variable_t *var, double x)
+{
+    int above = var->lo_open ? x > var->lo : x >= var->lo;
+    int below = var->hi_open ? x < var->hi : x <= var->hi;
+    return above && below;
+}
+
 /* One field against its metadata (Validated.__post_init__'s loop body) */
 static int check_field(const fjr_description_t *d, const view_t *v, int vr, text_t *t)
 {
     const fjr_variable_t *var = &d->vars[vr];
     const char *why = var->doc;
-    if (var->choices) {
-        const char *s = v->strings && v->strings[vr] ? v->strings[vr] : "";
-        int i;
-        for (i = 0; var->choices[i]; i++)
-            if (var->type == FJR_T_STRING && strcmp(s, var->choices[i]) == 0)
-                return 0;
-        fail_start(t, var->owner, var->field);
-        value_into(var, v, vr, t);
-        add(t, " is outside the allowed range ");
+    double x = value_of(v, vr);
+    if (var->choices ? chosen(var, v, vr) : isfinite(x) && inside(var, x))
+        return 0;
+    if (!var->choices && !isfinite(x))
+        why = "not a finite number";
+    fail_start(t, var->owner, var->field);
+    value_into(var, v, vr, t);
+    add(t, " is outside the allowed range ");
+    if (var->choices)
         choices_into(var->choices, t);
-    } else {
-        double x = value_of(v, vr);
-        int above = var->lo_open ? x > var->lo : x >= var->lo;
-        int below = var->hi_open ? x < var->hi : x <= var->hi;
-        if (isfinite(x) && above && below)
-            return 0;
-        if (!isfinite(x))
-            why = "not a finite number";
-        fail_start(t, var->owner, var->field);
-        value_into(var, v, vr, t);
-        add(t, " is outside the allowed range ");
+    else
         range_into(var->lo, var->hi, var->lo_open, var->hi_open, var->lo_int, var->hi_int, t);
-    }
     fail_why(t, why);
     return 1;
 }
@@ -503,9 +523,8 @@ static int robot_check(const robot_t *r, text_t *t)
     }
     if (!(det_min <= 0))
         return 0;
-    fail_start(t, "Robot", "d1");
-    repr_into(r->d1, t);
-    add(t, " is outside the allowed range ((");
+    fail_real(t, "Robot", "d1", r->d1);
+    add(t, "((");
     g_into(d3_2 + d2_2, t);
     add(t, ")/d3, inf): D(q) must be positive definite for every q2: d1 d3 - d3^2 - d2^2 = ");
     g_into(det_min, t);
@@ -545,9 +564,7 @@ static int reach_check(const robot_t *r, double x_w, double y, const char *name,
     double r_in = fabs(r->l1 - r->l2), r_out = r->l1 + r->l2, dist = py_hypot(x_w, y);
     if (r_in < dist && dist < r_out)
         return 0;
-    fail_start(t, "Wall", "x_w");
-    repr_into(x_w, t);
-    add(t, " is outside the allowed range ");
+    fail_real(t, "Wall", "x_w", x_w);
     range_into(r_in, r_out, 1, 1, 0, 0, t);
     add(t, ": task point (");
     g_into(x_w, t);
@@ -573,9 +590,7 @@ static int payload_check(const fjr_description_t *d, const view_t *v, int g_robo
     int overflow = 0, i;
     view_t w = *v;
     if (m > 0 && !(lo < a2 && a2 < hi)) {
-        fail_start(t, "Payload", "a2");
-        repr_into(a2, t);
-        add(t, " is outside the allowed range ");
+        fail_real(t, "Payload", "a2", a2);
         range_into(lo, hi, 1, 1, 0, 0, t);
         add(t, ": link 2 centre of mass must give I2 > 0 and a positive link-1 inertia "
                "for this robot");
@@ -601,7 +616,7 @@ static int setup_check(const fjr_description_t *d, const view_t *v, int payload,
 {
     static const char *const needed[] = {"robot", "wall", "task"};
     int g[3], i, g_payload = payload ? find_group(d, "payload") : -1;
-    int x_w, y_A, y_B;
+    int vr_x_w, vr_y_A, vr_y_B;
     double m = 0.0, a2 = 0.0, side = 0.0;     /* NO_PAYLOAD: with m = 0 its a2, side count not */
     robot_t r;
     for (i = 0; i < 3; i++) {
@@ -613,24 +628,25 @@ static int setup_check(const fjr_description_t *d, const view_t *v, int payload,
             return 1;
         }
     }
-    x_w = find_field(d, g[1], "x_w"), y_A = find_field(d, g[2], "y_A"), y_B = find_field(d, g[2], "y_B");
+    vr_x_w = find_field(d, g[1], "x_w");
+    vr_y_A = find_field(d, g[2], "y_A"), vr_y_B = find_field(d, g[2], "y_B");
     if (read_robot(d, v, g[0], &r, t))
         return 1;
-    if (x_w < 0 || y_A < 0 || y_B < 0) {
+    if (vr_x_w < 0 || vr_y_A < 0 || vr_y_B < 0) {
         add(t, "the description lacks wall.x_w, task.y_A or task.y_B");
         return 1;
     }
-    if (reach_check(&r, value_of(v, x_w), value_of(v, y_A), "y_A", t) ||
-        reach_check(&r, value_of(v, x_w), value_of(v, y_B), "y_B", t))
+    if (reach_check(&r, value_of(v, vr_x_w), value_of(v, vr_y_A), "y_A", t) ||
+        reach_check(&r, value_of(v, vr_x_w), value_of(v, vr_y_B), "y_B", t))
         return 1;
     if (g_payload >= 0) {
-        int vm = find_field(d, g_payload, "m"), va2 = find_field(d, g_payload, "a2");
-        int vside = find_field(d, g_payload, "side");
-        if (vm < 0 || va2 < 0 || vside < 0) {
+        int vr_m = find_field(d, g_payload, "m"), vr_a2 = find_field(d, g_payload, "a2");
+        int vr_side = find_field(d, g_payload, "side");
+        if (vr_m < 0 || vr_a2 < 0 || vr_side < 0) {
             add(t, "the description lacks payload.m, payload.a2 or payload.side");
             return 1;
         }
-        m = value_of(v, vm), a2 = value_of(v, va2), side = value_of(v, vside);
+        m = value_of(v, vr_m), a2 = value_of(v, vr_a2), side = value_of(v, vr_side);
     }
     return payload_check(d, v, g[0], &r, m, a2, side, t);
 }
