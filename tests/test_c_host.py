@@ -142,7 +142,7 @@ def test_a_library_that_is_not_there_is_a_clear_failure(linux_host, tmp_path):
     ("connect a 3 a 2 Integer 2 0", "config line 4: only a Real connection takes FACTOR OFFSET"),
     ("record a 3 Real", "config line 4: a word is missing"),
     ("step 0.3", "step does not divide the run"),
-    ("order a a", "order must name every fmu once"),
+    ("order a a", "config: order names an fmu twice: a"),
     ("algorithm newton", "config line 4: not gauss-seidel or jacobi: newton"),
     ("stop 1 2", "config line 4: words left over"),
 ])

@@ -56,26 +56,20 @@ static const char *TYPES[] = {"Real", "Integer", "Boolean", "String"};
 static const char *STATUS[] = {"fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error",
                                "fmi2Fatal", "fmi2Pending"};
 
+/* the FMI functions the host calls: a field fmi2X per function, looked up by name */
+#define FUNCTIONS(X) X(Instantiate) X(FreeInstance) X(SetupExperiment) X(Terminate) \
+    X(EnterInitializationMode) X(ExitInitializationMode) X(DoStep) X(GetReal) X(SetReal) \
+    X(GetInteger) X(SetInteger) X(GetBoolean) X(SetBoolean) X(SetString)
+#define FIELD(name) fmi2##name##TYPE *fmi2##name;
+#define LOAD(name) f->fmi2##name = (fmi2##name##TYPE *)symbol(f, "fmi2" #name);
+
 typedef struct {
     char *name, *dir, *id, *guid;
     void *lib;
     fmi2Component c;
     fmi2CallbackFunctions cb;
     int fatal;
-    fmi2InstantiateTYPE *instantiate;
-    fmi2FreeInstanceTYPE *freeInstance;
-    fmi2SetupExperimentTYPE *setupExperiment;
-    fmi2EnterInitializationModeTYPE *enterInitializationMode;
-    fmi2ExitInitializationModeTYPE *exitInitializationMode;
-    fmi2TerminateTYPE *terminate;
-    fmi2DoStepTYPE *doStep;
-    fmi2GetRealTYPE *getReal;
-    fmi2SetRealTYPE *setReal;
-    fmi2GetIntegerTYPE *getInteger;
-    fmi2SetIntegerTYPE *setInteger;
-    fmi2GetBooleanTYPE *getBoolean;
-    fmi2SetBooleanTYPE *setBoolean;
-    fmi2SetStringTYPE *setString;
+    FUNCTIONS(FIELD)
 } Fmu;
 
 typedef struct { int fmu, type; fmi2ValueReference vr; } Var;
@@ -98,8 +92,8 @@ static void finish(int code)
     for (int i = 0; i < n_fmus; i++) {
         Fmu *f = &fmus[i];
         if (!f->c || f->fatal) continue;       /* after fmi2Fatal: no call at all */
-        if (code == 0) f->terminate(f->c);
-        f->freeInstance(f->c);
+        if (code == 0) f->fmi2Terminate(f->c);
+        f->fmi2FreeInstance(f->c);
     }
     if (out) fclose(out);
     exit(code);
@@ -133,8 +127,9 @@ static int line_no;
 
 static void bad(const char *what, const char *word)
 {
-    fprintf(stderr, "cosim: config line %d: %s%s%s\n", line_no, what, word ? ": " : "",
-            word ? word : "");
+    if (line_no) fprintf(stderr, "cosim: config line %d: ", line_no);
+    else fprintf(stderr, "cosim: config: ");
+    fprintf(stderr, "%s%s%s\n", what, word ? ": " : "", word ? word : "");
     exit(2);
 }
 
@@ -145,12 +140,14 @@ static char *word(void)
     return w;
 }
 
-static char *copy(const char *s)
+static void *allocated(size_t n)
 {
-    char *c = malloc(strlen(s) + 1);
-    if (!c) bad("out of memory", NULL);
-    return strcpy(c, s);
+    void *p = malloc(n);
+    if (!p) { fprintf(stderr, "cosim: out of memory\n"); exit(2); }
+    return p;
 }
+
+static char *copy(const char *s) { return strcpy(allocated(strlen(s) + 1), s); }
 
 static double number(const char *w)
 {
@@ -268,9 +265,9 @@ static long long read_config(const char *path)
     if (n < 1 || fabs((double)n * h - (stop - t0)) > 1e-9 * h) bad("step does not divide the run", NULL);
     if (!n_order) for (; n_order < n_fmus; n_order++) order[n_order] = n_order;
     int seen[MAX] = {0};
-    for (int i = 0; i < n_order; i++) seen[order[i]]++;
-    for (int i = 0; i < n_fmus; i++) if (seen[i] != 1) bad("order must name every fmu once", fmus[i].name);
-    if (n_order != n_fmus) bad("order must name every fmu once", NULL);
+    for (int i = 0; i < n_order; i++)
+        if (seen[order[i]]++) bad("order names an fmu twice", fmus[order[i]].name);
+    if (n_order != n_fmus) bad("order must name every fmu", NULL);
     return n;
 }
 
@@ -287,12 +284,10 @@ static void *symbol(Fmu *f, const char *name)
     return p;
 }
 
-#define LOAD(f, field, name) f->field = (name##TYPE *)symbol(f, #name)
-
 /* file URI of DIR/resources: blanks and other bytes outside [A-Za-z0-9-._~/:] escaped */
 static char *resources_uri(const char *dir)
 {
-    char *uri = malloc(3 * strlen(dir) + 32), *p = uri;
+    char *uri = allocated(3 * strlen(dir) + 32), *p = uri;
     p += sprintf(p, "file://%s", dir[0] == '/' ? "" : "/");
     for (const unsigned char *s = (const unsigned char *)dir; *s; s++) {
         if (*s == '\\') *p++ = '/';
@@ -306,7 +301,7 @@ static char *resources_uri(const char *dir)
 
 static void load(Fmu *f)
 {
-    char *path = malloc(strlen(f->dir) + strlen(f->id) + 32);
+    char *path = allocated(strlen(f->dir) + strlen(f->id) + 32);
     sprintf(path, "%s" SEP "binaries" SEP PLATFORM SEP "%s" SUFFIX, f->dir, f->id);
 #ifdef _WIN32
     f->lib = (void *)LoadLibraryExA(path, NULL, LOAD_WITH_ALTERED_SEARCH_PATH);
@@ -317,18 +312,11 @@ static void load(Fmu *f)
 #endif
     free(path);
     if (!f->lib) finish(1);
-    LOAD(f, instantiate, fmi2Instantiate); LOAD(f, freeInstance, fmi2FreeInstance);
-    LOAD(f, setupExperiment, fmi2SetupExperiment); LOAD(f, terminate, fmi2Terminate);
-    LOAD(f, enterInitializationMode, fmi2EnterInitializationMode);
-    LOAD(f, exitInitializationMode, fmi2ExitInitializationMode); LOAD(f, doStep, fmi2DoStep);
-    LOAD(f, getReal, fmi2GetReal); LOAD(f, setReal, fmi2SetReal);
-    LOAD(f, getInteger, fmi2GetInteger); LOAD(f, setInteger, fmi2SetInteger);
-    LOAD(f, getBoolean, fmi2GetBoolean); LOAD(f, setBoolean, fmi2SetBoolean);
-    LOAD(f, setString, fmi2SetString);
+    FUNCTIONS(LOAD)
     fmi2CallbackFunctions cb = {logger, calloc, free, NULL, f};
     f->cb = cb;
     char *uri = resources_uri(f->dir);
-    f->c = f->instantiate(f->name, fmi2CoSimulation, f->guid, uri, &f->cb, fmi2False, fmi2True);
+    f->c = f->fmi2Instantiate(f->name, fmi2CoSimulation, f->guid, uri, &f->cb, fmi2False, fmi2True);
     free(uri);
     if (!f->c) { fprintf(stderr, "cosim: %s: fmi2Instantiate failed\n", f->name); finish(1); }
 }
@@ -339,9 +327,9 @@ static double get(Var v, double t)
     fmi2Real r = 0.0;
     fmi2Integer i = 0;
     fmi2Boolean b = fmi2False;
-    if (v.type == T_REAL) check(f, "fmi2GetReal", t, f->getReal(f->c, &v.vr, 1, &r));
-    if (v.type == T_INTEGER) check(f, "fmi2GetInteger", t, f->getInteger(f->c, &v.vr, 1, &i));
-    if (v.type == T_BOOLEAN) check(f, "fmi2GetBoolean", t, f->getBoolean(f->c, &v.vr, 1, &b));
+    if (v.type == T_REAL) check(f, "fmi2GetReal", t, f->fmi2GetReal(f->c, &v.vr, 1, &r));
+    if (v.type == T_INTEGER) check(f, "fmi2GetInteger", t, f->fmi2GetInteger(f->c, &v.vr, 1, &i));
+    if (v.type == T_BOOLEAN) check(f, "fmi2GetBoolean", t, f->fmi2GetBoolean(f->c, &v.vr, 1, &b));
     if (v.type == T_REAL && !isfinite(r)) {
         fprintf(stderr, "cosim: %s: fmi2GetReal at t = %.17g s gave %g for value reference %lu\n",
                 f->name, t, r, (unsigned long)v.vr);
@@ -355,10 +343,10 @@ static void set(Var v, double x, const char *text, double t)
     Fmu *f = &fmus[v.fmu];
     fmi2Integer i = (fmi2Integer)x;
     fmi2Boolean b = x != 0.0;
-    if (v.type == T_REAL) check(f, "fmi2SetReal", t, f->setReal(f->c, &v.vr, 1, &x));
-    if (v.type == T_INTEGER) check(f, "fmi2SetInteger", t, f->setInteger(f->c, &v.vr, 1, &i));
-    if (v.type == T_BOOLEAN) check(f, "fmi2SetBoolean", t, f->setBoolean(f->c, &v.vr, 1, &b));
-    if (v.type == T_STRING) check(f, "fmi2SetString", t, f->setString(f->c, &v.vr, 1, &text));
+    if (v.type == T_REAL) check(f, "fmi2SetReal", t, f->fmi2SetReal(f->c, &v.vr, 1, &x));
+    if (v.type == T_INTEGER) check(f, "fmi2SetInteger", t, f->fmi2SetInteger(f->c, &v.vr, 1, &i));
+    if (v.type == T_BOOLEAN) check(f, "fmi2SetBoolean", t, f->fmi2SetBoolean(f->c, &v.vr, 1, &b));
+    if (v.type == T_STRING) check(f, "fmi2SetString", t, f->fmi2SetString(f->c, &v.vr, 1, &text));
 }
 
 /* --- the run ------------------------------------------------------------ */
@@ -403,7 +391,7 @@ static void feed(int i, double t)
 
 static void step(int i, double t)
 {
-    check(&fmus[i], "fmi2DoStep", t, fmus[i].doStep(fmus[i].c, t, h, fmi2True));
+    check(&fmus[i], "fmi2DoStep", t, fmus[i].fmi2DoStep(fmus[i].c, t, h, fmi2True));
 }
 
 static void row(double t)
@@ -424,8 +412,8 @@ int main(int argc, char **argv)
     for (int i = 0; i < n_fmus; i++) {
         Fmu *f = &fmus[i];
         load(f);
-        check(f, "fmi2SetupExperiment", t0, f->setupExperiment(f->c, fmi2False, 0.0, t0, fmi2True, stop));
-        check(f, "fmi2EnterInitializationMode", t0, f->enterInitializationMode(f->c));
+        check(f, "fmi2SetupExperiment", t0, f->fmi2SetupExperiment(f->c, fmi2False, 0.0, t0, fmi2True, stop));
+        check(f, "fmi2EnterInitializationMode", t0, f->fmi2EnterInitializationMode(f->c));
     }
     start_values(t0);
     int rounds = 0;
@@ -435,7 +423,7 @@ int main(int argc, char **argv)
             finish(1);
         }
     for (int i = 0; i < n_fmus; i++)
-        check(&fmus[i], "fmi2ExitInitializationMode", t0, fmus[i].exitInitializationMode(fmus[i].c));
+        check(&fmus[i], "fmi2ExitInitializationMode", t0, fmus[i].fmi2ExitInitializationMode(fmus[i].c));
     for (int i = 0; i < n_fmus; i++) read_outputs(i, t0);
     row(t0);
     for (long long k = 0; k < n; k++) {
