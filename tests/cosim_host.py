@@ -220,6 +220,9 @@ def config_from_ssp(ssp: Path, folder: Path, platform: str = "linux64",
         def var(i: int, name: str) -> Var:
             v = variables[fmus[i].name][name]
             return Var(fmus[i].name, v.valueReference, v.type)
+        strings = [f"{fmus[k.source].name}.{k.source_name}" for k in found if k.type == "String"]
+        if strings:
+            raise SSPError(f"the C host passes no String: connection from {strings[0]}")
         links = [(var(k.source, k.source_name), var(k.target, k.target_name), k.factor, k.offset)
                  for k in start_links(components, found)]
         starts = []
@@ -229,7 +232,7 @@ def config_from_ssp(ssp: Path, folder: Path, platform: str = "linux64",
                     raise SSPError(f"parameter set {parameter_set or 'default'}: component "
                                    f"{f.name!r} has no variable {name!r}")
                 starts.append((var(index[f.name], name), value))
-        wanted = [f"{fmus[k.source].name}.{k.source_name}" for k in found if k.type != "String"]
+        wanted = [f"{fmus[k.source].name}.{k.source_name}" for k in found]
         records = []
         for item in dict.fromkeys(wanted + list(record)):
             comp, _, name = item.partition(".")
@@ -291,3 +294,13 @@ def run(host: Path, config: str, folder: Path, platform: str = "linux64",
         pytest.fail(f"the host failed ({done.returncode}): {done.stderr[-3000:]}")
     return done, read_csv(csv_path) if csv_path.exists() else None
 
+
+
+def run_system(host: Path, ssp: Path, folder: Path, platform: str = "linux64",
+               env: dict[str, str] | None = None, wine_env: dict[str, str] | None = None,
+               **options) -> Results:
+    """One of our SSP systems run by the host (``options`` as
+    :func:`config_from_ssp` takes them), in ``folder``: e.g. the standalone
+    robot under wine, ``run_system(win_host, ssp, tmp, "win64", wine_env=...)``."""
+    config, _ = config_from_ssp(ssp, folder / "fmus", platform, **options)
+    return run(host, config, folder / "run", platform, env, wine_env)[1]

@@ -9,11 +9,14 @@ import os
 import struct
 import subprocess
 import sys
+import sysconfig
 from pathlib import Path
 
 import pytest
 
 import cosim_host as ch
+from fjr_fmu.cosim.ssp_read import SSPError
+from systems import trivial_ssd
 
 HERE = Path(__file__).parent
 GUID = "{5c7a1e2e-decay-0001}"
@@ -153,21 +156,75 @@ def test_a_bad_config_is_refused_with_its_line(linux_host, tmp_path, line, messa
     assert results is None                       # refused before anything is written
 
 
+def test_the_order_statement_sets_who_steps_first(linux_host, decay, tmp_path):
+    # b before a in Gauss-Seidel: b sees a's x before a's step, as in Jacobi
+    config = two_decays(decay, "linux64", "gauss-seidel") + "order b a\n"
+    _, results = ch.run(linux_host, config, tmp_path)
+    assert [bits(r) for r in results.rows] == [bits(r) for r in euler("jacobi")]
+
+
+# --- pythonfmu FMUs: against fjr-cosim run -------------------------------------------
+
+def python_env(**more):
+    """The environment the pythonfmu FMUs need: our python3 first on PATH
+    (their embedded interpreter takes its home from it)."""
+    return dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",
+                **more)
+
+
+def master_run(system, csv_path, *options):
+    """``fjr-cosim run`` of ``system``: its CSV, read."""
+    subprocess.run([sys.executable, "-m", "fjr_fmu", "run", str(system), "-o", str(csv_path),
+                    *options], check=True, env=python_env(), capture_output=True,
+                   timeout=ch.TIMEOUT)
+    return ch.read_csv(csv_path)
+
+
+def assert_same_columns_to_the_bit(host, master):
+    assert sorted(host.columns) == sorted(master.columns)
+    for name in master.columns:
+        assert bits(host.column(name)) == bits(master.column(name)), name     # no tolerance
+
+
+TRANSFORMED = '<ssc:LinearTransformation factor="2" offset="1"/>'
+
+
+@pytest.mark.parametrize("hold", [False, True], ids=["x integrates", "x held"])
+def test_integer_and_boolean_connections_and_a_transformation_as_fjr_cosim_runs_them(
+        trivial_fmus, linux_host, tmp_path, hold):
+    links = [("gain", "y", "integrator", "u", TRANSFORMED), ("gain", "n", "integrator", "m", "")]
+    links += [("gain", "positive", "integrator", "hold", "")] if hold else []
+    system = trivial_ssd(tmp_path / "sys", trivial_fmus, links)
+    record = ("integrator.m_seen", "integrator.x")
+    master = master_run(system, tmp_path / "master.csv", "--step-size", "0.01", "--record", *record)
+    # plain pythonfmu FMUs (no shim of ours) need libpython loaded before them
+    libpython = Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("LDLIBRARY")
+    host = ch.run_system(linux_host, system, tmp_path, env=python_env(LD_PRELOAD=str(libpython)),
+                         step_size=0.01, record=record)
+    assert_same_columns_to_the_bit(host, master)
+    # the gain's y = 1.5 reaches u as 2 y + 1 = 4: x(1 s) = 4 (Euler, constant input:
+    # exact but for the rounding of 100 additions); a true hold (y > 0) keeps x at 0;
+    # the Integer n (steps taken) is seen by the integrator in the same step (gain first)
+    assert host.column("integrator.x")[-1] == (0.0 if hold else pytest.approx(4.0, abs=1e-12))
+    assert host.column("integrator.m_seen") == [float(k) for k in range(101)]
+
+
+def test_a_string_connection_is_refused_by_the_helper(trivial_fmus, tmp_path):
+    system = trivial_ssd(tmp_path / "sys", trivial_fmus, [("gain", "label", "integrator", "label", "")])
+    with pytest.raises(SSPError, match="the C host passes no String: connection from gain.label"):
+        ch.config_from_ssp(system, tmp_path / "fmus")
+
+
 # --- the robot ------------------------------------------------------------------------
 
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
 def test_the_robots_pythonfmu_fmus_give_fjr_cosim_runs_csv_to_the_bit(
         system, linux_host, tmp_path, algorithm):
-    # pythonfmu's FMUs embed the interpreter of the first python3 on PATH: ours
-    env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
-    subprocess.run([sys.executable, "-m", "fjr_fmu", "run", str(system), "-o",
-                    str(tmp_path / "master.csv"), "--stop-time", "0.2", "--algorithm", algorithm],
-                   check=True, env=env, capture_output=True, timeout=ch.TIMEOUT)
-    master = ch.read_csv(tmp_path / "master.csv")
+    master = master_run(system, tmp_path / "master.csv", "--stop-time", "0.2",
+                        "--algorithm", algorithm)
     config, columns = ch.config_from_ssp(system, tmp_path / "fmus", stop_time=0.2,
                                          record=tuple(master.columns[1:]), algorithm=algorithm)
     assert "order estimator controller plant" in config
-    _, host = ch.run(linux_host, config, tmp_path / "host", env=env)
-    assert sorted(host.columns) == sorted(master.columns) and len(master.rows) == 201
-    for name in master.columns:
-        assert bits(host.column(name)) == bits(master.column(name)), name     # no tolerance
+    _, host = ch.run(linux_host, config, tmp_path / "host", env=python_env())
+    assert len(master.rows) == 201
+    assert_same_columns_to_the_bit(host, master)
