@@ -3,7 +3,7 @@ compiled for linux64 (cc) or win64 (x86_64-w64-mingw32-gcc), a config
 written for a set of unpacked FMUs (or from one of our SSP systems), run
 natively with an empty environment or under wine, its CSV read back.
 
-A missing compiler or wine makes the test that needs it skip, naming the
+A missing mingw-w64 or wine makes the test that needs it skip, naming the
 Debian package that brings it."""
 
 from __future__ import annotations
@@ -37,11 +37,14 @@ def fmi_headers() -> Path:
 
 
 def compiler(platform: str) -> str:
-    """The C compiler for ``platform``; the test skips if there is none."""
+    """The C compiler for ``platform``. Without one a win64 test skips; a
+    linux64 one fails, as the other C tests do (conftest.py): cc is a
+    given of the project's machines."""
     cc, package = PLATFORMS[platform][:2]
     found = shutil.which(cc)
     if found is None:
-        pytest.skip(f"{platform} needs {cc}: apt-get install {package}")
+        (pytest.skip if platform == "win64" else pytest.fail)(
+            f"{platform} needs {cc}: apt-get install {package}")
     return found
 
 

@@ -163,6 +163,17 @@ def test_the_order_statement_sets_who_steps_first(linux_host, decay, tmp_path):
     assert [bits(r) for r in results.rows] == [bits(r) for r in euler("jacobi")]
 
 
+@pytest.mark.parametrize("needs, package", [
+    (lambda: ch.compiler("win64"), "apt-get install gcc-mingw-w64-x86-64"),
+    (ch.wine, "apt-get install wine64 wine"),
+])
+def test_without_mingw_or_wine_the_test_skips_naming_the_debian_package(monkeypatch, needs,
+                                                                       package):
+    monkeypatch.setattr(ch.shutil, "which", lambda name: None)
+    with pytest.raises(pytest.skip.Exception, match=package):
+        needs()
+
+
 # --- pythonfmu FMUs: against fjr-cosim run -------------------------------------------
 
 def python_env(**more):
