@@ -9,7 +9,6 @@ Debian package that brings it."""
 from __future__ import annotations
 
 import csv
-import os
 import shutil
 import subprocess
 from dataclasses import dataclass
@@ -241,6 +240,8 @@ def config_from_ssp(ssp: Path, folder: Path, platform: str = "linux64",
             comp, _, name = item.partition(".")
             if comp not in index or name not in variables[comp]:
                 raise SSPError(f"cannot record {item!r}: no such component.variable")
+            if variables[comp][name].type == "String":
+                raise SSPError(f"cannot record {item!r}: a String, and the results hold numbers")
             records.append((var(index[comp], name), item))
         step = step_size or system.step_size or DEFAULT_STEP
         stop = stop_time if stop_time is not None else system.stop_time
@@ -296,7 +297,6 @@ def run(host: Path, config: str, folder: Path, platform: str = "linux64",
     if check and done.returncode != 0:
         pytest.fail(f"the host failed ({done.returncode}): {done.stderr[-3000:]}")
     return done, read_csv(csv_path) if csv_path.exists() else None
-
 
 
 def run_system(host: Path, ssp: Path, folder: Path, platform: str = "linux64",

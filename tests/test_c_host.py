@@ -2,8 +2,9 @@
 tests/cosim_host.py): the plain C FMU Decay in a loop of two, natively
 with an empty environment and as a win64 program under wine, against the
 Euler recursion and against each other bit for bit; the failures it
-reports; the robot's three pythonfmu FMUs, whose run must be `fjr-cosim
-run`'s to the bit."""
+reports; pythonfmu FMUs (the trivial ones, with Integer and Boolean
+connections, and the robot's three), whose runs must be `fjr-cosim run`'s
+to the bit."""
 
 import os
 import struct
@@ -52,7 +53,8 @@ def decay(host_folder):
     """tests/c_fmu unpacked, with its linux64 binary."""
     folder = host_folder / "decay"
     (folder / "resources").mkdir(parents=True)
-    (folder / "modelDescription.xml").write_bytes((HERE / "c_fmu" / "modelDescription.xml").read_bytes())
+    description = HERE / "c_fmu" / "modelDescription.xml"
+    (folder / "modelDescription.xml").write_bytes(description.read_bytes())
     ch.compile_c("linux64", [HERE / "c_fmu" / "decay.c"],
                  folder / "binaries" / "linux64" / "Decay.so", shared=True)
     return folder
@@ -71,7 +73,7 @@ def two_decays(folder, platform, algorithm, x_max=1e300):
     u_b = 2 x_a + 0.5 through the connection's transformation."""
     fmus = [ch.Fmu(name, folder, "Decay", GUID) for name in ("a", "b")]
     a, b = (lambda vr, t="Real": ch.Var("a", vr, t)), (lambda vr, t="Real": ch.Var("b", vr, t))
-    starts = [(a(U), 3.0), (a(X_MAX), x_max), (b(X0), 0.5)]
+    starts = [(a(K), 2.0), (a(U), 3.0), (a(X_MAX), x_max), (b(K), 2.0), (b(X0), 0.5)]
     return ch.config_text(fmus, H, STEPS * H, platform, starts, links=[(a(X), b(U), 2.0, 0.5)],
                           records=[(a(X), "a.x"), (b(X), "b.x"), (b(N, "Integer"), "b.n")],
                           algorithm=algorithm)
