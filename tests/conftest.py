@@ -35,6 +35,12 @@ def system(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def standalone_system(tmp_path_factory):
+    """system.ssp of the standalone C FMUs (fjr-cosim build --standalone)."""
+    return build_system(tmp_path_factory.mktemp("standalone"), standalone=True)
+
+
+@pytest.fixture(scope="session")
 def unpacked(system, tmp_path_factory):
     """The same system as a folder."""
     folder = tmp_path_factory.mktemp("unpacked")

@@ -35,12 +35,26 @@ NAMES = list(COMPONENTS.values())
 PEAK_SPEED = 0.4 / 1.5 * 315 / 128          # max |P_d'| of the task (as test_cosim)
 
 
-@pytest.fixture(scope="module")
-def fmus(system, tmp_path_factory):
+class Built(dict):
+    """The three FMUs of one flavour (pythonfmu or standalone C), by identifier."""
+    flavour: str
+
+
+@pytest.fixture(scope="module", params=["pythonfmu", "standalone"])
+def fmus(request, tmp_path_factory):
+    system = request.getfixturevalue("system" if request.param == "pythonfmu"
+                                     else "standalone_system")
     out = tmp_path_factory.mktemp("fmus_from_ssp")
     with zipfile.ZipFile(system) as z:
         z.extractall(out)
-    return {name: out / "resources" / f"{name}.fmu" for name in NAMES}
+    built = Built({name: out / "resources" / f"{name}.fmu" for name in NAMES})
+    built.flavour = request.param
+    return built
+
+
+def _pythonfmu_only(fmus, why: str) -> None:
+    if fmus.flavour != "pythonfmu":
+        pytest.skip(f"the pythonfmu flavour's: {why}")
 
 
 def _bound(system, name, tmp_path):
@@ -73,8 +87,10 @@ class _ParameterSet:                          # what simulate_ssp reads of an ss
                            for name, value in values.items()]
 
 
+@pytest.mark.parametrize("flavour", ["system", "standalone_system"])
 @pytest.mark.parametrize("scenario", ["exp1", "exp2"])
-def test_fmpy_simulate_ssp_runs_the_task(system, scenario, tmp_path, monkeypatch):
+def test_fmpy_simulate_ssp_runs_the_task(flavour, scenario, tmp_path, monkeypatch, request):
+    system = request.getfixturevalue(flavour)
     # simulate_ssp starts every connector at 0.0, passes no value through
     # initialisation and its first doStep, and never applies the SSP's
     # bindings: exp2 is the FMUs' defaults, exp1 goes in as its parameter
@@ -441,6 +457,7 @@ def _c_host_run(c_host, fmu, folder, uri, env, steps=3):
 
 
 def test_a_python3_without_numpy_gets_null_and_one_logged_line(fmus, c_host, tmp_path):
+    _pythonfmu_only(fmus, "the standalone FMUs run no python3")
     bare = tmp_path / "bare"
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(bare)], check=True)
     python3 = bare / "bin" / "python3"
@@ -480,6 +497,7 @@ def test_resource_uris_are_decoded_with_awkward_characters(fmus, c_host, tmp_pat
 ])
 def test_a_resource_uri_the_fmu_cannot_use_is_null_and_a_logged_line(fmus, c_host, tmp_path,
                                                                       uri, fragment):
+    _pythonfmu_only(fmus, "the standalone FMUs read no resources")
     env = {"PATH": str(Path(sys.executable).parent)}
     done = _c_host_run(c_host, fmus["FjrPlant"], tmp_path / "fmu", lambda p: uri, env)
     assert done.returncode == 3

@@ -45,7 +45,7 @@ PLATFORMS = {
     "linux64": (os.environ.get("CC", "cc"), "gcc", ".so",
                 ["-fPIC", "-fvisibility=hidden", "-D_POSIX_C_SOURCE=200809L"], ["-lm"]),
     "win64": ("x86_64-w64-mingw32-gcc", "gcc-mingw-w64-x86-64", ".dll",
-              ["-D__USE_MINGW_ANSI_STDIO=1", "-static-libgcc"], []),
+              ["-D__USE_MINGW_ANSI_STDIO=1", "-static-libgcc", "-Wl,--no-insert-timestamp"], []),
 }
 GENERATION_TOOL = "fjr-cosim standalone (C)"
 
@@ -117,9 +117,11 @@ def compile_binary(declaration, platform: str) -> bytes:
         generated = Path(tmp) / f"{declaration.identifier}_tables.c"
         generated.write_text(generated_source(declaration))
         out = Path(tmp) / f"{declaration.identifier}{suffix}"
+        # the generated source by its name alone, from its folder: the same
+        # sources give the same bytes (no temporary path in the binary)
         cmd = [cc, *FLAGS, *flags, f"-I{headers}", f"-I{NATIVE}", f"-DFJR_NOISE_BLOCK={BLOCK}",
-               *(str(NATIVE / s) for s in SOURCES), str(generated), "-o", str(out), *libs]
-        done = subprocess.run(cmd, capture_output=True, text=True)
+               *(str(NATIVE / s) for s in SOURCES), generated.name, "-o", out.name, *libs]
+        done = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp)
         if done.returncode:
             raise BuildError(f"compiling the standalone {declaration.identifier} for {platform} "
                              f"failed:\n{done.stderr.strip()}")

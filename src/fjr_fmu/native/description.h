@@ -89,6 +89,10 @@ int fjr_check_finite_parameters(const fjr_description_t *d, const unsigned int *
  * Python's layout ("1.0", "1e-05", "1e+16", "0.0001", "-0.0", "inf", "nan"). */
 void fjr_repr(double x, char *out, int size);
 
+/* fmi.Component._fmu_names: each group's dataclass name before a field
+ * ("Robot.l1") as the group's ("robot.l1"), as every logged message has it. */
+void fjr_fmu_names(const fjr_description_t *d, const char *message, char *out, int size);
+
 /* Python's f"{x:g}" ("0.05", "1e+76", "inf", "-0"). */
 void fjr_format_g(double x, char *out, int size);
 

@@ -296,9 +296,15 @@ static fmi2Status hand_out(host_t *h, fjr_saved_t *saved, fmi2FMUstate *state)
     return fmi2OK;
 }
 
-static fmi2Status unknown_state(fmi2Component c, const char *what)
+/* The shim's words for a handle that is not one of this instance's: it is
+   compared, never read. */
+static fmi2Status unknown_state(fmi2Component c, const char *call, fmi2FMUstate state)
 {
-    fjr_fail(S(c), what, "not a state of this FMU instance (freed, or another instance's)");
+    host_t *h = c;
+    char text[512];
+    snprintf(text, sizeof text, "%s: %s: %p is not a live FMU state of this instance (freed, "
+             "of another instance or FMU, or never made)", h->s->name, call, state);
+    emit(&h->cb, h->s->name, h->logging, fmi2Error, text);
     return fmi2Error;
 }
 
@@ -309,7 +315,7 @@ FMI2_Export fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
     if (!c || !state) return fmi2Error;
     if (*state) {                                   /* FMI 2.0: overwrite a state of ours */
         node = handed(h, *state);
-        if (!node) return unknown_state(c, "saving an FMU state");
+        if (!node) return unknown_state(c, "fmi2GetFMUstate", *state);
         fjr_state_save(h->s, node->saved);
         return fmi2OK;
     }
@@ -321,7 +327,7 @@ FMI2_Export fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
     state_node_t *node;
     if (!c) return fmi2Error;
     node = handed(c, state);
-    if (!node) return unknown_state(c, "restoring an FMU state");
+    if (!node) return unknown_state(c, "fmi2SetFMUstate", state);
     return status(fjr_state_restore(S(c), node->saved));
 }
 
@@ -340,7 +346,7 @@ FMI2_Export fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
             *state = NULL;
             return fmi2OK;
         }
-    return unknown_state(c, "freeing an FMU state");
+    return unknown_state(c, "fmi2FreeFMUstate", *state);
 }
 
 FMI2_Export fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size)
@@ -348,7 +354,7 @@ FMI2_Export fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate 
     state_node_t *node;
     if (!c || !size) return fmi2Error;
     node = handed(c, state);
-    if (!node) return unknown_state(c, "sizing an FMU state");
+    if (!node) return unknown_state(c, "fmi2SerializedFMUstateSize", state);
     *size = fjr_state_size(node->saved);
     return fmi2OK;
 }
@@ -359,7 +365,7 @@ FMI2_Export fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state
     state_node_t *node;
     if (!c || !bytes) return fmi2Error;
     node = handed(c, state);
-    if (!node) return unknown_state(c, "serialising an FMU state");
+    if (!node) return unknown_state(c, "fmi2SerializeFMUstate", state);
     if (size < fjr_state_size(node->saved)) {
         fjr_fail(S(c), "serialising an FMU state", "%zu bytes are too few: it takes %zu", size,
                  fjr_state_size(node->saved));

@@ -74,7 +74,9 @@ int fjr_fail(fjr_instance_t *s, const char *what, const char *fmt, ...)
     va_start(ap, fmt);
     vsnprintf(text_, sizeof text_, fmt, ap);
     va_end(ap);
-    snprintf(s->message, sizeof s->message, "%s: %s failed: %s", s->name, what, text_);
+    char whole[FJR_MESSAGE];
+    snprintf(whole, sizeof whole, "%s: %s failed: %s", s->name, what, text_);
+    fjr_fmu_names(s->d, whole, s->message, sizeof s->message);
     s->values[s->d->status_vr] = 3;
     if (s->log) s->log(s, 3, s->message);
     return FAILED;

@@ -175,7 +175,7 @@ static int whole(double x, double lo, double hi) { return x == floor(x) && x >= 
 static const char *take_state(fjr_core_t *into, const fjr_core_t *from)
 {
     int i;
-    if (from->kind != into->kind) return "kind (another estimator mode or FMU)";
+    if (from->kind != into->kind) return "kind";
     if (!isfinite(from->t0)) return "t0";
     if (!(from->h == 0.0 || (isfinite(from->h) && from->h > 0.0))) return "h";
     if (from->k < 0 || from->k > (1LL << 53)) return "k";
@@ -275,6 +275,7 @@ fjr_saved_t *fjr_state_from_bytes(fjr_instance_t *s, const unsigned char *in, si
     p = take(&r, sizeof core, "core");
     if (p) memcpy(&core, p, sizeof core);
     if (!r.error && r.at != r.size) r.error = "trailing bytes";
+    if (!r.error && (core.kind < -1 || core.kind > FJR_CONTROLLER)) r.error = "kind";
     if (r.error) {
         fjr_fail(s, what, "the field %s is missing or malformed", r.error);
     } else if (core.kind >= 0 && fjr_build(tmp, what)) {

@@ -661,7 +661,7 @@ static int word(unsigned char c)
 
 /* re.sub(rf"\b{owner}\.(?=\w)", f"{group}.", message) for each group in
    order, into out. */
-static void fmu_names(const fjr_description_t *d, const char *message, char *out, int size)
+void fjr_fmu_names(const fjr_description_t *d, const char *message, char *out, int size)
 {
     text_t a = {NULL, 0, 0, 0}, b = {NULL, 0, 0, 0};
     int g;
@@ -694,7 +694,7 @@ static void fmu_names(const fjr_description_t *d, const char *message, char *out
 static int report(const fjr_description_t *d, int failed, text_t *t, char *msg, int size)
 {
     if (failed)
-        fmu_names(d, t->broken ? "out of memory while writing the message" : t->s, msg, size);
+        fjr_fmu_names(d, t->broken ? "out of memory while writing the message" : t->s, msg, size);
     else
         copy_out("", msg, size);
     free(t->s);
