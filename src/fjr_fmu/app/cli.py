@@ -13,10 +13,34 @@ import sys
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse that reports a usage mistake in one line (exit code 2)."""
+    """argparse that reports a usage mistake in one line (exit code 2); an
+    epilog may be a function, called only when the help is shown."""
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+    def format_help(self):
+        if callable(self.epilog):
+            self.epilog = self.epilog()
+        return super().format_help()
+
+
+PARAMETER_SET_HELP = ("a variant of the system by name (default: its SystemStructure.ssd), "
+                      "each component's bindings applied in order as SSP 1.0 says; in an older "
+                      "system with several named sets in one SSD, the sets of that name")
+
+
+def _variants_epilog() -> str:
+    """The variants of build/system.ssp (imported only for --help: the
+    scenarios import numpy)."""
+    from .system import variants_help
+    return variants_help()
+
+
+def _with_variants(sub, name: str, **kw):
+    """A sub-command whose help ends with the variants of build/system.ssp."""
+    return sub.add_parser(name, epilog=_variants_epilog,
+                          formatter_class=argparse.RawDescriptionHelpFormatter, **kw)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -25,9 +49,9 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     build = sub.add_parser("build", help="build the three FMUs and system.ssp")
     build.add_argument("dest", nargs="?", default="build", help="output folder (default: build)")
-    run = sub.add_parser("run", help="co-simulate an SSP system")
+    run = _with_variants(sub, "run", help="co-simulate an SSP system")
     run.add_argument("ssp", help="an .ssp archive or a folder with SystemStructure.ssd")
-    run.add_argument("--parameter-set", help="named parameter set (default: each component's first)")
+    run.add_argument("--parameter-set", metavar="NAME", help=PARAMETER_SET_HELP)
     run.add_argument("--stop-time", type=float, help="s (default: the SSD's DefaultExperiment)")
     run.add_argument("--step-size", type=float, help="s (default: the SSD's, else 0.001)")
     run.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default="gauss-seidel")
@@ -47,10 +71,13 @@ def _parser() -> argparse.ArgumentParser:
     plot = sub.add_parser("plot", help="draw the paper's figures from a results CSV")
     plot.add_argument("results", help="a results CSV of fjr-cosim run")
     plot.add_argument("-o", "--outdir", default="figures", help="folder for the PNGs (default: figures)")
-    from .sweep_cli import add_parser as add_sweep_parser
-    add_sweep_parser(sub)
-    check = sub.add_parser("validate", help="check an FMU or an SSP; exit code = problems found")
+    from .sweep_cli import add_options as add_sweep_options
+    add_sweep_options(_with_variants(sub, "sweep", help="many runs of an SSP system: a grid or "
+                                    "Monte Carlo"), PARAMETER_SET_HELP)
+    check = _with_variants(sub, "validate", help="check an FMU or an SSP; exit code = problems found")
     check.add_argument("file", help="an .fmu, an .ssp or a folder with SystemStructure.ssd")
+    check.add_argument("--parameter-set", metavar="NAME",
+                       help="check only this variant of a system (default: every variant)")
     _extract_limit_option(check)
     return parser
 
@@ -117,7 +144,8 @@ def _build(args) -> int:
 
 def _validate(args) -> int:
     from ..cosim.validate import problems
-    found = problems(args.file, args.max_extract_mb * 1e6)
+    found = problems(args.file, args.max_extract_mb * 1e6, args.parameter_set,
+                     warn=lambda m: print(f"warning: {m}"))
     for p in found:
         print(p)
     print(f"{args.file}: {len(found)} problem{'s' if len(found) != 1 else ''}")
@@ -175,7 +203,7 @@ def _run(args) -> int:
     stop = _StopRequests()
     execution, config = None, None
     try:
-        config = load(args.ssp, args.max_extract_mb * 1e6)
+        config = load(args.ssp, args.max_extract_mb * 1e6, args.parameter_set)
         known = {f"{c}.{v}" for c, comp in config.components.items() for v in comp.connectors}
         wanted = [s for s in DIAGNOSTICS if s in known or _in_fmu(config, s)] + args.record
         if args.stop_time is None:
@@ -233,20 +261,21 @@ def parse_overrides(items: list[str]) -> dict[str, str]:
 def _warn_if_the_task_is_cut(config, parameter_set: str | None, overrides: dict) -> None:
     """The robot's task lasts task.t_rest + 2 task.T_move (the controller's
     values in the chosen parameter set and --set); a system whose default
-    stop time differs (system.ssp stops at exp2's 3 s) would cut it or
-    outlast it without a word."""
+    stop time differs (each variant of system.ssp stops at the end of its
+    scenario's task, which --set may move) would cut it or outlast it
+    without a word."""
     import dataclasses
 
     from ..model.parameters import Task
     comp = config.components.get("controller")
     if comp is None or config.stop_time is None:
         return
-    given = {name: value for name, (_, value) in comp.values_of(parameter_set).items()}
+    given = {name: value for name, (_, value) in config.parameters(parameter_set)["controller"].items()}
     given.update({n.partition(".")[2]: v for n, v in overrides.items() if n.startswith("controller.")})
     fields = {f: float(given[f"task.{f}"]) for f in ("t_rest", "T_move") if f"task.{f}" in given}
     length = dataclasses.replace(Task(), **fields).duration
     if abs(length - config.stop_time) > 1e-9 * length:
-        print(f"fjr-cosim run: warning: the task of {parameter_set or 'the default set'} lasts "
+        print(f"fjr-cosim run: warning: the task of {parameter_set or config.name} lasts "
               f"{length:g} s (task.t_rest + 2 task.T_move), the system stops at "
               f"{config.stop_time:g} s: pass --stop-time {length:g} to run all of it",
               file=sys.stderr)

@@ -95,7 +95,7 @@ def _prepare(args, varies: list[Vary]) -> tuple[Settings, list[str]]:
         fixed = parse_overrides(args.set)
     except ValueError as e:
         raise SpecError(str(e)) from None
-    config = load(args.ssp)
+    config = load(args.ssp, variant=args.parameter_set)
     execution = None
     try:
         execution = Execution(config, args.parameter_set, args.step_size, args.stop_time,

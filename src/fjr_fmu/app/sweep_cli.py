@@ -4,11 +4,10 @@ without importing the sweep; :mod:`fjr_fmu.app.sweep` does the work)."""
 from __future__ import annotations
 
 
-def add_parser(sub) -> None:
-    """The ``sweep`` sub-command's options."""
-    p = sub.add_parser("sweep", help="many runs of an SSP system: a grid or Monte Carlo")
+def add_options(p, parameter_set_help: str) -> None:
+    """The ``sweep`` sub-command's options, on its parser ``p``."""
     p.add_argument("ssp", help="an .ssp archive or a folder with SystemStructure.ssd")
-    p.add_argument("--parameter-set", help="named parameter set (default: each component's first)")
+    p.add_argument("--parameter-set", metavar="NAME", help=parameter_set_help)
     p.add_argument("--set", action="append", default=[], metavar="COMPONENT.VARIABLE=VALUE",
                    help="a fixed override of every run, as in run (repeatable)")
     p.add_argument("--vary", action="append", default=[], metavar="COMPONENT.VARIABLE=SPEC",

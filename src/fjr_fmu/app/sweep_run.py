@@ -67,7 +67,7 @@ class WorkerSystem:
         try:
             path = Path(self.folder) / "system.ssp"
             path.write_bytes(ssp)
-            self.config = load(path)
+            self.config = load(path, variant=settings.parameter_set)
         except BaseException:
             shutil.rmtree(self.folder, ignore_errors=True)
             raise

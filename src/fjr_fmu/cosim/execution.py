@@ -9,7 +9,8 @@ plans how values move; :mod:`fjr_fmu.cosim.algorithm` steps them
 (Gauss-Seidel or Jacobi); an observer records (:mod:`fjr_fmu.cosim.results`).
 
 - Initialisation: every FMU gets setupExperiment, enters initialisation
-  mode, gets the chosen parameter set, then values are passed along the
+  mode, gets the chosen parameter set (all its component's bindings in
+  the variant read, in order: SSP 1.0), then values are passed along the
   connections (value = factor * source + offset) until no input changes,
   the sources in the order the start values flow (each FMU's
   InitialUnknowns, :func:`~fjr_fmu.cosim.algorithm.start_links`): in a
@@ -94,6 +95,9 @@ class Execution:
             self.index = {s.name: i for i, s in enumerate(self.slaves)}
             self.links = self._links()
             self.parameters = self._parameters(parameter_set)
+            if config.merges(parameter_set):
+                for message in config.binding_conflicts():
+                    warn(message)
             self._override(overrides or {})
             self.recorded = self._recorded(record)
             self.coupling = ALGORITHMS[algorithm](self.slaves, self.links)
@@ -123,14 +127,12 @@ class Execution:
                 for c, src, dst in resolved]
 
     def _parameters(self, name: str | None) -> list[dict[str, tuple[str, object]]]:
-        """For each slave: the values of the chosen parameter set."""
-        known = self.config.parameter_set_names()
-        if name is not None and name not in known:
-            raise SSPError(f"unknown parameter set {name!r}; the system has "
-                           f"{', '.join(known) or 'none'}")
+        """For each slave: the values of the chosen parameter set (the
+        variant read, by the SSP 1.0 rule; see SystemConfig.parameters)."""
+        given = self.config.parameters(name)
         chosen = []
         for slave in self.slaves:
-            values = self.config.components[slave.name].values_of(name)
+            values = given[slave.name]
             for var, (kind, value) in values.items():
                 if var not in slave.variables:
                     raise SSPError(f"parameter set {name or 'default'}: component {slave.name!r} "

@@ -3,10 +3,19 @@ configuration, as libcosim's ssp_loader does: the master never touches XML.
 
 Read: components (FMUs), their connectors, connections with their linear
 transformations, parameter bindings (.ssv files and inline
-ssd:ParameterValues, each a named parameter set), the DefaultExperiment
-with the step size from the OSP annotation. Every document is validated
-against the SSP 1.0 XSD that fmpy ships; XML entities, DTDs and network
-access are refused; archive members may not leave the extraction folder.
+ssd:ParameterValues), the DefaultExperiment with the step size from the
+OSP annotation. Every document is validated against the SSP 1.0 XSD that
+fmpy ships; XML entities, DTDs and network access are refused; archive
+members may not leave the extraction folder.
+
+Variants (SSP 1.0, 5.1): every ``.ssd`` at the root of a system is a
+variant of it, named by its ``name`` attribute; ``SystemStructure.ssd`` is
+the default. One variant is read at a time. Its parameters are, for each
+component, all its bindings applied in document order, a later binding's
+value winning (SSP 1.0, 5.3.5). Older systems selected one binding by the
+name of its parameter set (fjr-cosim's system.ssp before issue 22 bound
+every scenario in one SSD): a name that is no variant but names parameter
+sets in the bindings still selects those (:meth:`SystemConfig.parameters`).
 """
 
 from __future__ import annotations
@@ -48,6 +57,7 @@ class Connector:
 class ParameterSet:
     name: str | None
     values: dict[str, tuple[str, object]]   # parameter name -> (type, value)
+    source: str = "inline"                  # the .ssv it came from
 
 
 @dataclass
@@ -57,12 +67,28 @@ class Component:
     connectors: dict[str, Connector]
     parameter_sets: list[ParameterSet]
 
-    def values_of(self, name: str | None) -> dict[str, tuple[str, object]]:
-        """The values of parameter set ``name`` (None: the first binding, as
-        libcosim applies by default); none if this component has no such set."""
-        if name is None:
-            return self.parameter_sets[0].values if self.parameter_sets else {}
+    def values(self) -> dict[str, tuple[str, object]]:
+        """What SSP 1.0 applies: every binding in document order, a later
+        binding's value winning."""
+        merged = {}
+        for pset in self.parameter_sets:
+            merged.update(pset.values)
+        return merged
+
+    def values_of(self, name: str) -> dict[str, tuple[str, object]]:
+        """The values of the first binding whose parameter set is named
+        ``name`` (the reading of older systems); none if it has no such set."""
         return next((s.values for s in self.parameter_sets if s.name == name), {})
+
+    def conflicts(self) -> list[tuple[str, list[tuple[ParameterSet, object]]]]:
+        """The variables several bindings set to different values, each with
+        the bindings that set it and their values, in document order."""
+        setters: dict[str, list[tuple[ParameterSet, object]]] = {}
+        for pset in self.parameter_sets:
+            for var, value in pset.values.items():
+                setters.setdefault(var, []).append((pset, value))
+        return [(var, found) for var, found in setters.items()
+                if len({repr(v) for _, v in found}) > 1]
 
 
 @dataclass
@@ -77,7 +103,7 @@ class Connection:
 
 @dataclass
 class SystemConfig:
-    name: str
+    name: str                                 # the variant's name (its SSD's name attribute)
     root: Path
     components: dict[str, Component]          # in the order the SSD lists them
     connections: list[Connection]
@@ -85,12 +111,77 @@ class SystemConfig:
     stop_time: float | None = None
     step_size: float | None = None
     cleanup: list[Path] = field(default_factory=list)
+    variants: dict[str, Path] = field(default_factory=dict)   # name -> SSD, the default first
+    ssd: Path | None = None                   # the SSD this configuration was read from
 
-    def parameter_set_names(self) -> list[str]:
+    @property
+    def default_variant(self) -> str:
+        return next(iter(self.variants), self.name)
+
+    def binding_names(self) -> list[str]:
+        """The names of the parameter sets this variant's bindings carry."""
         names = []
         for c in self.components.values():
             names += [p.name for p in c.parameter_sets if p.name and p.name not in names]
         return names
+
+    def parameter_set_names(self) -> list[str]:
+        """The names --parameter-set takes: the variants, then the names of
+        parameter sets in this variant's bindings (older systems)."""
+        names = list(self.variants) or [self.name]
+        return names + [n for n in self.binding_names() if n not in names]
+
+    def merges(self, name: str | None) -> bool:
+        """Whether ``name`` means this variant as SSP 1.0 reads it (all
+        bindings), not one named parameter set of its bindings."""
+        return name is None or name == self.name
+
+    def parameters(self, name: str | None = None) -> dict[str, dict[str, tuple[str, object]]]:
+        """Each component's parameter values: this variant's (``name`` None
+        or this variant's name) by the SSP 1.0 rule, or, where ``name`` is
+        no variant but names parameter sets of the bindings (an older
+        system), the first binding of that name of each component."""
+        if self.merges(name):
+            return {c: comp.values() for c, comp in self.components.items()}
+        if name in self.variants:
+            raise SSPError(f"parameter set {name!r} is the variant {self.variants[name].name}, "
+                           f"not the {self.ssd.name if self.ssd else 'SSD'} read: load the "
+                           f"system with variant={name!r}")
+        if name in self.binding_names():
+            return {c: comp.values_of(name) for c, comp in self.components.items()}
+        raise SSPError(self.unknown(name))
+
+    def unknown(self, name: str) -> str:
+        """The message for a parameter set this system does not have."""
+        variants = [f"{v} (default)" if v == self.default_variant else v
+                    for v in (self.variants or [self.name])]
+        others = [n for n in self.binding_names() if n not in self.variants]
+        return (f"unknown parameter set {name!r}; the system's variants: {', '.join(variants)}"
+                + (f"; parameter sets its bindings name: {', '.join(others)}" if others else ""))
+
+    def binding_conflicts(self) -> list[str]:
+        """One line per component whose bindings set one variable to
+        different values (SSP 1.0 applies them in order: the last wins)."""
+        lines = []
+        for cname, comp in self.components.items():
+            found = comp.conflicts()
+            if not found:
+                continue
+            var, setters = found[0]
+            said = ", ".join(f"{value!r} ({p.name or p.source})" for p, value in setters[:3])
+            more = ", ..." if len(setters) > 3 else ""
+            lines.append(f"component {cname!r}: {len(comp.parameter_sets)} parameter bindings "
+                         f"set {len(found)} variable{'s' if len(found) != 1 else ''} to different "
+                         f"values, e.g. {var} = {said}{more}; SSP 1.0 applies them in order, the "
+                         f"last one wins ({var} = {setters[-1][1]!r})")
+        return lines
+
+    def read_variant(self, name: str) -> SystemConfig:
+        """Another variant of the same system, from the same folder (which
+        this configuration keeps and removes)."""
+        if name not in self.variants:
+            raise SSPError(self.unknown(name))
+        return _read_ssd(self.root, self.variants, name)
 
     def close(self) -> None:
         for path in self.cleanup:
@@ -200,16 +291,19 @@ def _check_depth(what: str, path: str) -> None:
 
 
 def _safe_extract(archive: Path, limit: float) -> Path:
-    """The SSD of an .ssp and the files it references (FMUs, .ssv), unpacked
-    into a new temporary folder."""
+    """The SSDs at the root of an .ssp (its variants) and the files they
+    reference (FMUs, .ssv), unpacked into a new temporary folder."""
     target = Path(tempfile.mkdtemp(prefix="fjr_ssp_"))
     try:
         try:
             with zipfile.ZipFile(archive) as z:
-                if SSD_NAME not in z.namelist():
-                    raise SSPError(f"{archive}: no {SSD_NAME} at the root of the archive")
-            extract(archive, target, limit, {PurePosixPath(SSD_NAME)})
-            extract(archive, target, limit, _referenced(target / SSD_NAME))
+                names = z.namelist()
+            if SSD_NAME not in names:
+                raise SSPError(f"{archive}: no {SSD_NAME} at the root of the archive")
+            ssds = {PurePosixPath(n) for n in names if "/" not in n and n.endswith(".ssd")}
+            extract(archive, target, limit, ssds)
+            extract(archive, target, limit,
+                    set().union(*(_referenced(target / n) for n in ssds)) - ssds)
         except (zipfile.BadZipFile, OSError, EOFError) as e:
             raise SSPError(f"{archive}: not an SSP archive (a zip file): {e}") from None
     except BaseException:
@@ -232,9 +326,11 @@ def _referenced(ssd: Path) -> set[PurePosixPath]:
             if el.get("source")}
 
 
-def load(path: str | Path, limit: float = EXTRACT_LIMIT) -> SystemConfig:
+def load(path: str | Path, limit: float = EXTRACT_LIMIT, variant: str | None = None) -> SystemConfig:
     """The system in ``path`` (an .ssp archive or a folder holding the SSD;
-    an archive unpacks to at most ``limit`` bytes)."""
+    an archive unpacks to at most ``limit`` bytes): its variant named
+    ``variant``, or the default one (SystemStructure.ssd) if it has no
+    variant of that name (see :meth:`SystemConfig.parameters`)."""
     path = Path(path)
     kind = input_kind(path)
     root, cleanup = (path, []) if kind == "folder" else (None, None)
@@ -242,7 +338,8 @@ def load(path: str | Path, limit: float = EXTRACT_LIMIT) -> SystemConfig:
         root = _safe_extract(path, limit)
         cleanup = [root]
     try:
-        config = _read_ssd(root)
+        variants = variant_files(root)
+        config = _read_ssd(root, variants, variant if variant in variants else None)
     except BaseException:
         for p in cleanup:
             shutil.rmtree(p, ignore_errors=True)
@@ -267,10 +364,40 @@ def input_kind(path: Path) -> str:
     return "file"
 
 
-def _read_ssd(root: Path) -> SystemConfig:
-    ssd_path = root / SSD_NAME
-    if not ssd_path.is_file():
+def variant_files(root: Path) -> dict[str, Path]:
+    """The variants of the system in folder ``root``: each ``.ssd`` at the
+    root, named by its ``name`` attribute (the file's stem where it has
+    none), the default (SystemStructure.ssd) first, then by name."""
+    default = root / SSD_NAME
+    if not default.is_file():
         raise SSPError(f"{root}: no {SSD_NAME}")
+    variants: dict[str, Path] = {}
+    for path in [default] + sorted(p for p in root.glob("*.ssd") if p != default and p.is_file()):
+        name = _variant_name(path)
+        if name in variants:
+            raise SSPError(f"{root}: two variants named {name!r}: {variants[name].name} and "
+                           f"{path.name} (the name attribute of an SSD names its variant)")
+        variants[name] = path
+    first, *others = variants.items()
+    return dict([first] + sorted(others))
+
+
+def _variant_name(path: Path) -> str:
+    """An SSD's name attribute, read without validation (the full reading
+    of the variant checks it); the file's stem if it has none."""
+    from lxml import etree
+    try:
+        data = path.read_bytes()
+        if b"<!DOCTYPE" not in data and b"<!ENTITY" not in data:
+            return etree.fromstring(data, _parser()).get("name") or path.stem
+    except (OSError, etree.XMLSyntaxError):
+        pass
+    return path.stem
+
+
+def _read_ssd(root: Path, variants: dict[str, Path], name: str | None) -> SystemConfig:
+    """Variant ``name`` (None: the default) of the system in ``root``."""
+    ssd_path = variants[name] if name is not None else root / SSD_NAME
     doc = parse(ssd_path, "SystemStructureDescription.xsd")
     system = doc.find("ssd:System", NS)
     elements = system.find("ssd:Elements", NS)
@@ -286,7 +413,8 @@ def _read_ssd(root: Path) -> SystemConfig:
     if not components:
         raise SSPError(f"{ssd_path}: the system has no components: nothing to run")
     connections = [_connection(c) for c in system.findall("ssd:Connections/ssd:Connection", NS)]
-    config = SystemConfig(doc.get("name") or system.get("name"), root, components, connections)
+    config = SystemConfig(doc.get("name") or system.get("name"), root, components, connections,
+                          variants=variants, ssd=ssd_path)
     _experiment(doc, config)
     return config
 
@@ -326,6 +454,7 @@ def _binding(root: Path, ssd_path: Path, b) -> ParameterSet:
             raise SSPError(f"{ssd_path}:{b.sourceline}: ParameterBinding with neither a "
                            f"source nor inline ParameterValues")
     values = {}
+    source = b.get("source") or f"inline in {ssd_path.name}"
     for p in pset.findall("ssv:Parameters/ssv:Parameter", NS):
         value = next(iter(p))
         kind = value.tag.split("}")[1]
@@ -333,7 +462,7 @@ def _binding(root: Path, ssd_path: Path, b) -> ParameterSet:
         converted = {"Real": float, "Integer": int, "Boolean": lambda s: s in ("true", "1"),
                      "String": str}.get(kind, str)(raw)
         values[prefix + p.get("name")] = (kind, converted)
-    return ParameterSet(pset.get("name"), values)
+    return ParameterSet(pset.get("name"), values, source)
 
 
 def _connection(c) -> Connection:
@@ -359,7 +488,7 @@ def _experiment(doc, config: SystemConfig) -> None:
         except ValueError:
             h = math.nan
         if not (math.isfinite(h) and h > 0):
-            raise SSPError(f"{config.root / SSD_NAME}:{fixed.sourceline}: osp:FixedStepAlgorithm "
+            raise SSPError(f"{config.ssd}:{fixed.sourceline}: osp:FixedStepAlgorithm "
                            f"baseStepSize={raw!r} is not a positive number of seconds")
         config.step_size = h
 
