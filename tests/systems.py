@@ -63,8 +63,9 @@ def trivial_ssd(folder: Path, fmus, connections, bindings="", experiment=True, t
 
 
 def cosim(ssp, scenario=None, tmp=None, **kw):
-    """(columns, rows) of a run of ``ssp`` recording the robot's signals."""
-    config = load(ssp)
+    """(columns, rows) of a run of ``ssp`` (its variant ``scenario``)
+    recording the robot's signals."""
+    config = load(ssp, variant=scenario)
     execution = Execution(config, scenario, record=tuple(DIAGNOSTICS), **kw)
     observer = CSVObserver(Path(tmp or ssp.parent) / f"{scenario}-{kw.get('algorithm', 'gs')}.csv",
                            execution.columns())

@@ -96,7 +96,7 @@ def test_entities_are_never_expanded(unpacked, tmp_path, scratch, capsys):
                  f'<!ENTITY e "xxxxxxxxxx"><!ENTITY b "&e;&e;&e;&e;&e;&e;&e;&e;">]>')
     folder = tmp_path / "edited"
     (folder / SSD_NAME).write_text((folder / SSD_NAME).read_text()
-                                   .replace('name="fjr-cosim"', 'name="&x;&b;"', 1))
+                                   .replace('name="exp2"', 'name="&x;&b;"', 1))
     ssp = archive(folder, tmp_path / "entities.ssp")
     err = refused(ssp, tmp_path, capsys)
     assert "DOCTYPE declarations (DTDs, entities) are not allowed" in err
@@ -184,7 +184,8 @@ def test_a_connector_declared_with_the_wrong_kind(trivial_fmus, tmp_path, scratc
 
 def test_an_unknown_parameter_set(system, tmp_path, scratch, capsys):
     err = refused(system, tmp_path, capsys, "--parameter-set", "exp3")
-    assert "unknown parameter set 'exp3'; the system has exp2, exp1" in err
+    assert ("unknown parameter set 'exp3'; the system's variants: exp2 (default), exp1, "
+            "exp1-mismatch, " in err and err.endswith(", free"))
 
 
 def test_a_binding_to_a_variable_the_fmu_lacks(trivial_fmus, tmp_path, scratch, capsys):
@@ -214,7 +215,7 @@ def _mutate(text: str, rng: random.Random) -> str:
             else text.replace('source="resources/FjrPlant.fmu"', 'source="../../etc/passwd"', 1)
     if kind == 5:                                                    # an entity bomb
         return ('<?xml version="1.0"?><!DOCTYPE a [<!ENTITY e "xxxxxxxxxx">]>'
-                + text.split("?>", 1)[1].replace('name="fjr-cosim"', 'name="&e;"', 1))
+                + text.split("?>", 1)[1].replace('name="exp2"', 'name="&e;"', 1))
     return text[:i]                                                  # truncated file
 
 

@@ -34,52 +34,105 @@ def reference(name):
 
 # --- the SSP file -------------------------------------------------------------
 
-def test_ssd_and_ssvs_are_valid_ssp(system, tmp_path):
+def test_every_variant_and_its_parameter_sets_are_valid_ssp(system, tmp_path):
+    # the schema check of every SSD at the root (each a variant) and every
+    # .ssv, by the reader's own validation against fmpy's SSP 1.0 XSDs
     with zipfile.ZipFile(system) as z:
         z.extractall(tmp_path)
         names = z.namelist()
-    doc = parse(tmp_path / "SystemStructure.ssd", "SystemStructureDescription.xsd")
+    ssds = sorted(n for n in names if "/" not in n and n.endswith(".ssd"))
+    assert ssds == sorted(["SystemStructure.ssd"] + [f"{n}.ssd" for n in SCENARIOS if n != DEFAULT])
     for name in names:
         if name.endswith(".ssv"):
             parse(tmp_path / name, "SystemStructureParameterValues.xsd")
-    components = [c.get("name") for c in doc.iterfind("ssd:System/ssd:Elements/ssd:Component", NS)]
-    assert components == ["estimator", "controller", "plant"]
-    algorithm = doc.find("ssd:DefaultExperiment/ssd:Annotations/ssc:Annotation/osp:Algorithm/"
-                         "osp:FixedStepAlgorithm", NS)
-    assert algorithm.get("baseStepSize") == "0.001"
-    assert doc.find("ssd:DefaultExperiment", NS).get("stopTime") == "3.0"
+    for ssd in ssds:
+        doc = parse(tmp_path / ssd, "SystemStructureDescription.xsd")
+        scenario = DEFAULT if ssd == "SystemStructure.ssd" else ssd[:-len(".ssd")]
+        assert doc.get("name") == scenario and doc.get("description") == SCENARIOS[scenario].doc
+        components = [c.get("name") for c in doc.iterfind("ssd:System/ssd:Elements/ssd:Component", NS)]
+        assert components == ["estimator", "controller", "plant"]
+        algorithm = doc.find("ssd:DefaultExperiment/ssd:Annotations/ssc:Annotation/osp:Algorithm/"
+                             "osp:FixedStepAlgorithm", NS)
+        assert algorithm.get("baseStepSize") == "0.001"
+        # each variant lasts its scenario's task (exp2-rest: 0.5 s more)
+        stop = float(doc.find("ssd:DefaultExperiment", NS).get("stopTime"))
+        assert stop == SCENARIOS[scenario].setup.task.duration == (3.5 if scenario == "exp2-rest" else 3.0)
+        for c in doc.iterfind("ssd:System/ssd:Elements/ssd:Component", NS):
+            bindings = c.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS)
+            assert [b.get("source") for b in bindings] == [f"resources/{scenario}/{c.get('name')}.ssv"]
+        connectors = list(doc.iterfind(".//ssd:Connector", NS))
+        assert connectors and all(len(list(c)) == 1 for c in connectors)      # typed
+
+
+def _ssp_1_0_values(root, ssd):
+    """Each component's parameters as SSP 1.0 applies them, read here with
+    ElementTree alone: every ParameterBinding in document order (its .ssv,
+    or inline values, under its prefix), a later value replacing an earlier."""
+    from xml.etree import ElementTree as ET
+    doc = ET.parse(root / ssd).getroot()
+    kinds = {"Real": float, "Integer": int, "Boolean": lambda v: v in ("true", "1"), "String": str}
+    out = {}
     for c in doc.iterfind("ssd:System/ssd:Elements/ssd:Component", NS):
-        bindings = c.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS)
-        assert bindings[0].get("source") == f"resources/{DEFAULT}/{c.get('name')}.ssv"
-        assert len(bindings) == len(SCENARIOS)
-    connectors = list(doc.iterfind(".//ssd:Connector", NS))
-    assert connectors and all(len(list(c)) == 1 for c in connectors)      # typed
+        values = out.setdefault(c.get("name"), {})
+        for b in c.iterfind("ssd:ParameterBindings/ssd:ParameterBinding", NS):
+            pset = (ET.parse(root / b.get("source")).getroot() if b.get("source")
+                    else b.find("ssd:ParameterValues/ssv:ParameterSet", NS))
+            for p in pset.iterfind("ssv:Parameters/ssv:Parameter", NS):
+                (v,) = list(p)
+                kind = v.tag.split("}")[1]
+                values[b.get("prefix", "") + p.get("name")] = kinds[kind](v.get("value"))
+    return out
 
 
-def test_parameter_sets_carry_the_scenarios(system):
+def test_the_ssp_1_0_reading_of_system_ssp_is_exp2_and_of_each_variant_its_scenario(system,
+                                                                                 tmp_path):
+    # SSP 1.0 applies every binding of a component in order; so does this
+    # test's own reader. SystemStructure.ssd must mean exp2 to it, each
+    # other SSD its own scenario: the scenario's every field (each
+    # component's view of it: parameter_values, what the FMUs' parameters
+    # are) and a few physical values written out by hand.
+    from fjr_fmu.app.system import parameter_values
+    with zipfile.ZipFile(system) as z:
+        z.extractall(tmp_path)
+    default = _ssp_1_0_values(tmp_path, "SystemStructure.ssd")
+    assert default["plant"]["payload.m"] == 0.98                  # the 0.98 kg block
+    assert default["plant"]["noise.sigma_q"] == 0.05               # exp2's sensor noise, rad
+    assert default["estimator"]["estimation.mode"] == "lqe"
+    assert default["plant"]["wall.model"] != "none"                # not free's reading
+    for name, sc in SCENARIOS.items():
+        ssd = "SystemStructure.ssd" if name == DEFAULT else f"{name}.ssd"
+        assert _ssp_1_0_values(tmp_path, ssd) == parameter_values(sc), name
+
+
+def test_the_reader_gives_each_variant_its_scenario(system):
     config = load(system)
     try:
-        assert config.parameter_set_names()[0] == DEFAULT
-        assert set(config.parameter_set_names()) == set(SCENARIOS)
-        plant = config.components["plant"]
-        by_name = {p.name: p.values for p in plant.parameter_sets}
-        assert by_name["exp2"]["payload.m"] == ("Real", 0.98)
-        assert by_name["exp1"]["payload.m"] == ("Real", 0.0)
-        ctrl = {p.name: p.values for p in config.components["controller"].parameter_sets}
-        assert ctrl["exp1-mismatch"]["robot.k1"] == ("Real", 198.49)
-        assert ctrl["exp1-payload-nosmc"]["gains.Kd_p"] == ("Real", 0.0)
-        # Experiment 1 reads the plant as it is: the estimator's robot is the
-        # sine sweep plus the block (notes 1: d = 2.254, 0.2552, 0.0942),
-        # the -nominal sets keep the controller's.
-        est = {p.name: p.values for p in config.components["estimator"].parameter_sets}
-        for name, d1 in (("exp1-payload", 2.254), ("exp1-payload-nominal", 2.087)):
-            assert est[name]["robot.d1"][1] == pytest.approx(d1, abs=5e-4), name
-        assert est["exp1-payload"]["robot.d2"][1] == pytest.approx(0.2552, abs=5e-5)
-        assert est["exp1-payload"]["robot.d3"][1] == pytest.approx(0.0942, abs=5e-5)
-        assert est["exp1-mismatch"]["robot.k1"] == ("Real", 125.56)
-        assert est["exp1-mismatch-nominal"]["robot.k1"] == ("Real", 198.49)
+        assert list(config.variants) == [DEFAULT] + sorted(n for n in SCENARIOS if n != DEFAULT)
+        assert config.name == DEFAULT and config.parameter_set_names() == list(config.variants)
+        assert config.parameters()["plant"]["payload.m"] == ("Real", 0.98)
     finally:
         config.close()
+    values = {}
+    for name in SCENARIOS:
+        config = load(system, variant=name)
+        try:
+            assert config.name == name and config.stop_time == SCENARIOS[name].setup.task.duration
+            values[name] = {c: {k: v for k, (_, v) in p.items()}
+                            for c, p in config.parameters(name).items()}
+        finally:
+            config.close()
+    assert values["exp1"]["plant"]["payload.m"] == 0.0
+    assert values["exp1-mismatch"]["controller"]["robot.k1"] == 198.49
+    assert values["exp1-payload-nosmc"]["controller"]["gains.Kd_p"] == 0.0
+    # Experiment 1 reads the plant as it is: the estimator's robot is the
+    # sine sweep plus the block (notes 1: d = 2.254, 0.2552, 0.0942),
+    # the -nominal sets keep the controller's.
+    for name, d1 in (("exp1-payload", 2.254), ("exp1-payload-nominal", 2.087)):
+        assert values[name]["estimator"]["robot.d1"] == pytest.approx(d1, abs=5e-4), name
+    assert values["exp1-payload"]["estimator"]["robot.d2"] == pytest.approx(0.2552, abs=5e-5)
+    assert values["exp1-payload"]["estimator"]["robot.d3"] == pytest.approx(0.0942, abs=5e-5)
+    assert values["exp1-mismatch"]["estimator"]["robot.k1"] == 125.56
+    assert values["exp1-mismatch-nominal"]["estimator"]["robot.k1"] == 198.49
 
 
 # --- co-simulation equals the in-process loop -----------------------------------
@@ -128,14 +181,15 @@ def test_jacobi_stays_stable(system, name, tmp_path):
 
 @pytest.mark.slow
 def test_libcosim_runs_the_same_ssp_and_equals_jacobi_on_its_time_base(system, tmp_path):
-    # libcosim: Jacobi, default parameter set = each component's first
-    # binding (exp2), time from integer nanoseconds. Our master with the
-    # same coupling and time base gives the same numbers.
+    # libcosim: Jacobi, SystemStructure.ssd with each component's first
+    # binding (its only one: exp2), time from integer nanoseconds. Our
+    # master with the same coupling and time base on exp2 gives the same
+    # numbers.
     from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver
-    columns, ours = cosim(system, None, tmp_path, algorithm="jacobi", time_base="nanoseconds")
+    columns, ours = cosim(system, DEFAULT, tmp_path, algorithm="jacobi", time_base="nanoseconds")
     log_output_level(CosimLogLevel.ERROR)
     execution = CosimExecution.from_ssp_file(ssp_path=str(system))
     observer = CosimObserver.create_time_series()
@@ -247,7 +301,7 @@ def test_run_with_plot_draws_the_figures(system, tmp_path, capsys):
 def test_each_component_logs_to_its_own_list(system):
     # fmpy shares one callback struct among instances by default: messages
     # would land with whichever instance set its logger last.
-    config = load(system)
+    config = load(system, variant="exp1")
     execution = Execution(config, "exp1", stop_time=0.01)
     try:
         execution.initialise()
@@ -375,13 +429,18 @@ def test_the_run_summary_equals_the_in_process_figures(system, name, tmp_path, c
 
 
 def test_a_run_that_would_cut_the_task_says_so(system, tmp_path, capsys):
-    # system.ssp stops at exp2's 3 s; exp2-rest's task lasts 3.5 s
-    assert main(["run", str(system), "--parameter-set", "exp2-rest", "-o", str(tmp_path / "r.csv")]) == 0
-    assert "the task of exp2-rest lasts 3.5 s" in capsys.readouterr().err
-    assert main(["run", str(system), "--parameter-set", "exp2-rest", "--stop-time", "3.5",
-                 "-o", str(tmp_path / "r.csv")]) == 0
-    assert main(["run", str(system), "--stop-time", "0.1", "-o", str(tmp_path / "r.csv")]) == 0
-    assert main(["run", str(system), "-o", str(tmp_path / "r.csv")]) == 0
+    # each variant stops at the end of its task (exp2-rest at 3.5 s); a
+    # --set that lengthens the task does not move the stop time
+    out = ["-o", str(tmp_path / "r.csv")]
+    assert main(["run", str(system), "--set", "controller.task.t_rest=0.5"] + out) == 0
+    assert "the task of exp2 lasts 3.5 s" in capsys.readouterr().err
+    assert main(["run", str(system), "--parameter-set", "exp2-rest", "--set",
+                 "controller.task.t_rest=0"] + out) == 0
+    assert "the task of exp2-rest lasts 3 s" in capsys.readouterr().err
+    assert main(["run", str(system), "--parameter-set", "exp2-rest"] + out) == 0
+    assert "(3501 rows)" in capsys.readouterr().out
+    assert main(["run", str(system), "--stop-time", "0.1"] + out) == 0
+    assert main(["run", str(system)] + out) == 0
     assert "warning" not in capsys.readouterr().err
 
 
