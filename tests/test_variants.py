@@ -1,0 +1,186 @@
+"""system.ssp's variants (issue 22, item 1): one SSD per scenario, the
+default SystemStructure.ssd; --parameter-set finds a variant; a system
+of an older fjr-cosim (every scenario a named binding in one SSD) still
+runs each named set; bindings that disagree are warned about and the
+last one wins, as SSP 1.0 says."""
+
+import re
+import shutil
+import zipfile
+
+import pytest
+
+from fjr_fmu.app.cli import main
+from fjr_fmu.cosim.execution import Execution
+from fjr_fmu.cosim.ssp_read import SSD_NAME, SSPError, load
+from fjr_fmu.model.scenarios import DEFAULT, SCENARIOS
+
+OTHERS = [n for n in SCENARIOS if n != DEFAULT]
+
+
+def _copy(unpacked, folder):
+    shutil.copytree(unpacked, folder)
+    return folder
+
+
+def _binding(scenario, component):
+    return f'<ssd:ParameterBinding source="resources/{scenario}/{component}.ssv" />'
+
+
+def _rebind(folder, component, scenarios, ssd=SSD_NAME):
+    """``component``'s bindings in ``ssd`` replaced by one per scenario, in that order."""
+    path = folder / ssd
+    text = path.read_text()
+    old = re.escape(_binding(DEFAULT if ssd == SSD_NAME else ssd[:-4], component))
+    new, n = re.subn(old, "".join(_binding(s, component) for s in scenarios), text)
+    assert n == 1, component
+    path.write_text(new)
+
+
+def _old_layout(unpacked, folder):
+    """system.ssp as fjr-cosim wrote it before its variants: one SSD whose
+    every component binds every scenario's set, the default first."""
+    _copy(unpacked, folder)
+    for name in OTHERS:
+        (folder / f"{name}.ssd").unlink()
+    for component in ("estimator", "controller", "plant"):
+        _rebind(folder, component, [DEFAULT] + OTHERS)
+    ssd = folder / SSD_NAME
+    ssd.write_text(ssd.read_text().replace(f'name="{DEFAULT}"', 'name="fjr-cosim"', 1))
+    return folder
+
+
+def _run(system, out, capsys, *options):
+    """fjr-cosim run; (its CSV's bytes, its stdout without the results line, its stderr)."""
+    assert main(["run", str(system), "-o", str(out), *options]) == 0
+    printed = capsys.readouterr()
+    return out.read_bytes(), printed.out.split("\n", 1)[1], printed.err
+
+
+# --- the variants ----------------------------------------------------------------------
+
+@pytest.mark.parametrize("command", ["run", "sweep", "validate"])
+def test_the_help_lists_every_variant_a_line_each_the_default_marked(command, capsys):
+    with pytest.raises(SystemExit) as done:
+        main([command, "--help"])
+    assert done.value.code == 0
+    lines = capsys.readouterr().out.splitlines()
+    start = lines.index("variants of the system.ssp that fjr-cosim build writes "
+                        "(--parameter-set NAME):")
+    listed = lines[start + 1:start + 1 + len(SCENARIOS)]
+    assert len(listed) == len(SCENARIOS)
+    assert re.fullmatch(rf"  {DEFAULT} \(default\) +" + re.escape(SCENARIOS[DEFAULT].doc), listed[0])
+    for line, name in zip(listed[1:], OTHERS):
+        assert re.fullmatch(rf"  {re.escape(name)} +" + re.escape(SCENARIOS[name].doc), line), line
+
+
+def test_two_variants_of_one_name_are_refused(unpacked, tmp_path, capsys):
+    folder = _copy(unpacked, tmp_path / "sys")
+    shutil.copy(folder / SSD_NAME, folder / "copy.ssd")        # still named exp2
+    with pytest.raises(SSPError, match="two variants named 'exp2': SystemStructure.ssd and "
+                                       "copy.ssd"):
+        load(folder)
+
+
+def test_a_broken_variant_is_a_problem_of_its_own(unpacked, tmp_path, capsys):
+    # only the variant read is parsed in full: the others run, validate
+    # names the broken one
+    folder = _copy(unpacked, tmp_path / "sys")
+    free = folder / "free.ssd"
+    free.write_text(free.read_text().replace('<ssd:Component name="plant"', '<ssd:Component label="plant"'))
+    assert main(["validate", str(folder)]) == 1
+    out = capsys.readouterr().out
+    assert "variant 'free': " in out and "free.ssd" in out and "not valid SSP 1.0" in out
+    assert main(["run", str(folder), "--stop-time", "0.01", "-o", str(tmp_path / "r.csv")]) == 0
+    assert main(["run", str(folder), "--parameter-set", "free", "--stop-time", "0.01",
+                 "-o", str(tmp_path / "r.csv")]) == 1
+    assert "free.ssd" in capsys.readouterr().err
+
+
+def test_validate_checks_one_variant_if_asked(system, tmp_path, capsys):
+    assert main(["validate", str(system), "--parameter-set", "exp1-payload"]) == 0
+    assert main(["validate", str(system), "--parameter-set", "exp3"]) == 1
+    assert "unknown parameter set 'exp3'; the system's variants: exp2 (default)" in \
+        capsys.readouterr().out
+    fmu = tmp_path / "FjrPlant.fmu"
+    with zipfile.ZipFile(system) as z:
+        fmu.write_bytes(z.read("resources/FjrPlant.fmu"))
+    assert main(["validate", str(fmu), "--parameter-set", "exp1"]) == 1
+    assert "an FMU has no variants" in capsys.readouterr().out
+
+
+# --- several bindings: SSP 1.0 applies them all, the last one wins -------------------------
+
+def _plant_parameters(folder, **kw):
+    warnings = []
+    config = load(folder, **kw)
+    execution = Execution(config, kw.get("variant"), warn=warnings.append)
+    try:
+        return execution.parameters[execution.index["plant"]], warnings
+    finally:
+        execution.close()
+        config.close()
+
+
+@pytest.mark.parametrize("order, payload", [(["exp2", "exp1"], 0.0), (["exp1", "exp2"], 0.98)])
+def test_the_last_of_disagreeing_bindings_wins_with_a_warning(unpacked, tmp_path, capsys, order,
+                                                              payload):
+    # a user's own SSP: the plant binds two scenarios' sets, which disagree
+    # on the payload (0.98 kg in exp2, none in exp1) and the noise
+    folder = _copy(unpacked, tmp_path / "sys")
+    _rebind(folder, "plant", order)
+    values, warnings = _plant_parameters(folder)
+    assert values["payload.m"] == ("Real", payload)
+    assert values["noise.sigma_q"] == ("Real", 0.05 if order[-1] == "exp2" else 0.0)
+    assert len(warnings) == 1 and warnings[0].startswith("component 'plant': 2 parameter bindings set ")
+    assert f"({order[0]}), " in warnings[0] and f"({order[1]})" in warnings[0]
+    assert "SSP 1.0 applies them in order, the last one wins" in warnings[0]
+    assert main(["validate", str(folder), "--parameter-set", "exp2"]) == 0     # a warning, no problem
+    out = capsys.readouterr().out
+    assert out.startswith(f"warning: {warnings[0]}\n") and out.endswith(": 0 problems\n")
+    assert main(["run", str(folder), "--stop-time", "0.01", "-o", str(tmp_path / "r.csv")]) == 0
+    assert f"fjr-cosim run: warning: {warnings[0]}" in capsys.readouterr().err
+
+
+def test_bindings_that_agree_are_no_warning(unpacked, tmp_path, capsys):
+    folder = _copy(unpacked, tmp_path / "sys")
+    _rebind(folder, "plant", ["exp2", "exp2"])
+    values, warnings = _plant_parameters(folder)
+    assert values["payload.m"] == ("Real", 0.98) and warnings == []
+    assert main(["validate", str(folder), "--parameter-set", "exp2"]) == 0
+    assert "warning" not in capsys.readouterr().out
+
+
+# --- a system.ssp of an older fjr-cosim --------------------------------------------------
+
+def test_an_old_system_without_a_name_applies_every_binding_and_warns(unpacked, tmp_path):
+    # SSP 1.0's reading of the old file is its last set, free: no wall
+    folder = _old_layout(unpacked, tmp_path / "old")
+    values, warnings = _plant_parameters(folder)
+    assert values["wall.model"] == ("String", "none") and values["payload.m"] == ("Real", 0.0)
+    assert [w.split(":")[0] for w in warnings] == [f"component '{c}'" for c in
+                                                  ("estimator", "controller", "plant")]
+    assert all(f"{len(SCENARIOS)} parameter bindings" in w for w in warnings)
+    named, warnings = _plant_parameters(folder, variant="exp1-payload")   # no such variant
+    assert named["payload.m"] == ("Real", 0.98) and named["noise.sigma_q"] == ("Real", 0.0)
+    assert warnings == []
+    with pytest.raises(SSPError, match="unknown parameter set 'exp3'; the system's variants: "
+                                       "fjr-cosim \\(default\\); parameter sets its bindings "
+                                       "name: exp2, exp1, "):
+        _plant_parameters(folder, variant="exp3")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+@pytest.mark.parametrize("name", ["exp1", "exp1-mismatch", "exp2", "exp2-rest", "free"])
+def test_each_variant_runs_as_the_named_set_of_the_old_system_to_the_bit(system, unpacked, tmp_path,
+                                                                        capsys, name, algorithm):
+    # the old file's --parameter-set NAME is what runs gave before the
+    # variants: the variant of that name must give the same bytes
+    old = _old_layout(unpacked, tmp_path / "old")
+    options = ["--parameter-set", name, "--algorithm", algorithm,
+               "--stop-time", repr(SCENARIOS[name].setup.task.duration)]
+    variant = _run(system, tmp_path / "new.csv", capsys, *options)
+    before = _run(old, tmp_path / "old.csv", capsys, *options)
+    assert variant[0] == before[0] and variant[1] == before[1]
+    assert variant[2] == before[2] == ""                  # no warning: one named set each
