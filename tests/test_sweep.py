@@ -171,6 +171,32 @@ def test_fresh_states_and_fmi2reset_give_the_same_rows(system, monkeypatch, scra
     assert rows() == restored and len(resets) == 3
 
 
+def test_a_sweep_runs_the_variant_its_parameter_set_names(system, tmp_path, scratch, capsys):
+    # a worker reads the variant named (exp1-payload.ssd: no noise), as
+    # fjr-cosim run --parameter-set does: the same doubles
+    from fjr_fmu.app import sweep_run
+    from fjr_fmu.fmu.components import DIAGNOSTICS
+    ssp = Path(system).read_bytes()
+    rows = {}
+    try:
+        for name in ("exp1-payload", None):
+            settings = sweep_run.Settings(name, (), float(STOP), None, "gauss-seidel",
+                                          tuple(DIAGNOSTICS))
+            rows[name] = sweep_run.run_point(ssp, settings, 0, NAMES, ("3", "0.98"))
+            sweep_run._drop_system()
+    finally:
+        gc.unfreeze()             # the worker's gc.freeze(), here in the test process
+    out = tmp_path / "run.csv"
+    assert main(["run", str(system), "--parameter-set", "exp1-payload", "--stop-time", STOP,
+                 "-o", str(out), "--set", "plant.noise.seed=3", "--set", "plant.payload.m=0.98"]) == 0
+    expected = robot_summary(*load_csv(out))
+    assert rows["exp1-payload"][STATUS] == "ok" and len(expected) == 6
+    for figure, value in expected.items():
+        assert rows["exp1-payload"][figure] == value, figure
+    # exp2 (the default) has sensor noise: a position error far above the noise-free one
+    assert rows[None]["max |P_d - P| (m)"] > 10 * rows["exp1-payload"]["max |P_d - P| (m)"]
+
+
 def _chunks(runs: int, workers: int = 2) -> Chunks:
     return Chunks(((i, (str(i),)) for i in range(runs)), workers, runs)
 
