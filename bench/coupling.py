@@ -22,7 +22,7 @@ from fjr_fmu.app.summary import robot_summary
 
 
 def run(ssp: Path, scenario: str, algorithm: str, out: Path) -> tuple[list[str], np.ndarray]:
-    config = load(ssp)
+    config = load(ssp, variant=scenario)
     execution = Execution(config, scenario, algorithm=algorithm, record=tuple(DIAGNOSTICS),
                           stop_time=SCENARIOS[scenario].setup.task.duration)
     observer = CSVObserver(out, execution.columns())
