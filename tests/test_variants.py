@@ -133,8 +133,11 @@ def test_the_last_of_disagreeing_bindings_wins_with_a_warning(unpacked, tmp_path
     assert values["payload.m"] == ("Real", payload)
     assert values["noise.sigma_q"] == ("Real", 0.05 if order[-1] == "exp2" else 0.0)
     assert len(warnings) == 1 and warnings[0].startswith("component 'plant': 2 parameter bindings set ")
-    assert f"({order[0]}), " in warnings[0] and f"({order[1]})" in warnings[0]
-    assert "SSP 1.0 applies them in order, the last one wins" in warnings[0]
+    # the plant's first parameter the sets disagree on is the payload's mass
+    first = {"exp2": 0.98, "exp1": 0.0}
+    assert (f"e.g. payload.m = {first[order[0]]!r} in {order[0]}, {first[order[1]]!r} in {order[1]}; "
+            f"SSP 1.0 applies them in order, the last one wins ({payload!r} in {order[1]})"
+            in warnings[0])
     assert main(["validate", str(folder), "--parameter-set", "exp2"]) == 0     # a warning, no problem
     out = capsys.readouterr().out
     assert out.startswith(f"warning: {warnings[0]}\n") and out.endswith(": 0 problems\n")

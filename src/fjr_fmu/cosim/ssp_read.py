@@ -168,12 +168,19 @@ class SystemConfig:
             if not found:
                 continue
             var, setters = found[0]
-            said = ", ".join(f"{value!r} ({p.name or p.source})" for p, value in setters[:3])
-            more = ", ..." if len(setters) > 3 else ""
+            first = setters[0]
+            other = next(s for s in setters if repr(s[1]) != repr(first[1]))
+
+            def said(setter):
+                pset, (_, value) = setter
+                return f"{value!r} in {pset.name or pset.source}"
+            named = len({p.name for p, _ in setters}) == len(setters) and first[0].name
             lines.append(f"component {cname!r}: {len(comp.parameter_sets)} parameter bindings "
                          f"set {len(found)} variable{'s' if len(found) != 1 else ''} to different "
-                         f"values, e.g. {var} = {said}{more}; SSP 1.0 applies them in order, the "
-                         f"last one wins ({var} = {setters[-1][1]!r})")
+                         f"values, e.g. {var} = {said(first)}, {said(other)}; SSP 1.0 applies "
+                         f"them in order, the last one wins ({said(setters[-1])})"
+                         + ("; --parameter-set NAME applies the sets named NAME alone"
+                            if named else ""))
         return lines
 
     def read_variant(self, name: str) -> SystemConfig:
