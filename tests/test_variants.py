@@ -97,6 +97,23 @@ def test_a_broken_variant_is_a_problem_of_its_own(unpacked, tmp_path, capsys):
     assert "free.ssd" in capsys.readouterr().err
 
 
+def test_an_archive_unpacks_its_ssds_and_what_the_variant_read_references(system, scratch):
+    # not the other variants' parameter sets: a run of exp1 unpacks its own
+    config = load(system, variant="exp1")
+    try:
+        files = sorted(p.relative_to(config.root).as_posix() for p in config.root.rglob("*")
+                       if p.is_file())
+        fmus = [f"resources/{d}.fmu" for d in ("FjrController", "FjrEstimator", "FjrPlant")]
+        ssvs = [f"resources/exp1/{c}.ssv" for c in ("controller", "estimator", "plant")]
+        assert files == sorted([SSD_NAME] + [f"{n}.ssd" for n in OTHERS] + fmus + ssvs)
+        free = config.read_variant("free")           # unpacks its sets beside them
+        assert free.parameters()["plant"]["wall.model"] == ("String", "none")
+        assert (config.root / "resources" / "free" / "plant.ssv").is_file()
+    finally:
+        config.close()
+    assert not config.root.exists()
+
+
 def test_validate_checks_one_variant_if_asked(system, tmp_path, capsys):
     assert main(["validate", str(system), "--parameter-set", "exp1-payload"]) == 0
     assert main(["validate", str(system), "--parameter-set", "exp3"]) == 1

@@ -113,6 +113,8 @@ class SystemConfig:
     cleanup: list[Path] = field(default_factory=list)
     variants: dict[str, Path] = field(default_factory=dict)   # name -> SSD, the default first
     ssd: Path | None = None                   # the SSD this configuration was read from
+    archive: Path | None = None               # the .ssp root was unpacked from (None: a folder)
+    limit: float = EXTRACT_LIMIT              # what the archive may unpack to
 
     @property
     def default_variant(self) -> str:
@@ -170,30 +172,37 @@ class SystemConfig:
             var, setters = found[0]
             first = setters[0]
             other = next(s for s in setters if repr(s[1]) != repr(first[1]))
-
-            def said(setter):
-                pset, (_, value) = setter
-                return f"{value!r} in {pset.name or pset.source}"
-            named = len({p.name for p, _ in setters}) == len(setters) and first[0].name
+            named = first[0].name and len({p.name for p, _ in setters}) == len(setters)
             lines.append(f"component {cname!r}: {len(comp.parameter_sets)} parameter bindings "
                          f"set {len(found)} variable{'s' if len(found) != 1 else ''} to different "
-                         f"values, e.g. {var} = {said(first)}, {said(other)}; SSP 1.0 applies "
-                         f"them in order, the last one wins ({said(setters[-1])})"
+                         f"values, e.g. {var} = {_setter(first)}, {_setter(other)}; SSP 1.0 "
+                         f"applies them in order, the last one wins ({_setter(setters[-1])})"
                          + ("; --parameter-set NAME applies the sets named NAME alone"
                             if named else ""))
         return lines
 
     def read_variant(self, name: str) -> SystemConfig:
         """Another variant of the same system, from the same folder (which
-        this configuration keeps and removes)."""
+        this configuration keeps and removes), what it references unpacked
+        there first."""
         if name not in self.variants:
             raise SSPError(self.unknown(name))
-        return _read_ssd(self.root, self.variants, name)
+        if self.archive is not None:
+            _extract_sources(self.archive, self.root, self.limit, self.variants[name])
+        config = _read_ssd(self.root, self.variants, name)
+        config.archive, config.limit = self.archive, self.limit
+        return config
 
     def close(self) -> None:
         for path in self.cleanup:
             shutil.rmtree(path, ignore_errors=True)
         self.cleanup.clear()
+
+
+def _setter(setter: tuple[ParameterSet, tuple[str, object]]) -> str:
+    """A binding's value of a variable, and which binding it is."""
+    pset, (_, value) = setter
+    return f"{value!r} in {pset.name or pset.source}"
 
 
 def _parser():
@@ -298,8 +307,8 @@ def _check_depth(what: str, path: str) -> None:
 
 
 def _safe_extract(archive: Path, limit: float) -> Path:
-    """The SSDs at the root of an .ssp (its variants) and the files they
-    reference (FMUs, .ssv), unpacked into a new temporary folder."""
+    """The SSDs at the root of an .ssp (its variants), unpacked into a new
+    temporary folder (what one of them references: :func:`_extract_sources`)."""
     target = Path(tempfile.mkdtemp(prefix="fjr_ssp_"))
     try:
         try:
@@ -307,16 +316,24 @@ def _safe_extract(archive: Path, limit: float) -> Path:
                 names = z.namelist()
             if SSD_NAME not in names:
                 raise SSPError(f"{archive}: no {SSD_NAME} at the root of the archive")
-            ssds = {PurePosixPath(n) for n in names if "/" not in n and n.endswith(".ssd")}
-            extract(archive, target, limit, ssds)
             extract(archive, target, limit,
-                    set().union(*(_referenced(target / n) for n in ssds)) - ssds)
+                    {PurePosixPath(n) for n in names if "/" not in n and n.endswith(".ssd")})
         except (zipfile.BadZipFile, OSError, EOFError) as e:
             raise SSPError(f"{archive}: not an SSP archive (a zip file): {e}") from None
     except BaseException:
         shutil.rmtree(target, ignore_errors=True)
         raise
     return target
+
+
+def _extract_sources(archive: Path, target: Path, limit: float, ssd: Path) -> None:
+    """The files the SSD ``ssd`` references that are not unpacked into
+    ``target`` yet (another variant's FMUs are), unpacked from ``archive``."""
+    wanted = {m for m in _referenced(ssd) if not target.joinpath(*m.parts).exists()}
+    try:
+        extract(archive, target, limit, wanted)
+    except (zipfile.BadZipFile, OSError, EOFError) as e:
+        raise SSPError(f"{archive}: not an SSP archive (a zip file): {e}") from None
 
 
 def _referenced(ssd: Path) -> set[PurePosixPath]:
@@ -339,19 +356,20 @@ def load(path: str | Path, limit: float = EXTRACT_LIMIT, variant: str | None = N
     ``variant``, or the default one (SystemStructure.ssd) if it has no
     variant of that name (see :meth:`SystemConfig.parameters`)."""
     path = Path(path)
-    kind = input_kind(path)
-    root, cleanup = (path, []) if kind == "folder" else (None, None)
-    if root is None:
-        root = _safe_extract(path, limit)
-        cleanup = [root]
+    archive = None if input_kind(path) == "folder" else path
+    root = path if archive is None else _safe_extract(path, limit)
     try:
         variants = variant_files(root)
-        config = _read_ssd(root, variants, variant if variant in variants else None)
+        name = variant if variant in variants else None
+        if archive is not None:
+            _extract_sources(archive, root, limit, variants[name] if name else root / SSD_NAME)
+        config = _read_ssd(root, variants, name)
     except BaseException:
-        for p in cleanup:
-            shutil.rmtree(p, ignore_errors=True)
+        if archive is not None:
+            shutil.rmtree(root, ignore_errors=True)
         raise
-    config.cleanup = cleanup
+    config.cleanup = [root] if archive is not None else []
+    config.archive, config.limit = archive, limit
     return config
 
 
