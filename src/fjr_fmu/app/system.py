@@ -1,7 +1,7 @@
 """Write system.ssp: the closed loop of the three FMUs as an SSP 1.0 system.
 
-Layout: one SSD per scenario at the root, a variant of the system (SSP
-1.0, 5.1): ``SystemStructure.ssd`` is the default scenario (exp2), every
+Layout: one SSD per scenario at the root, each a variant of the system
+(SSP 1.0): ``SystemStructure.ssd`` is the default scenario (exp2), every
 other one ``<scenario>.ssd``, each named after its scenario (the ``name``
 attribute names a variant) and described by it. They share the FMUs under
 ``resources/`` and differ in their bindings: each component of a variant

@@ -8,11 +8,11 @@ OSP annotation. Every document is validated against the SSP 1.0 XSD that
 fmpy ships; XML entities, DTDs and network access are refused; archive
 members may not leave the extraction folder.
 
-Variants (SSP 1.0, 5.1): every ``.ssd`` at the root of a system is a
+Variants (SSP 1.0): every ``.ssd`` at the root of a system is a
 variant of it, named by its ``name`` attribute; ``SystemStructure.ssd`` is
 the default. One variant is read at a time. Its parameters are, for each
 component, all its bindings applied in document order, a later binding's
-value winning (SSP 1.0, 5.3.5). Older systems selected one binding by the
+value winning (SSP 1.0). Older systems selected one binding by the
 name of its parameter set (fjr-cosim's system.ssp before issue 22 bound
 every scenario in one SSD): a name that is no variant but names parameter
 sets in the bindings still selects those (:meth:`SystemConfig.parameters`).
