@@ -13,9 +13,11 @@ with each combination of
 and prints the largest difference of the plant's tangential position P
 (plant.y) and contact force f (plant.f) to ``fjr-cosim run`` of the same
 variant (Gauss-Seidel estimator -> controller -> plant after the ordered
-initial transfer). A habit the FMUs refuse prints the error instead. The
-row "transfer, estimator -> controller -> plant" is our master's habit:
-0 there checks the host loop itself.
+initial transfer), and to the same coupling after the transfer (what the
+start alone changes; the rest is the coupling's own lag, about
+max|P_d'| h = 0.66 mm for each step of delay). A habit the FMUs refuse
+prints the error instead. The row "estimator -> controller -> plant,
+transfer" is our master's habit: 0 there checks the host loop itself.
 
 Run: python bench/host_habits.py [--scenario exp2 exp1] [--stop-time 3]
 """
@@ -169,6 +171,14 @@ def _steps(components: dict[str, Component], coupling: str, stop: float) -> np.n
     return rows
 
 
+def _diffs(got: np.ndarray, reference: np.ndarray | None) -> str:
+    """The largest |P| difference in mm and |f| difference in N, as table cells."""
+    if reference is None:
+        return "| "
+    dy, df = np.abs(got - reference).max(axis=0)
+    return f"{1e3 * dy:.3g} | {df:.3g}"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", nargs="+", default=["exp2", "exp1"])
@@ -186,20 +196,23 @@ def main() -> None:
                 with zipfile.ZipFile(fmu) as f:
                     f.extractall(folder)
                 fmus[d.name] = (folder, fmu)
-        print("| scenario | start | coupling | max abs P diff (mm) | max abs f diff (N) |")
-        print("|---|---|---|---|---|")
+        print("| scenario | coupling | start | P diff to fjr-cosim run (mm) | f diff (N) "
+              "| P diff to the same coupling after a transfer (mm) | f diff (N) |")
+        print("|---|---|---|---|---|---|---|")
         for scenario in args.scenario:
             stop = args.stop_time or SCENARIOS[scenario].setup.task.duration
             reference = ours(ssp, scenario, stop)
-            for start, coupling in itertools.product(STARTS, COUPLINGS):
-                try:
-                    got = host(fmus, scenario, start, coupling, stop)
-                except RuntimeError as e:
-                    print(f"| {scenario} | {start} | {coupling} | {e} | |", flush=True)
-                    continue
-                dy, df = np.abs(got - reference).max(axis=0)
-                print(f"| {scenario} | {start} | {coupling} | {1e3 * dy:.3g} | {df:.3g} |",
-                      flush=True)
+            for coupling in COUPLINGS:
+                transferred = None
+                for start in STARTS:
+                    try:
+                        got = host(fmus, scenario, start, coupling, stop)
+                    except RuntimeError as e:
+                        print(f"| {scenario} | {coupling} | {start} | {e} | | | |", flush=True)
+                        continue
+                    transferred = got if start == "transfer" else transferred
+                    print(f"| {scenario} | {coupling} | {start} | {_diffs(got, reference)} | "
+                          f"{_diffs(got, transferred)} |", flush=True)
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
