@@ -74,7 +74,7 @@ def test_the_help_lists_every_variant_a_line_each_the_default_marked(command, ca
         assert re.fullmatch(rf"  {re.escape(name)} +" + re.escape(SCENARIOS[name].doc), line), line
 
 
-def test_two_variants_of_one_name_are_refused(unpacked, tmp_path, capsys):
+def test_two_variants_of_one_name_are_refused(unpacked, tmp_path):
     folder = _copy(unpacked, tmp_path / "sys")
     shutil.copy(folder / SSD_NAME, folder / "copy.ssd")        # still named exp2
     with pytest.raises(SSPError, match="two variants named 'exp2': SystemStructure.ssd and "
