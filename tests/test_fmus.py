@@ -454,8 +454,8 @@ def test_unexpected_communication_point_is_fmi2_error(fmus):
     logs.clear()
     e2 = Instance(fmus["FjrEstimator"], logs=logs).initialize()
     with pytest.raises(FMICallException, match="status 3"):
-        e2.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=2e-3)
-    assert any("sampling.h = 0.001" in msg for _, msg in logs), logs
+        e2.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=2.5e-3)
+    assert any("sampling.h = 0.001" in msg for _, msg in logs), logs    # no whole multiple
 
 
 @pytest.mark.parametrize("name, parameter, value", [

@@ -525,3 +525,124 @@ print("scipy", sorted(m for m in sys.modules if m.split(".")[0] == "scipy"))
     assert done.returncode == 0, done.stderr[-2000:]
     assert "contact 1.0 0.0" in done.stdout                # it did lift off
     assert "scipy []" in done.stdout
+
+
+# --- the standards, not our master's habits (n x h steps, any first-step order) -------
+
+@pytest.mark.parametrize("name", NAMES)
+def test_fmpy_simulate_fmu_with_no_arguments_runs_each_fmu(fmus, name):
+    # fmpy caps a run at 1000 steps: it may pick a step that is a whole
+    # multiple of sampling.h, which a sampler takes as that many samples
+    result = fmpy_simulate(fmus[name])
+    assert len(result) >= 2
+    for column in result.dtype.names[1:]:
+        assert np.all(np.isfinite(result[column])), column
+
+
+def fmpy_simulate(path, **kwargs):
+    from fmpy import simulate_fmu
+    return simulate_fmu(str(path), **kwargs)
+
+
+@pytest.mark.parametrize("n", [2, 5, 40])
+@pytest.mark.parametrize("name", ["FjrEstimator", "FjrController"])
+def test_a_step_of_n_sample_times_is_n_samples_with_the_inputs_held(fmus, name, n):
+    inputs = {"FjrEstimator": lambda j: {"q_meas[1]": -1.08 + 1e-3 * np.sin(j), "v[1]": 0.1 * j,
+                                        "f_meas": 1 + 0.01 * j},
+              "FjrController": lambda j: {"q_hat[1]": -1.08 + 1e-4 * j, "f_meas": 1 + 0.005 * j}}[name]
+    parameters = {"estimation.mode": "lqe"} if name == "FjrEstimator" else {}
+    outputs = [v.name for v in next(d for d in LOOP if d.identifier == name).outputs]
+    one = Instance(fmus[name], parameters=parameters).initialize()
+    many = Instance(fmus[name], parameters=parameters).initialize()
+    for j in range(4):                       # 4 communication steps of n samples
+        for inst in (one, many):
+            inst.set(inputs(j))
+        for _ in range(n):
+            one.step()
+        many.fmu.doStep(currentCommunicationPoint=j * n * H, communicationStepSize=n * H)
+        assert many.get(outputs) == one.get(outputs), j      # bit for bit
+    one.free()
+    many.free()
+
+
+@pytest.mark.parametrize("name", ["FjrEstimator", "FjrController"])
+def test_a_step_that_is_no_whole_multiple_of_the_sample_time_is_refused(fmus, name):
+    logs = []
+    inst = Instance(fmus[name], logs=logs).initialize()
+    with pytest.raises(FMICallException, match="status 3"):
+        inst.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=2.5 * H)
+    assert any("step size 0.0025 s differs from the sample time sampling.h = 0.001 s" in m
+               for _, m in logs), logs
+    inst.free()
+
+
+@pytest.mark.parametrize("flavour", ["system", "standalone_system"])
+def test_fmpy_simulate_ssp_at_steps_of_several_samples_runs_the_closed_loop(flavour, request,
+                                                                           monkeypatch):
+    # simulate_ssp's default step, 0.01 s, is 10 samples: the FMUs take it.
+    # The loop is then a 100 Hz one (the controller sees the plant every
+    # 10 ms): it diverges after about 0.5 s, which is the physics of a
+    # 1 kHz design run at 100 Hz, not a refusal. At 2 ms it tracks the task
+    # within a few mm (the two samples' lag at the task's 0.66 m/s peak).
+    import fmpy.ssp.simulation as sim
+    plain = sim.set_value
+
+    def set_value(component, name, value):          # simulate_ssp knows no Strings
+        if component.variables[name].type == "String":
+            component.fmu.setString([component.variables[name].valueReference], [value])
+        else:
+            plain(component, name, value)
+    monkeypatch.setattr(sim, "set_value", set_value)
+    ssp = str(request.getfixturevalue(flavour))
+    coarse = sim.simulate_ssp(ssp, stop_time=0.4, step_size=0.01)
+    assert len(coarse) >= 40
+    assert all(np.all(np.isfinite(coarse[c])) for c in coarse.dtype.names[1:])
+    fine = sim.simulate_ssp(ssp, stop_time=1.0, step_size=0.002)
+    assert np.max(np.abs(fine["controller.P_d"] - fine["plant.y"])) < 5e-3
+
+
+ORDERS = [("estimator", "controller", "plant"), ("estimator", "plant", "controller"),
+          ("controller", "estimator", "plant"), ("controller", "plant", "estimator"),
+          ("plant", "estimator", "controller"), ("plant", "controller", "estimator")]
+
+
+@pytest.mark.parametrize("scenario", ["exp1", "exp2"])
+@pytest.mark.parametrize("order", ORDERS, ids="-".join)
+def test_gauss_seidel_in_any_order_with_no_initial_transfer_runs(fmus, scenario, order):
+    # a host that passes no value through initialisation and steps the FMUs
+    # one after the other, each getting what the ones before it just gave:
+    # at t0 some inputs hold values and others their start or 0.0
+    slaves = {c: _slave(fmus[COMPONENTS[c]], c) for c in order}
+    values = parameter_values(SCENARIOS[scenario])
+    logs = []
+    for component, (fmu, variables, md) in slaves.items():
+        fmu.instantiate(loggingOn=False, callbacks=callbacks_logging_to(logs))
+        fmu.setupExperiment(startTime=0.0)
+        for name, value in values[component].items():
+            vr = [variables[name].valueReference]
+            {"Real": fmu.setReal, "Integer": fmu.setInteger, "String": fmu.setString}[
+                variables[name].type](vr, [value])
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+    feeds = connections(LOOP)
+    steps = 300
+    for k in range(steps):
+        for component in order:
+            fmu, variables, _ = slaves[component]
+            for a, out, b, inp in feeds:
+                if b == component:
+                    src = slaves[a]
+                    value = src[0].getReal([src[1][out].valueReference])[0]
+                    fmu.setReal([variables[inp].valueReference], [value])
+            fmu.doStep(currentCommunicationPoint=k * H, communicationStepSize=H)
+    plant, controller = slaves["plant"], slaves["controller"]
+    y = plant[0].getReal([plant[1]["y"].valueReference])[0]
+    P_d = controller[0].getReal([controller[1]["P_d"].valueReference])[0]
+    assert not [m for s, m in logs if s >= 3], logs
+    # the loop tracks: the lag of an order against the notes' (one sample,
+    # 1 ms at the task's 0.66 m/s peak) and a first step from the start
+    # values are a few mm at most
+    assert abs(P_d - y) < 5e-3
+    for fmu, _, _ in slaves.values():
+        fmu.terminate()
+        fmu.freeInstance()

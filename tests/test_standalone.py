@@ -258,7 +258,8 @@ def test_a_parameter_outside_its_range_fails_initialisation_alike(unzipped, name
 def _stretched(h):
     h.start()
     h.set(DECLARATION[h.name].inputs[1].name, 0.0)       # q_meas[2] or q_hat[2]
-    h.step(0)
+    h.step(0)                                             # held at t0: values may come later
+    h.step(1)
 
 
 def _fixed_after_start(h):
@@ -271,7 +272,7 @@ SCRIPTS = {
     "a NaN input": lambda h: (h.start(), h.step(0),
                               h.set(DECLARATION[h.name].inputs[-1].name, float("nan")), h.step(1)),
     "a wrong communication point": lambda h: (h.start(), h.step(0), h.step(5)),
-    "a wrong step size": lambda h: (h.start(), h.step(0, h=2e-3)),
+    "a wrong step size": lambda h: (h.start(), h.step(0, h=2.5e-3)),
     "reads of wrong value references": lambda h: (
         h.start(), h.call("getReal", [99999]), h.call("getInteger", [0]),
         h.call("getString", [h.vr["status"]]), h.call("getBoolean", [2 ** 32 - 1])),

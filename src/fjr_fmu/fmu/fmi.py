@@ -41,6 +41,7 @@ from .declaration import Declaration, Var
 from ..model.validated import ParameterError
 
 STATUS = "status"      # local Integer: the fmi2Status of the last call (see shim)
+MAX_SAMPLES = 10 ** 7  # a sampler's samples in one communication step, at most
 
 
 class ComponentError(RuntimeError):
@@ -375,47 +376,49 @@ class Component(FastPath, Snapshots, Fmi2Slave):
         self.fast.ready = 0
         if self.model is None:
             raise ComponentError("doStep before initialisation finished")
+        n = self._samples(h)
         if self.h is None:
-            self._check_step_size(h)
-            self.h = h
+            self.h = h / n if self.step_size_group is None else self.values[f"{self.step_size_group}.h"]
         expected = self.t0 + self.k * self.h
-        if abs(h - self.h) > 1e-9 * self.h or abs(t - expected) > 1e-9 * max(1.0, abs(expected)):
+        if abs(h - n * self.h) > 1e-9 * self.h or abs(t - expected) > 1e-9 * max(1.0, abs(expected)):
             raise ComponentError(f"unexpected communication point t = {t!r} s, h = {h!r} s: "
-                                 f"expected t = {expected!r} s, h = {self.h!r} s "
+                                 f"expected t = {expected!r} s, h = {n * self.h!r} s "
                                  f"(fixed steps from t0 = {self.t0!r} s)")
         values = self.values
-        if not all([math.isfinite(values[n]) for n in self._input_names]):
-            bad = [n for n in self._input_names if not math.isfinite(values[n])]
+        if not all([math.isfinite(values[n_]) for n_ in self._input_names]):
+            bad = [n_ for n_ in self._input_names if not math.isfinite(values[n_])]
             raise ComponentError(f"input {', '.join(bad)} is not finite "
                                  f"({', '.join(repr(self.values[b]) for b in bad)})")
         why = self.impossible_inputs()
-        if why and self._still_unset():
-            self.held += 1            # the host passes values only after this step: hold
-            self.k += 1
+        if why and self.k == 0:       # at t0 the host may not have passed every value yet: hold
+            self.held += n
+            self.k += n
             return
         if why:
             raise ComponentError(why)
-        self.values.update(self.advance(t, h))
-        self.k += 1
+        for i in range(n):            # n samples inside the step, the inputs held
+            self.values.update(self.advance(t if i == 0 else self.t0 + self.k * self.h, h / n))
+            self.k += 1
         self._arm()
 
-    def _still_unset(self) -> bool:
-        """At the first doStep every input still 0.0: a host that passes
-        values only after the first step (fmpy's simulate_ssp)."""
-        return self.k == 0 and not any(self.values[n] for n in self._input_names)
+    def _samples(self, h) -> int:
+        """How many samples a communication step of ``h`` takes: a sampler
+        takes a whole multiple n of its sample time ``sampling.h`` (n
+        samples with the inputs held); others one step of any size."""
+        if not self.step_size_group:
+            return 1
+        h_param = self.values[f"{self.step_size_group}.h"]
+        n = max(1, round(h / h_param)) if math.isfinite(h) and 0 < h <= MAX_SAMPLES * h_param else 1
+        if abs(h - n * h_param) > 1e-9 * h_param:
+            raise ComponentError(f"step size {h!r} s differs from the sample time "
+                                 f"{self.step_size_group}.h = {h_param!r} s this component was "
+                                 f"designed for")
+        return n
 
     @property
     def first_sample(self) -> bool:
         """Whether the step being taken is the first that samples."""
         return self.k == self.held
-
-    def _check_step_size(self, h):
-        if self.step_size_group:
-            h_param = self.values[f"{self.step_size_group}.h"]
-            if abs(h - h_param) > 1e-9 * h_param:
-                raise ComponentError(f"step size {h!r} s differs from the sample time "
-                                     f"{self.step_size_group}.h = {h_param!r} s this "
-                                     f"component was designed for")
 
     def _guard(self, what, fn, *args):
         """Run an FMI call; a failure is logged as an error, never raised."""

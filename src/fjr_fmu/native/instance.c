@@ -616,14 +616,6 @@ static int advance(fjr_instance_t *s, double t, double h, const char *what)
     }
 }
 
-static int all_inputs_zero(const fjr_instance_t *s)
-{
-    int i;
-    for (i = 0; i < s->d->n_inputs; i++)
-        if (s->values[s->d->inputs[i]] != 0.0) return 0;
-    return 1;
-}
-
 static int check_inputs(fjr_instance_t *s, const char *what)
 {
     char names[1024] = "", reprs[1024] = "";
@@ -641,34 +633,52 @@ static int check_inputs(fjr_instance_t *s, const char *what)
     return bad ? fjr_fail(s, what, "input %s is not finite (%s)", names, reprs) : OK;
 }
 
+/* Component._samples: a sampler takes a whole multiple n of its sample
+   time sampling.h in one communication step (n samples, the inputs held);
+   the plant one step of any size. */
+static int samples(fjr_instance_t *s, double h, const char *what, long long *n)
+{
+    int vr = find(s->d, "sampling.h");
+    double h_param;
+    *n = 1;
+    if (vr < 0) return OK;
+    h_param = s->values[vr];
+    if (isfinite(h) && h > 0 && h <= FJR_MAX_SAMPLES * h_param) {
+        double m = nearbyint(h / h_param);           /* Python's round: half to even */
+        *n = m < 1.0 ? 1 : (long long)m;
+    }
+    if (fabs(h - (double)*n * h_param) > 1e-9 * h_param)
+        return fjr_fail(s, what, "step size %s s differs from the sample time sampling.h = %s s "
+                        "this component was designed for", R(h), R(h_param));
+    return OK;
+}
+
 static int step(fjr_instance_t *s, double t, double h, const char *what)
 {
     fjr_core_t *c = &s->core;
     double expected;
-    const char *why;
+    long long n, i;
     if (c->kind < 0) return fjr_fail(s, what, "doStep before initialisation finished");
-    if (c->h == 0.0) {
-        int vr = find(s->d, "sampling.h");
-        if (vr >= 0 && fabs(h - s->values[vr]) > 1e-9 * s->values[vr])
-            return fjr_fail(s, what, "step size %s s differs from the sample time sampling.h = %s s "
-                        "this component was designed for", R(h), R(s->values[vr]));
-        c->h = h;
-    }
+    if (samples(s, h, what, &n)) return FAILED;
+    if (c->h == 0.0) c->h = find(s->d, "sampling.h") < 0 ? h / (double)n : value(s, "sampling.h");
     expected = c->t0 + (double)c->k * c->h;
-    if (fabs(h - c->h) > 1e-9 * c->h || fabs(t - expected) > 1e-9 * fmax(1.0, fabs(expected)))
-        return fjr_fail(s, what, "unexpected communication point t = %s s, h = %s s: expected t = %s "
-                    "s, h = %s s (fixed steps from t0 = %s s)", R(t), R(h), R(expected), R(c->h),
-                    R(c->t0));
+    if (fabs(h - (double)n * c->h) > 1e-9 * c->h ||
+        fabs(t - expected) > 1e-9 * fmax(1.0, fabs(expected)))
+        return fjr_fail(s, what, "unexpected communication point t = %s s, h = %s s: expected t = "
+                        "%s s, h = %s s (fixed steps from t0 = %s s)", R(t), R(h), R(expected),
+                        R((double)n * c->h), R(c->t0));
     if (check_inputs(s, what)) return FAILED;
-    why = stretched(s);
-    if (why && c->k == 0 && all_inputs_zero(s)) {       /* the host passes values after this step */
-        c->held++;
-        c->k++;
+    if (stretched(s)) {
+        if (c->k != 0) return fjr_fail(s, what, "%s", stretched(s));
+        c->held += n;                     /* at t0 the host may not have passed every value yet */
+        c->k += n;
         return OK;
     }
-    if (why) return fjr_fail(s, what, "%s", why);
-    if (advance(s, t, h, what)) return FAILED;
-    c->k++;
+    for (i = 0; i < n; i++) {             /* n samples inside the step, the inputs held */
+        if (advance(s, i == 0 ? t : c->t0 + (double)c->k * c->h, h / (double)n, what))
+            return FAILED;
+        c->k++;
+    }
     return OK;
 }
 
