@@ -32,7 +32,10 @@ from pathlib import Path
 
 import numpy as np
 
-from fjr_fmu.app import sweep as sw
+from fjr_fmu.app.summary import F_ERR, P_ERR, V_ERR
+from fjr_fmu.app.sweep.engine import _client
+from fjr_fmu.app.sweep.report import EXPERIMENT_BOUNDS
+from fjr_fmu.app.sweep.run import CONTACT_LOST
 from fjr_fmu.app.system import build_system
 from fjr_fmu.app.cli import main
 
@@ -87,10 +90,10 @@ def worst(path: Path, k: int = 3) -> list[tuple[str, float]]:
     """The varied values of the k runs with the largest P error, and that error."""
     with open(path, newline="") as f:
         reader = csv.DictReader(f)
-        varied = reader.fieldnames[:reader.fieldnames.index(sw.P_ERR)]
+        varied = reader.fieldnames[:reader.fieldnames.index(P_ERR)]
         rows = [r for r in reader if r["status"] == "ok"]
-    rows.sort(key=lambda r: -float(r[sw.P_ERR]))
-    return [(" ".join(f"{v}={r[v]}" for v in varied), 1e3 * float(r[sw.P_ERR])) for r in rows[:k]]
+    rows.sort(key=lambda r: -float(r[P_ERR]))
+    return [(" ".join(f"{v}={r[v]}" for v in varied), 1e3 * float(r[P_ERR])) for r in rows[:k]]
 
 
 def figures_line(path: Path) -> str:
@@ -99,17 +102,17 @@ def figures_line(path: Path) -> str:
         (row,) = list(csv.DictReader(f))
     if row["status"] != "ok":
         return row["status"]
-    return (f"P err {1e3 * float(row[sw.P_ERR]):.4g} mm, P' err {1e3 * float(row[sw.V_ERR]):.4g} mm/s, "
-            f"f err {float(row[sw.F_ERR]):.4g} N, contact lost {row[sw.CONTACT_LOST]}")
+    return (f"P err {1e3 * float(row[P_ERR]):.4g} mm, P' err {1e3 * float(row[V_ERR]):.4g} mm/s, "
+            f"f err {float(row[F_ERR]):.4g} N, contact lost {row[CONTACT_LOST]}")
 
 
 def qf_line(path: Path) -> str:
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
     ok = [r for r in rows if r["status"] == "ok"]
-    p = np.array([float(r[sw.P_ERR]) for r in ok])
-    v = np.array([float(r[sw.V_ERR]) for r in ok])
-    inside = int(np.sum((p < sw.EXPERIMENT_BOUNDS[sw.P_ERR]) & (v < sw.EXPERIMENT_BOUNDS[sw.V_ERR])))
+    p = np.array([float(r[P_ERR]) for r in ok])
+    v = np.array([float(r[V_ERR]) for r in ok])
+    inside = int(np.sum((p < EXPERIMENT_BOUNDS[P_ERR]) & (v < EXPERIMENT_BOUNDS[V_ERR])))
     return (f"{inside:3d} of {len(rows)} inside the experimental bounds; P err median "
             f"{1e3 * np.median(p):.3g} mm, max {1e3 * p.max():.3g} mm; P' err median "
             f"{1e3 * np.median(v):.3g} mm/s, max {1e3 * v.max():.3g} mm/s")
@@ -125,7 +128,7 @@ def main_() -> None:
     folder.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="fjr_bench_") as tmp:
         ssp = build_system(Path(tmp) / "build")
-        with sw._client(None, None) as client:
+        with _client(None, None) as client:
             address = client.scheduler.address
             for name, options in studies(args.seeds):
                 if args.only and not name.startswith(tuple(args.only)):

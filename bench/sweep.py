@@ -2,7 +2,7 @@
 
 Measured in one run so the ratios hold on a noisy machine:
 
-- one run on a worker's system (``fjr_fmu.app.sweep_run.run_point``, in this
+- one run on a worker's system (``fjr_fmu.app.sweep.run.run_point``, in this
   process, before and after the sweeps): its stepping time, and the per-run
   overhead around it, by part: the reset (fmi2Reset, the parameter set read
   again), the initialisation (setupExperiment, the parameters through FMI,
@@ -48,8 +48,8 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from fjr_fmu.app.system import build_system
-from fjr_fmu.app import sweep as sw
-from fjr_fmu.app import sweep_run as worker_run
+from fjr_fmu.app.sweep import command, engine, rows, spec
+from fjr_fmu.app.sweep import run as worker_run
 from fjr_fmu.cosim.execution import Execution
 
 TICK = os.sysconf("SC_CLK_TCK")
@@ -84,7 +84,7 @@ def timing(spent: dict, *names: str):
             setattr(Execution, n, f)
 
 
-def one_run(ssp: Path, settings: sw.Settings, repeat: int = 9) -> dict[str, float]:
+def one_run(ssp: Path, settings: worker_run.Settings, repeat: int = 9) -> dict[str, float]:
     """The parts of one exp2 run on a system made once (as on a worker),
     each the mean of ``repeat`` runs (so that they add up to the whole):
     stepping, reset, initialisation, the rest, and the whole run."""
@@ -95,12 +95,12 @@ def one_run(ssp: Path, settings: sw.Settings, repeat: int = 9) -> dict[str, floa
         with timing(spent, "reset", "initialise", "run"):
             for seed in range(2, 2 + repeat):
                 row = worker_run.run_point(data, settings, 0, ("plant.noise.seed",), (str(seed),))
-                assert row[sw.STATUS] == "ok", row
+                assert row[worker_run.STATUS] == "ok", row
                 parts["stepping"].append(spent["run"] - spent["initialise"])
                 parts["reset"].append(spent["reset"])
                 parts["initialisation"].append(spent["initialise"])
-                parts["whole"].append(row[sw.WALL])
-                parts["rest"].append(row[sw.WALL] - spent["run"] - spent["reset"])
+                parts["whole"].append(row[worker_run.WALL])
+                parts["rest"].append(row[worker_run.WALL] - spent["run"] - spent["reset"])
     finally:
         worker_run._drop_system()
     return {k: statistics.fmean(v) for k, v in parts.items()}
@@ -177,12 +177,12 @@ def sweep_on(client, ssp: Path, settings, runs: int, folder: Path) -> tuple[floa
     """Wall time of ``runs`` seeds through the sweep's own loop, and the
     sum of the runs' own wall times (as the workers measured them)."""
     out = folder / f"sweep-{time.monotonic_ns()}.csv"
-    writer = sw.RowWriter(out, ["plant.noise.seed", sw.STATUS, sw.WALL])
+    writer = rows.RowWriter(out, ["plant.noise.seed", worker_run.STATUS, worker_run.WALL])
     todo = ((i, (str(s),)) for i, s in enumerate(range(1, runs + 1)))
     t0 = time.perf_counter()
     try:
-        sw.execute(client, ssp.read_bytes(), settings, ("plant.noise.seed",), todo, writer,
-                   sw.Progress(runs, 0))
+        engine.execute(client, ssp.read_bytes(), settings, ("plant.noise.seed",), todo, writer,
+                   engine.Progress(runs, 0))
     finally:
         writer.close()
     wall = time.perf_counter() - t0
@@ -195,7 +195,7 @@ def local_cluster(ssp: Path, settings, runs: int, workers: int, folder: Path):
     """(start-up, wall, sum of the runs' wall times, CPU) on the sweep's LocalCluster."""
     import psutil
     t0 = time.perf_counter()
-    with sw._client(workers, None) as client:
+    with engine._client(workers, None) as client:
         client.wait_for_workers(workers)
         startup = time.perf_counter() - t0
         pids = {"client and scheduler": [os.getpid()],
@@ -301,8 +301,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="fjr_bench_") as tmp:
         folder = Path(tmp)
         ssp = build_system(folder / "build")
-        settings, _ = sw._prepare(arguments(ssp, folder / "x.csv", args.runs),
-                                  [sw.parse_vary(f"plant.noise.seed=1:{args.runs}")])
+        settings, _ = command._prepare(arguments(ssp, folder / "x.csv", args.runs),
+                                  [spec.parse_vary(f"plant.noise.seed=1:{args.runs}")])
         print(f"{cores} cores; load average {os.getloadavg()[0]:.1f} at the start")
         before = one_run(ssp, settings)
         startup, wall, busy, cpu = local_cluster(ssp, settings, args.runs, cores, folder)

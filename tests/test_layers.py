@@ -74,3 +74,28 @@ def test_the_cosim_layer_names_no_part_of_the_robot(path):
             and isinstance(n.value, str) and id(n) not in docstrings and robot.search(n.value)]
     hits += [n.id for n in ast.walk(tree) if isinstance(n, ast.Name) and robot.search(n.id)]
     assert not hits, hits
+
+
+def test_the_sweep_is_one_package_without_a_circle_through_the_cli():
+    """Issue 23, item 11: app/sweep/ is a package entered through its
+    __init__ (add_parser, sweep); none of its modules imports the CLI
+    (which imports the package: a circle), and each stays small."""
+    import subprocess
+    import sys
+    sweep = PACKAGE / "app" / "sweep"
+    assert (sweep / "__init__.py").is_file()
+    assert not list((PACKAGE / "app").glob("sweep_*.py")) and not (PACKAGE / "app" / "sweep.py").exists()
+    for path in sweep.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                assert "cli" not in (node.module or "").split(".") and \
+                    all(a.name != "cli" for a in node.names), f"{path.name} imports the CLI"
+        assert len(path.read_text().splitlines()) <= 350, f"{path.name} has over 350 lines"
+    # the way in: the CLI reaches the package through its __init__ only,
+    # and building the parser loads the options, not the engine
+    cli = (PACKAGE / "app" / "cli.py").read_text()
+    assert re.findall(r"from \.sweep(\.\w+)? import", cli) == ["", ""]
+    loaded = subprocess.run([sys.executable, "-c", "import sys; from fjr_fmu.app import cli; "
+                             "cli._parser(); print(sorted(m for m in sys.modules if 'sweep' in m))"],
+                            capture_output=True, text=True, check=True).stdout
+    assert loaded.strip() == "['fjr_fmu.app.sweep', 'fjr_fmu.app.sweep.options']"

@@ -24,9 +24,9 @@ import pytest
 from fjr_fmu.app.cli import main
 from fjr_fmu.cosim.results import load_csv
 from fjr_fmu.app.summary import robot_summary
-from fjr_fmu.app.sweep import CHUNK_SECONDS, Chunks, _rows_of
-from fjr_fmu.app.sweep_run import STATUS, WALL, ContactWatch
-from fjr_fmu.app.sweep_spec import Vary, parse_vary, points
+from fjr_fmu.app.sweep.engine import CHUNK_SECONDS, Chunks, _rows_of
+from fjr_fmu.app.sweep.run import STATUS, WALL, ContactWatch
+from fjr_fmu.app.sweep.spec import Vary, parse_vary, points
 
 STOP = "0.3"
 SEEDS_X_PAYLOADS = ["--vary", "plant.noise.seed=1:4", "--vary", "plant.payload.m=0,0.98"]
@@ -151,7 +151,7 @@ def test_ranges_and_lists():
 def test_fresh_states_and_fmi2reset_give_the_same_rows(system, monkeypatch, scratch):
     """A worker goes back to each instance's state as instantiated; an FMU
     that cannot give its state gets fmi2Reset: both make the same rows."""
-    from fjr_fmu.app import sweep_run
+    from fjr_fmu.app.sweep import run as sweep_run
     from fjr_fmu.fmu.components import DIAGNOSTICS
     settings = sweep_run.Settings(None, (), float(STOP), None, "gauss-seidel", tuple(DIAGNOSTICS))
     ssp = Path(system).read_bytes()

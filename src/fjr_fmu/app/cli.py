@@ -47,7 +47,7 @@ def _parser() -> argparse.ArgumentParser:
     plot = sub.add_parser("plot", help="draw the paper's figures from a results CSV")
     plot.add_argument("results", help="a results CSV of fjr-cosim run")
     plot.add_argument("-o", "--outdir", default="figures", help="folder for the PNGs (default: figures)")
-    from .sweep_cli import add_parser as add_sweep_parser
+    from .sweep import add_parser as add_sweep_parser
     add_sweep_parser(sub)
     check = sub.add_parser("validate", help="check an FMU or an SSP; exit code = problems found")
     check.add_argument("file", help="an .fmu, an .ssp or a folder with SystemStructure.ssd")
@@ -166,6 +166,7 @@ def _run(args) -> int:
     from ..cosim.output import check_output, results_format
     from ..cosim.results import Fanout, observer_for
     from ..cosim.ssp_read import load
+    from ..cosim.values import parse_overrides
     from .summary import RobotSummary
 
     overrides = parse_overrides(args.set)
@@ -218,16 +219,6 @@ def _run(args) -> int:
         if config is not None:
             config.close()
         stop.restore()
-
-
-def parse_overrides(items: list[str]) -> dict[str, str]:
-    out = {}
-    for item in items:
-        name, sep, value = item.partition("=")
-        if not sep or "." not in name or not value:
-            raise ValueError(f"--set {item!r}: expected COMPONENT.VARIABLE=VALUE")
-        out[name.strip()] = value.strip()
-    return out
 
 
 def _warn_if_the_task_is_cut(config, parameter_set: str | None, overrides: dict) -> None:

@@ -50,3 +50,15 @@ def step_count(t0: float, stop: float, h: float) -> int:
     if n < 1 or abs(n * h - (stop - t0)) > 1e-9 * h:
         raise MasterError(f"step size {h!r} s does not divide the run from {t0!r} s to {stop!r} s")
     return n
+
+
+def parse_overrides(items: list[str]) -> dict[str, str]:
+    """``--set COMPONENT.VARIABLE=VALUE`` items: the texts by name (each
+    read as its variable's type later, by :func:`typed`)."""
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or "." not in name or not value:
+            raise ValueError(f"--set {item!r}: expected COMPONENT.VARIABLE=VALUE")
+        out[name.strip()] = value.strip()
+    return out

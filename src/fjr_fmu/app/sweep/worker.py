@@ -8,7 +8,7 @@ import uuid
 
 from distributed import WorkerPlugin, get_worker
 
-from .sweep_run import Settings, run_point
+from .run import Settings, run_point
 
 
 class SystemBytes(WorkerPlugin):
@@ -26,7 +26,7 @@ class SystemBytes(WorkerPlugin):
 
 def run_on_worker(plugin: str, settings: Settings, names: tuple[str, ...],
                   chunk: tuple[tuple[int, tuple[str, ...]], ...]) -> list[dict[str, object]]:
-    """:func:`fjr_fmu.app.sweep_run.run_point` of each (index, values) of
+    """:func:`fjr_fmu.app.sweep.run.run_point` of each (index, values) of
     ``chunk`` in turn, on the bytes of the plugin ``plugin``: their rows."""
     ssp = get_worker().plugins[plugin].ssp
     return [run_point(ssp, settings, index, names, values) for index, values in chunk]

@@ -1,5 +1,5 @@
 """The options of ``fjr-cosim sweep`` (light: the CLI builds its parser
-without importing the sweep; :mod:`fjr_fmu.app.sweep` does the work)."""
+without importing the sweep; :mod:`.command` does the work)."""
 
 from __future__ import annotations
 

@@ -16,8 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .sweep import EXPERIMENT_BOUNDS, F_ERR, P_ERR, SIMULATION_BOUNDS, STATUS, V_ERR
-from .sweep_rows import read_rows
+from ..summary import F_ERR, P_ERR, V_ERR
+from .rows import read_rows
+from .run import STATUS
+
+# The paper's bounds on the error figures (RobotSummary's labels)
+EXPERIMENT_BOUNDS = {P_ERR: 4e-3, V_ERR: 0.04}
+SIMULATION_BOUNDS = {P_ERR: 0.25e-3, V_ERR: 1.25e-3, F_ERR: 0.006}
 
 ERRORS = {P_ERR: ("P err (mm)", 1e3), V_ERR: ("P' err (mm/s)", 1e3), F_ERR: ("f err (N)", 1.0)}
 MAX_GROUPS = 20

@@ -61,7 +61,7 @@ class WorkerSystem:
     reset for every further run."""
 
     def __init__(self, ssp: bytes, settings: Settings):
-        from ..cosim.ssp_read import load
+        from ...cosim.ssp_read import load
         self.settings, self.execution, self.fresh = settings, None, []
         self.folder = tempfile.mkdtemp(prefix="fjr_sweep_")
         try:
@@ -73,9 +73,9 @@ class WorkerSystem:
             raise
 
     def run(self, overrides: dict[str, str], keep: Path | None) -> dict[str, object]:
-        from ..cosim.execution import Execution
-        from ..cosim.results import CSVObserver, Fanout
-        from .summary import RobotSummary
+        from ...cosim.execution import Execution
+        from ...cosim.results import CSVObserver, Fanout
+        from ..summary import RobotSummary
         s = self.settings
         if self.execution is None:
             self.execution = Execution(self.config, s.parameter_set, s.step_size, s.stop_time,
@@ -153,7 +153,7 @@ def run_point(ssp: bytes, settings: Settings, index: int, names: tuple[str, ...]
     """One run (on a worker): the row's figures, status and wall time. A
     failed run is a row with the error's line; the instances it leaves are
     dropped (the next run makes fresh ones)."""
-    from ..cosim.results import one_line
+    from ...cosim.results import one_line
     start = time.perf_counter()
     overrides = {**dict(settings.fixed), **dict(zip(names, values))}
     keep = Path(settings.keep_runs) / f"run-{index:05d}.csv" if settings.keep_runs else None

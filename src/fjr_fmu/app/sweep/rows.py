@@ -10,7 +10,7 @@ import os
 from pathlib import Path
 from typing import Iterator
 
-from .sweep_spec import SpecError
+from .spec import SpecError
 
 
 def _line(values: list[object]) -> str:
@@ -78,5 +78,3 @@ def resumable(path: Path, columns: list[str], names: tuple[str, ...]) -> set[tup
                 f.truncate(data_end - len(tail) + tail.rfind(b"\n") + 1)
     return done
 
-
-# --- the client ---------------------------------------------------------------------------

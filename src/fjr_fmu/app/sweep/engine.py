@@ -1,57 +1,23 @@
-"""fjr-cosim sweep: many runs of one SSP system, a row per run.
-
-Each run is a run of :class:`fjr_fmu.cosim.execution.Execution`, as ``fjr-cosim
-run`` does it (the same parameter set, overrides, recorded signals and
-:class:`~fjr_fmu.app.summary.RobotSummary`): no second simulation path.
-
-- The points: ``--vary C.V=SPEC`` (a list ``0,0.5,0.98``, an integer
-  range ``1:100``, a float range ``start:stop:count``, or a distribution
-  ``normal(mu,sd)``, ``uniform(a,b)``), their product (``--grid``) or N
-  draws from one seeded generator (``--samples N --seed S``). Every value
-  is a text, as ``--set`` takes it; a float is written with ``repr``, so
-  ``fjr-cosim run --set C.V=<that text>`` sets the same double.
-- The engine: dask.distributed, a LocalCluster of single-threaded worker
-  processes or an existing scheduler. The SSP reaches the workers as the
-  archive's bytes (in a worker plugin); each worker thread extracts and
-  instantiates the system once and runs every later point after
-  :meth:`~fjr_fmu.cosim.execution.Execution.reset` (back to each
-  instance's state as instantiated, fmi2SetFMUstate). A task
-  is a chunk of runs (:class:`Chunks`: about CHUNK_SECONDS of them), as
-  dask's per-task cost asks.
-- The output: one CSV line per finished run, the lines of a chunk appended
-  in one write and fsync'ed as the chunk finishes, so the file holds every
-  finished chunk's rows at any moment; a reader (and ``--resume``) drops a
-  last line cut short by a crash in the middle of a write.
-"""
+"""The dask side of a sweep, on the client: the cluster (a LocalCluster
+or an existing scheduler), the chunks of runs submitted a few per worker
+ahead, each finished chunk's rows written, the progress line."""
 
 from __future__ import annotations
 
 import collections
-import io
 import itertools
 import math
 import os
 import shutil
-import signal
 import statistics
 import sys
 import tempfile
 import time
-import zipfile
 from contextlib import contextmanager, suppress
-from pathlib import Path
 from typing import Iterator
 
-import numpy as np
-
-from .sweep_rows import RowWriter, resumable
-from .sweep_run import CONTACT_LOST, STATUS, WALL, Settings
-from .sweep_spec import SpecError, Vary, check_vary, parse_vary, points, run_count
-from .summary import F_ERR, P_ERR, V_ERR
-
-# The paper's bounds on the error figures (RobotSummary's labels)
-EXPERIMENT_BOUNDS = {P_ERR: 4e-3, V_ERR: 0.04}
-SIMULATION_BOUNDS = {P_ERR: 0.25e-3, V_ERR: 1.25e-3, F_ERR: 0.006}
+from .rows import RowWriter
+from .run import STATUS, WALL, Settings
 IN_FLIGHT_PER_WORKER = 2        # chunks queued per worker: it never waits for the client
 # A task runs a chunk of runs: dask costs about 10 ms of CPU a task here
 # (scheduler, client and worker), a quarter of an exp2 run. A chunk lasts
@@ -65,61 +31,6 @@ LOW_LEVEL_LOG_LENGTH = 50       # dask's debugging logs, per connection (see _cl
 QUIET = {"distributed.worker.memory.monitor-interval": "1s",       # dask: 100 ms
          "distributed.admin.system-monitor.interval": "2s",        # 500 ms
          "distributed.admin.tick.interval": "200ms"}               # 20 ms
-
-
-# --- the output -------------------------------------------------------------------------
-
-def _archive_bytes(ssp: Path) -> bytes:
-    """The SSP archive's bytes; a folder is zipped in memory."""
-    if not ssp.is_dir():
-        return ssp.read_bytes()
-    out = io.BytesIO()
-    with zipfile.ZipFile(out, "w", zipfile.ZIP_STORED) as z:
-        for p in sorted(ssp.rglob("*")):
-            if p.is_file():
-                z.write(p, p.relative_to(ssp).as_posix())
-    return out.getvalue()
-
-
-def _prepare(args, varies: list[Vary]) -> tuple[Settings, list[str]]:
-    """Check the sweep against the system once on the client (parameter
-    set, --set, times, every --vary) and give the settings and the figures
-    a run reports. Errors of the system itself are raised as `run` raises
-    them; a bad --vary is a SpecError."""
-    from .cli import parse_overrides
-    from ..fmu.components import DIAGNOSTICS
-    from ..cosim.execution import Execution
-    from ..cosim.ssp_read import load
-    from .summary import RobotSummary
-    try:
-        fixed = parse_overrides(args.set)
-    except ValueError as e:
-        raise SpecError(str(e)) from None
-    config = load(args.ssp)
-    execution = None
-    try:
-        execution = Execution(config, args.parameter_set, args.step_size, args.stop_time,
-                              args.algorithm, overrides=fixed)
-        variables = {f"{s.name}.{n}": v for s in execution.slaves for n, v in s.variables.items()}
-        for vary in varies:
-            check_vary(vary, variables, args.samples is None)
-            if vary.name in fixed:
-                raise SpecError(f"--vary {vary.name}: it is also fixed by --set")
-        record = tuple(s for s in DIAGNOSTICS if s in variables)      # as run records them
-        columns = execution.columns()
-    finally:
-        if execution is not None:
-            execution.close()
-        config.close()
-    columns += [s for s in record if s not in columns]
-    summary = RobotSummary(columns)                 # the figures it gives for these columns
-    block = np.zeros((3, len(columns)))
-    block[:, 0] = range(3)
-    summary.rows(block)
-    settings = Settings(args.parameter_set, tuple(fixed.items()), args.stop_time, args.step_size,
-                        args.algorithm, record,
-                        str(Path(args.keep_runs).resolve()) if args.keep_runs else None)
-    return settings, list(summary.result())
 
 
 @contextmanager
@@ -197,8 +108,8 @@ def execute(client, ssp: bytes, settings: Settings, names: tuple[str, ...],
             todo: Iterator[tuple[int, tuple[str, ...]]], writer: RowWriter,
             progress: Progress) -> None:
     """Run ``todo`` on the client's cluster, the SSP's bytes given to its
-    workers in a worker plugin (see :mod:`fjr_fmu.app.sweep_worker`)."""
-    from .sweep_worker import SystemBytes
+    workers in a worker plugin (see :mod:`fjr_fmu.app.sweep.worker`)."""
+    from .worker import SystemBytes
     plugin = SystemBytes(ssp)
     client.register_plugin(plugin)
     try:
@@ -215,7 +126,7 @@ def _stream(client, plugin: str, settings: Settings, names: tuple[str, ...],
     rows as it finishes (in the order they finish), forget them."""
     from distributed import as_completed
 
-    from .sweep_worker import run_on_worker
+    from .worker import run_on_worker
     workers = max(1, len(client.scheduler_info().get("workers", {})))
     chunks = Chunks(todo, workers, progress.total - progress.done)
     flying: dict[str, tuple[tuple[int, tuple[str, ...]], ...]] = {}
@@ -247,7 +158,7 @@ def _rows_of(future, chunk, chunks: "Chunks") -> list[tuple[tuple[int, tuple[str
     again, so only the run that kills its worker fails."""
     from distributed import KilledWorker
 
-    from ..cosim.results import one_line
+    from ...cosim.results import one_line
     try:
         return list(zip(chunk, future.result()))
     except KilledWorker:
@@ -290,66 +201,3 @@ class Chunks:
 
     def again(self, chunk) -> None:
         self.single.extend(chunk)
-
-
-def _interrupt(signum, frame):
-    """Ctrl-C and SIGTERM end the sweep (also when the shell started it with
-    SIGINT ignored); the client runs no FMU code, so raising here is safe.
-    Every finished row is on disk already."""
-    raise KeyboardInterrupt
-
-
-def sweep(args) -> int:
-    """The ``fjr-cosim sweep`` command; a usage mistake is exit code 2."""
-    try:
-        return _sweep(args)
-    except SpecError as e:
-        print(f"fjr-cosim sweep: error: {e}", file=sys.stderr)
-        return 2
-
-
-def _sweep(args) -> int:
-    output = Path(args.output)
-    if output.suffix == ".parquet":
-        raise SpecError("-o: .parquet needs pyarrow, which fjr-cosim does not depend on; "
-                        "write a .csv (pandas.read_csv reads it)")
-    if output.suffix != ".csv":
-        raise SpecError(f"-o {output}: the sweep is written as .csv")
-    varies = [parse_vary(item) for item in args.vary]
-    if not varies:
-        raise SpecError("give at least one --vary COMPONENT.VARIABLE=SPEC")
-    names = tuple(v.name for v in varies)
-    if len(set(names)) < len(names):
-        raise SpecError("a variable is varied twice")
-    if args.samples is not None and args.samples < 1:
-        raise SpecError(f"--samples {args.samples}: give at least one run")
-    if args.workers is not None and args.workers < 1:
-        raise SpecError(f"--workers {args.workers}: give at least one worker")
-    if output.exists() and not args.resume:
-        raise SpecError(f"{output} exists: --resume completes it, or remove it")
-    settings, figures = _prepare(args, varies)
-    columns = list(names) + figures + [CONTACT_LOST, STATUS, WALL]
-    done = resumable(output, columns, names) if output.exists() else set()
-    total = run_count(varies, args.samples)
-    todo = ((i, p) for i, p in enumerate(points(varies, args.samples, args.seed)) if p not in done)
-    ssp = _archive_bytes(Path(args.ssp))
-    writer = RowWriter(output, columns)
-    progress = Progress(total, sum(p in done for p in points(varies, args.samples, args.seed)))
-    previous = {s: signal.signal(s, _interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        if progress.done < total:
-            with _client(args.workers, args.scheduler) as client:
-                execute(client, ssp, settings, names, todo, writer, progress)
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
-        progress.end()
-        writer.close()
-    from .sweep_report import plot, table
-    print(f"sweep: {output} ({progress.done} of {total} runs; this time "
-          f"{progress.done - progress.skipped} run, {progress.failed} failed)")
-    print(table(output, names))
-    if args.plot:
-        for path in plot(output, names, args.plot):
-            print(f"figure: {path}")
-    return 0
