@@ -48,7 +48,8 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from fjr_fmu.app.system import build_system
-from fjr_fmu.app.sweep import command, engine, rows, spec
+from fjr_fmu.app.sweep import engine, prepare, spec
+from fjr_fmu.app.sweep.rows import RowFile
 from fjr_fmu.app.sweep import run as worker_run
 from fjr_fmu.cosim.execution import Execution
 
@@ -177,12 +178,13 @@ def sweep_on(client, ssp: Path, settings, runs: int, folder: Path) -> tuple[floa
     """Wall time of ``runs`` seeds through the sweep's own loop, and the
     sum of the runs' own wall times (as the workers measured them)."""
     out = folder / f"sweep-{time.monotonic_ns()}.csv"
-    writer = rows.RowWriter(out, ["plant.noise.seed", worker_run.STATUS, worker_run.WALL])
+    writer = RowFile.create(out)
+    writer.header(["plant.noise.seed", worker_run.STATUS, worker_run.WALL])
     todo = ((i, (str(s),)) for i, s in enumerate(range(1, runs + 1)))
     t0 = time.perf_counter()
     try:
         engine.execute(client, ssp.read_bytes(), settings, ("plant.noise.seed",), todo, writer,
-                   engine.Progress(runs, 0))
+                       engine.Progress(runs))
     finally:
         writer.close()
     wall = time.perf_counter() - t0
@@ -301,8 +303,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="fjr_bench_") as tmp:
         folder = Path(tmp)
         ssp = build_system(folder / "build")
-        settings, _ = command._prepare(arguments(ssp, folder / "x.csv", args.runs),
-                                  [spec.parse_vary(f"plant.noise.seed=1:{args.runs}")])
+        settings = prepare.prepare(arguments(ssp, folder / "x.csv", args.runs),
+                                   [spec.parse_vary(f"plant.noise.seed=1:{args.runs}")]).settings
         print(f"{cores} cores; load average {os.getloadavg()[0]:.1f} at the start")
         before = one_run(ssp, settings)
         startup, wall, busy, cpu = local_cluster(ssp, settings, args.runs, cores, folder)

@@ -52,7 +52,9 @@ def test_an_existing_output_is_never_overwritten(system, tmp_path, scratch, caps
     out = tmp_path / "sweep.csv"
     out.write_text("finished work\n")
     assert main(["sweep", str(system), "--vary", "plant.payload.m=0,1", "-o", str(out)]) == 2
-    assert "exists: --resume completes it" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert f"{out} exists and is another sweep's (other columns)" in err
+    assert "--resume" not in err               # the hint is for a file of this sweep only
     assert out.read_text() == "finished work\n"
 
 

@@ -85,14 +85,14 @@ def test_the_seeds_advertised_range_is_what_is_accepted(system, tmp_path, scratc
             "noise.seed = -1 is outside the allowed range [0, 2147483647]", tmp_path)
 
 
-@pytest.mark.parametrize("item", ["plant.robot.k1=inf", "plant.robot.k1=nan", "plant.robot.k1=-inf",
-                                  "controller.gains.kp=inf"])
+@pytest.mark.parametrize("item", ["plant.robot.k1=INF", "plant.robot.k1=NaN", "plant.robot.k1=-INF",
+                                  "controller.gains.kp=INF"])     # xs:double's spellings
 def test_a_non_finite_set_is_refused_naming_the_parameter(system, tmp_path, scratch, capsys, item):
     component, _, rest = item.partition(".")
     name, _, value = rest.partition("=")
     err = refused(capsys, ["run", str(system), "--stop-time", "0.01", "--set", item],
                   f"{component}: setting {name} failed at t = 0 s", tmp_path)
-    assert f"{name} = {value}: not a finite number" in err
+    assert f"{name} = {float(value)}: not a finite number" in err     # as the FMU prints it
 
 
 def test_a_non_finite_ssv_value_is_refused_naming_the_parameter(unpacked, tmp_path, scratch, capsys):
@@ -142,6 +142,6 @@ def test_a_nan_start_value_settles_and_is_reported_not_looped_on(trivial_fmus, t
     # NaN != NaN made every initial transfer a change ("did not settle in
     # 50 rounds"); the NaN output is what to report.
     folder = trivial_ssd(tmp_path / "sys", trivial_fmus, [("gain", "y", "integrator", "u", "")])
-    err = refused(capsys, ["run", str(folder), "--step-size", "0.01", "--set", "gain.k=nan"],
+    err = refused(capsys, ["run", str(folder), "--step-size", "0.01", "--set", "gain.k=NaN"],
                   "gain: y = nan at t = 0 s is not finite", tmp_path)
     assert "settle" not in err

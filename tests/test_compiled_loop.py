@@ -98,8 +98,8 @@ def test_an_fmu_fault_is_the_same_error_at_the_same_step(trivial_fmus, tmp_path,
 def test_a_value_that_is_not_finite_stops_both_loops_at_the_same_step(trivial_fmus, tmp_path):
     # u = 1e308 overflows the integrator to inf (see test_faults)
     folder = trivial_ssd(tmp_path / "sys", trivial_fmus, TRIVIAL_LINKS[:1])
-    overrides = {"gain.u": "1e308", "integrator.x_max": "inf", "integrator.x_raise": "inf",
-                 "integrator.x_unreadable": "inf"}
+    overrides = {"gain.u": "1e308", "integrator.x_max": "INF", "integrator.x_raise": "INF",
+                 "integrator.x_unreadable": "INF"}
     (rows, error), (expected, expected_error) = both(
         folder, step_size=0.01, stop_time=3, overrides=overrides, record=("integrator.x",))
     assert error is not None and "is not finite" in error and error == expected_error

@@ -109,8 +109,8 @@ def test_a_non_finite_output_is_caught_at_the_first_step_that_makes_it(trivial_f
                          [("gain", "y", "integrator", "u", DOUBLE_PLUS_ONE)])
     out = tmp_path / "r.csv"
     code = main(["run", str(folder), "--step-size", "0.01", "--stop-time", "3",
-                 "--set", "gain.u=1e308", "--set", "integrator.x_max=inf",
-                 "--set", "integrator.x_raise=inf", "--set", "integrator.x_unreadable=inf",
+                 "--set", "gain.u=1e308", "--set", "integrator.x_max=INF",
+                 "--set", "integrator.x_raise=INF", "--set", "integrator.x_unreadable=INF",
                  "--record", "integrator.x",
                  "-o", str(out)])
     assert code == 1

@@ -42,6 +42,12 @@ def rows_of(path) -> dict[tuple, dict]:
     return by_key
 
 
+def rows_of_varied(path, *names) -> dict[tuple, dict]:
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    return {tuple(r[n] for n in names): r for r in rows}
+
+
 def without_wall_time(rows: dict) -> dict:
     return {k: {c: v for c, v in r.items() if c != "wall time (s)"} for k, r in rows.items()}
 
@@ -116,18 +122,19 @@ def test_the_table_gives_median_p95_max_and_the_bounds(two_workers):
 
 def test_a_failing_run_is_a_row_and_the_next_run_is_unharmed(system, tmp_path, scratch, capsys):
     out, kept = tmp_path / "sweep.csv", tmp_path / "runs"
-    # payload.m allows [0, 50]: 60 fails at initialisation, inside the FMU
-    assert sweep(system, out, "--vary", "plant.payload.m=60,0.98", "--workers", "1",
+    # a switching gain of 1e9 (730 nominal) drives the loop past omega_max
+    # in the first step: the run fails inside the plant FMU, in fmi2DoStep
+    assert sweep(system, out, "--vary", "controller.gains.Kd_p=1e9,730", "--workers", "1",
                  "--keep-runs", str(kept)) == 0
-    rows = rows_of(out)
-    assert rows[("0.98",)]["status"] == "ok"
-    assert "allowed range [0, 50]" in rows[("60",)]["status"]
-    assert "payload.m = 60" in rows[("60",)]["status"].lower()
-    assert rows[("60",)]["max |P_d - P| (m)"] == ""
+    rows = {k[0]: r for k, r in rows_of_varied(out, "controller.gains.Kd_p").items()}
+    assert rows["730"]["status"] == "ok"
+    assert "the loop diverged" in rows["1e9"]["status"]
+    assert "exceeds integration.omega_max" in rows["1e9"]["status"]
+    assert rows["1e9"]["max |P_d - P| (m)"] == ""
     assert sorted(p.name for p in kept.iterdir()) == ["run-00001.csv"]    # a failed run has no rows
     columns, data = load_csv(kept / "run-00001.csv")
     assert len(data) == round(float(STOP) / 1e-3) + 1
-    assert float(rows[("0.98",)]["max |P_d - P| (m)"]) == robot_summary(columns, data)["max |P_d - P| (m)"]
+    assert float(rows["730"]["max |P_d - P| (m)"]) == robot_summary(columns, data)["max |P_d - P| (m)"]
 
 
 def test_monte_carlo_draws_are_reproducible_and_distinct():
@@ -141,8 +148,8 @@ def test_monte_carlo_draws_are_reproducible_and_distinct():
 
 
 def test_ranges_and_lists():
-    assert parse_vary("plant.noise.seed=1:4").values == ("1", "2", "3", "4")
-    assert parse_vary("plant.payload.m=0:2:5").values == ("0.0", "0.5", "1.0", "1.5", "2.0")
+    assert tuple(parse_vary("plant.noise.seed=1:4").values) == ("1", "2", "3", "4")
+    assert tuple(parse_vary("plant.payload.m=0:2:5").values) == ("0.0", "0.5", "1.0", "1.5", "2.0")
     assert parse_vary("plant.payload.m=0:2:11").values[3] == "0.6"     # not 3 x 0.2 = 0.6000000000000001
     assert parse_vary("plant.payload.m=0, 0.5,0.98").values == ("0", "0.5", "0.98")
     assert parse_vary("plant.payload.m=uniform(0,2)") == Vary("plant.payload.m", distribution=("uniform", 0, 2))

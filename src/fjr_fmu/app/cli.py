@@ -75,6 +75,7 @@ def entry() -> None:
     each call, 0.12 s of a second core in a 0.3 s run, for no speed."""
     for name in BLAS_THREADS:                   # before anything imports numpy
         os.environ.setdefault(name, "1")
+    sys.stdout = _ClosableStdout(sys.stdout)
     code = main()
     if _ended[-1:] == ["run"]:
         for stream in (sys.stdout, sys.stderr):
@@ -84,6 +85,37 @@ def entry() -> None:
                 pass
         os._exit(code)
     sys.exit(code)
+
+
+class _ClosableStdout:
+    """stdout that its reader may close (``fjr-cosim run ... | head``):
+    that is the reader's choice, not a failure, so what is written after it
+    goes to /dev/null and the command ends as it would have (its files
+    whole, its exit code its own), without "Broken pipe"."""
+
+    def __init__(self, stream):
+        self.stream = stream
+
+    def write(self, text: str) -> int:
+        try:
+            return self.stream.write(text)
+        except BrokenPipeError:
+            self._to_devnull()
+            return len(text)
+
+    def flush(self) -> None:
+        try:
+            self.stream.flush()
+        except BrokenPipeError:
+            self._to_devnull()
+
+    def _to_devnull(self) -> None:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, self.stream.fileno())       # the buffered rest goes there too
+        os.close(devnull)
+
+    def __getattr__(self, name):
+        return getattr(self.stream, name)
 
 
 _ended: list[str] = []           # the commands main has run (for entry)
@@ -103,7 +135,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.debug:
             raise
         from ..cosim.results import one_line
-        print(f"fjr-cosim {args.command}: error: {one_line(str(e))}", file=sys.stderr)
+        print(f"fjr-cosim {args.command}: error: {one_line(str(e)) or type(e).__name__}",
+              file=sys.stderr)                    # MemoryError() says nothing
         return 1
 
 

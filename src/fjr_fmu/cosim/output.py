@@ -108,9 +108,11 @@ class Output:
     share it, then renamed over the final name. Two runs to one path: the
     rename happens under a lock of the folder, and only if the final name
     still holds the file that was there when the run started; otherwise the
-    run fails saying so and keeps its rows in its ``.part`` file."""
+    run fails saying so and keeps its rows in its ``.part`` file. With
+    ``replace=False`` an existing file under the final name is never
+    replaced: refused before the run, a clash if it appears meanwhile."""
 
-    def __init__(self, path: str | Path, binary: bool):
+    def __init__(self, path: str | Path, binary: bool, replace: bool = True):
         self.path = Path(path)
         mode = "wb" if binary else "w"
         s = _stat(self.path)
@@ -122,6 +124,8 @@ class Output:
             self.final = Path(os.path.realpath(self.path))
             self.final.parent.mkdir(parents=True, exist_ok=True)
             self.before = _identity(self.final)
+            if self.before is not None and not replace:
+                raise FileExistsError(errno.EEXIST, "it exists (not replaced)")
             fd, temp = tempfile.mkstemp(prefix=f"{self.final.name}.", suffix=".part",
                                         dir=self.final.parent)   # O_EXCL | O_NOFOLLOW
         except OSError as e:

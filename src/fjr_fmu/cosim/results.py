@@ -61,9 +61,9 @@ class CSVObserver:
     meanwhile. A write that fails is
     raised by the next ``rows`` or by ``close``."""
 
-    def __init__(self, path: str | Path, columns: list[str]):
+    def __init__(self, path: str | Path, columns: list[str], replace: bool = True):
         self.path = Path(path)
-        self.output = Output(self.path, binary=False)
+        self.output = Output(self.path, binary=False, replace=replace)
         self.file = self.output.file
         self.columns = columns
         self.file.write(",".join(map(csv_name, columns)) + "\n")

@@ -4,18 +4,42 @@ an fmi2Integer's range, and the fixed-step count of a run."""
 from __future__ import annotations
 
 import math
+import re
 
 from .errors import MasterError
 from .ssp_read import SSPError
 
 FMI2_INTEGER = (-2 ** 31, 2 ** 31 - 1)     # fmi2Integer is a C int
+# The texts of a Real and an Integer in an SSV file and in FMI 2.0's XML:
+# XML Schema's xs:double and xs:int, ASCII digits only (Python's float and
+# int also take "1_2", "١" (an Arabic-Indic one), " 12 ", "infinity")
+_REAL = re.compile(r"[+-]?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][+-]?[0-9]+)?|[+-]?INF|NaN")
+_INTEGER = re.compile(r"[+-]?[0-9]+")
+FORMS = {"Real": "as in an SSV file: 0.98, -1.5e-3, INF, -INF, NaN",
+         "Integer": "as in an SSV file: ASCII digits, an optional sign"}
+
+
+def real(text: str) -> float:
+    """The double an xs:double text stands for; ValueError for any other text."""
+    if not _REAL.fullmatch(text):
+        raise ValueError(f"not a Real: {text!r}")
+    return float(text)
+
+
+def integer(text: str) -> int:
+    """The integer an xs:int text stands for (its range not checked:
+    :func:`checked`); ValueError for any other text."""
+    if not _INTEGER.fullmatch(text):
+        raise ValueError(f"not an Integer: {text!r}")
+    return int(text)
 
 
 def typed(kind: str, text: str, item: str):
     try:
-        value = float(text) if kind == "Real" else int(text) if kind == "Integer" else None
+        value = real(text) if kind == "Real" else integer(text) if kind == "Integer" else None
     except ValueError:
-        raise SSPError(f"cannot set {item!r} to {text!r}: not a {kind} value") from None
+        raise SSPError(f"cannot set {item!r} to {text!r}: not a {kind} value "
+                       f"({FORMS[kind]})") from None
     if value is not None:
         return checked(kind, value, f"cannot set {item!r} to {text}")
     if kind == "Boolean":
@@ -60,5 +84,5 @@ def parse_overrides(items: list[str]) -> dict[str, str]:
         name, sep, value = item.partition("=")
         if not sep or "." not in name or not value:
             raise ValueError(f"--set {item!r}: expected COMPONENT.VARIABLE=VALUE")
-        out[name.strip()] = value.strip()
+        out[name.strip()] = value            # as given: " 12 " is no number
     return out

@@ -16,8 +16,9 @@ import time
 from contextlib import contextmanager, suppress
 from typing import Iterator
 
-from .rows import RowWriter
+from .rows import RowFile
 from .run import STATUS, WALL, Settings
+
 IN_FLIGHT_PER_WORKER = 2        # chunks queued per worker: it never waits for the client
 # A task runs a chunk of runs: dask costs about 10 ms of CPU a task here
 # (scheduler, client and worker), a quarter of an exp2 run. A chunk lasts
@@ -31,6 +32,9 @@ LOW_LEVEL_LOG_LENGTH = 50       # dask's debugging logs, per connection (see _cl
 QUIET = {"distributed.worker.memory.monitor-interval": "1s",       # dask: 100 ms
          "distributed.admin.system-monitor.interval": "2s",        # 500 ms
          "distributed.admin.tick.interval": "200ms"}               # 20 ms
+# Dask's Client waits for the scheduler's handshake without a timeout: a
+# listener that accepts and never answers held the sweep for good
+SCHEDULER_TIMEOUT = 10.0        # s
 
 
 @contextmanager
@@ -47,11 +51,29 @@ def _client(workers: int | None, scheduler: str | None):
     # filling them grew the client by about 1 MiB per 1000 runs up to 10 000
     with dask.config.set({"distributed.admin.low-level-log-length": LOW_LEVEL_LOG_LENGTH}):
         if scheduler:
-            with Client(scheduler, timeout="10s") as client:
+            _answers(scheduler, SCHEDULER_TIMEOUT)
+            with Client(scheduler, timeout=f"{SCHEDULER_TIMEOUT}s") as client:
                 yield client
             return
         with _local_cluster(workers) as cluster, Client(cluster) as client:
             yield client
+
+
+def _answers(address: str, timeout: float) -> None:
+    """Connect to the scheduler and wait for its handshake, ``timeout`` s
+    at most; else an OSError saying so."""
+    import asyncio
+
+    from distributed.comm import connect
+
+    async def handshake():
+        comm = await asyncio.wait_for(connect(address, timeout=timeout), timeout)
+        await comm.close()
+    try:
+        asyncio.run(handshake())
+    except (asyncio.TimeoutError, OSError) as e:
+        raise OSError(f"--scheduler {address}: no dask scheduler answered in {timeout:g} s "
+                      f"({e or 'connected, but no handshake'})") from None
 
 
 @contextmanager
@@ -82,10 +104,15 @@ def _local_cluster(workers: int | None):
 class Progress:
     """One line on stderr: runs done, failed, time left."""
 
-    def __init__(self, total: int, skipped: int):
+    def __init__(self, total: int, skipped: int = 0):
         self.total, self.done, self.failed = total, skipped, 0
         self.start, self.skipped, self.shown = time.perf_counter(), skipped, 0.0
         self.tty = sys.stderr.isatty()
+
+    def skip(self) -> None:
+        """A run that --resume found done (counted as the points are walked)."""
+        self.done += 1
+        self.skipped += 1
 
     def count(self, ok: bool) -> None:
         self.done += 1
@@ -105,30 +132,32 @@ class Progress:
 
 
 def execute(client, ssp: bytes, settings: Settings, names: tuple[str, ...],
-            todo: Iterator[tuple[int, tuple[str, ...]]], writer: RowWriter,
-            progress: Progress) -> None:
-    """Run ``todo`` on the client's cluster, the SSP's bytes given to its
-    workers in a worker plugin (see :mod:`fjr_fmu.app.sweep.worker`)."""
+            todo: Iterator[tuple[int, tuple[str, ...]]], writer: RowFile,
+            progress: Progress, left: int | None = None) -> None:
+    """Run ``todo`` (``left`` runs, if known better than the progress
+    knows) on the client's cluster, the SSP's bytes given to its workers in
+    a worker plugin (see :mod:`fjr_fmu.app.sweep.worker`)."""
     from .worker import SystemBytes
     plugin = SystemBytes(ssp)
     client.register_plugin(plugin)
     try:
-        _stream(client, plugin.name, settings, names, todo, writer, progress)
+        _stream(client, plugin.name, settings, names, todo, writer, progress,
+                progress.total - progress.done if left is None else left)
     finally:
         with suppress(Exception):        # a client cut off by an interrupt: the cluster goes anyway
             client.unregister_worker_plugin(plugin.name)
 
 
 def _stream(client, plugin: str, settings: Settings, names: tuple[str, ...],
-            todo: Iterator[tuple[int, tuple[str, ...]]], writer: RowWriter,
-            progress: Progress) -> None:
+            todo: Iterator[tuple[int, tuple[str, ...]]], writer: RowFile,
+            progress: Progress, left: int) -> None:
     """Submit the runs in chunks, a few per worker ahead, write each chunk's
     rows as it finishes (in the order they finish), forget them."""
     from distributed import as_completed
 
     from .worker import run_on_worker
     workers = max(1, len(client.scheduler_info().get("workers", {})))
-    chunks = Chunks(todo, workers, progress.total - progress.done)
+    chunks = Chunks(todo, workers, left)
     flying: dict[str, tuple[tuple[int, tuple[str, ...]], ...]] = {}
     finished = as_completed()
 

@@ -3,6 +3,8 @@ without importing the sweep; :mod:`.command` does the work)."""
 
 from __future__ import annotations
 
+MAX_RUNS = 10_000_000           # a sweep of more runs is refused unless --max-runs says so
+
 
 def add_parser(sub) -> None:
     """The ``sweep`` sub-command's options."""
@@ -28,3 +30,5 @@ def add_parser(sub) -> None:
     p.add_argument("--plot", metavar="DIR", help="draw the error figures into DIR")
     p.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on an existing dask scheduler")
+    p.add_argument("--max-runs", type=int, default=MAX_RUNS, metavar="N",
+                   help=f"refuse a sweep of more runs (default {MAX_RUNS})")

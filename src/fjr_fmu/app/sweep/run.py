@@ -89,7 +89,7 @@ class WorkerSystem:
             self.execution.reset(overrides, self.fresh)
         columns = self.execution.columns()
         summary, contact = RobotSummary(columns), ContactWatch(columns)
-        observers = [summary, contact] + ([CSVObserver(keep, columns)] if keep else [])
+        observers = [summary, contact] + ([CSVObserver(keep, columns, replace=False)] if keep else [])
         failure = None
         try:
             self.execution.run(Fanout(*observers))
