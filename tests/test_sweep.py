@@ -131,7 +131,10 @@ def test_a_failing_run_is_a_row_and_the_next_run_is_unharmed(system, tmp_path, s
     assert "the loop diverged" in rows["1e9"]["status"]
     assert "exceeds integration.omega_max" in rows["1e9"]["status"]
     assert rows["1e9"]["max |P_d - P| (m)"] == ""
-    assert sorted(p.name for p in kept.iterdir()) == ["run-00001.csv"]    # a failed run has no rows
+    assert sorted(p.name for p in kept.iterdir()) == ["run-00000.csv", "run-00001.csv"]
+    failed = (kept / "run-00000.csv").read_text().splitlines()
+    assert len(failed) == 3 and failed[-1].startswith("# incomplete: ")      # header, t = 0, why
+    assert "the loop diverged" in failed[-1]
     columns, data = load_csv(kept / "run-00001.csv")
     assert len(data) == round(float(STOP) / 1e-3) + 1
     assert float(rows["730"]["max |P_d - P| (m)"]) == robot_summary(columns, data)["max |P_d - P| (m)"]

@@ -150,7 +150,8 @@ def _exists(output: Path, columns: list[str], settings: dict) -> str:
     """Why an existing output is not written: --resume is the hint only for
     a file of this very sweep."""
     header, _ = read_rows(output)
-    found = ["other columns"] if header != columns else record.differences(output, settings)
+    found = (["it is empty"] if not header else ["other columns"] if header != columns
+             else record.differences(output, settings))
     if not found:
         return f"{output} exists: --resume completes it, or remove it"
     return (f"{output} exists and is another sweep's ({'; '.join(found)}): remove it or "

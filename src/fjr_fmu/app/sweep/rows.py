@@ -44,6 +44,8 @@ class RowFile:
         except BlockingIOError:
             os.close(fd)
             raise SpecError(f"{path}: another sweep is writing it (it holds the file's lock)") from None
+        except OSError:
+            pass              # a file system without flock (some NFS): O_EXCL alone guards it
 
     @classmethod
     def create(cls, path: Path) -> "RowFile":
