@@ -39,7 +39,7 @@ def sweep(args) -> int:
         return 2
 
 
-def _varies(args) -> list[Vary]:
+def _read_options(args) -> list[Vary]:
     """The --vary specs read, and the options that need no system checked."""
     output = Path(args.output)
     suffix = output.suffix.lower()             # as `run` takes -o R.CSV
@@ -69,7 +69,7 @@ def _varies(args) -> list[Vary]:
 
 def _sweep(args) -> int:
     output = Path(args.output)
-    varies = _varies(args)
+    varies = _read_options(args)
     names = tuple(v.name for v in varies)
     total = run_count(varies, args.samples)
     claimed = _claim(output, args.resume)

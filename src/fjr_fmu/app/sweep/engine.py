@@ -65,9 +65,11 @@ def _answers(address: str, timeout: float) -> None:
     import asyncio
 
     from distributed.comm import connect
+    from distributed.security import Security
+    options = Security().get_connection_args("client")     # as the Client's (dask's config: TLS)
 
     async def handshake():
-        comm = await asyncio.wait_for(connect(address, timeout=timeout), timeout)
+        comm = await asyncio.wait_for(connect(address, timeout=timeout, **options), timeout)
         await comm.close()
     try:
         asyncio.run(handshake())
