@@ -1,5 +1,7 @@
 """Bad sweep specs are refused before any run: one line on stderr, exit
-code 2, no output file (issue 14, item 3)."""
+code 2, no output file (issue 14, item 3; issue 23, items 6 and 7); the
+rows of two sweeps never mix, and --resume reads damaged files (issue 23,
+items 3 and 5); a silent scheduler times out (item 8)."""
 
 import contextlib
 import itertools
