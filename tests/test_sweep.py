@@ -24,9 +24,9 @@ import pytest
 from fjr_fmu.app.cli import main
 from fjr_fmu.cosim.results import load_csv
 from fjr_fmu.app.summary import robot_summary
-from fjr_fmu.app.sweep import CHUNK_SECONDS, Chunks, _rows_of
-from fjr_fmu.app.sweep_run import STATUS, WALL, ContactWatch
-from fjr_fmu.app.sweep_spec import Vary, parse_vary, points
+from fjr_fmu.app.sweep.engine import CHUNK_SECONDS, Chunks, _rows_of
+from fjr_fmu.app.sweep.run import STATUS, WALL, ContactWatch
+from fjr_fmu.app.sweep.spec import Vary, parse_vary, points
 
 STOP = "0.3"
 SEEDS_X_PAYLOADS = ["--vary", "plant.noise.seed=1:4", "--vary", "plant.payload.m=0,0.98"]
@@ -40,6 +40,12 @@ def rows_of(path) -> dict[tuple, dict]:
     by_key = {tuple(r[n] for n in NAMES if n in r): r for r in rows}
     assert len(by_key) == len(rows), "a run is in the output twice"
     return by_key
+
+
+def rows_of_varied(path, *names) -> dict[tuple, dict]:
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    return {tuple(r[n] for n in names): r for r in rows}
 
 
 def without_wall_time(rows: dict) -> dict:
@@ -116,18 +122,22 @@ def test_the_table_gives_median_p95_max_and_the_bounds(two_workers):
 
 def test_a_failing_run_is_a_row_and_the_next_run_is_unharmed(system, tmp_path, scratch, capsys):
     out, kept = tmp_path / "sweep.csv", tmp_path / "runs"
-    # payload.m allows [0, 50]: 60 fails at initialisation, inside the FMU
-    assert sweep(system, out, "--vary", "plant.payload.m=60,0.98", "--workers", "1",
+    # a switching gain of 1e9 (730 nominal) drives the loop past omega_max
+    # in the first step: the run fails inside the plant FMU, in fmi2DoStep
+    assert sweep(system, out, "--vary", "controller.gains.Kd_p=1e9,730", "--workers", "1",
                  "--keep-runs", str(kept)) == 0
-    rows = rows_of(out)
-    assert rows[("0.98",)]["status"] == "ok"
-    assert "allowed range [0, 50]" in rows[("60",)]["status"]
-    assert "payload.m = 60" in rows[("60",)]["status"].lower()
-    assert rows[("60",)]["max |P_d - P| (m)"] == ""
-    assert sorted(p.name for p in kept.iterdir()) == ["run-00001.csv"]    # a failed run has no rows
+    rows = {k[0]: r for k, r in rows_of_varied(out, "controller.gains.Kd_p").items()}
+    assert rows["730"]["status"] == "ok"
+    assert "the loop diverged" in rows["1e9"]["status"]
+    assert "exceeds integration.omega_max" in rows["1e9"]["status"]
+    assert rows["1e9"]["max |P_d - P| (m)"] == ""
+    assert sorted(p.name for p in kept.iterdir()) == ["run-00000.csv", "run-00001.csv"]
+    failed = (kept / "run-00000.csv").read_text().splitlines()
+    assert len(failed) == 3 and failed[-1].startswith("# incomplete: ")      # header, t = 0, why
+    assert "the loop diverged" in failed[-1]
     columns, data = load_csv(kept / "run-00001.csv")
     assert len(data) == round(float(STOP) / 1e-3) + 1
-    assert float(rows[("0.98",)]["max |P_d - P| (m)"]) == robot_summary(columns, data)["max |P_d - P| (m)"]
+    assert float(rows["730"]["max |P_d - P| (m)"]) == robot_summary(columns, data)["max |P_d - P| (m)"]
 
 
 def test_monte_carlo_draws_are_reproducible_and_distinct():
@@ -141,8 +151,8 @@ def test_monte_carlo_draws_are_reproducible_and_distinct():
 
 
 def test_ranges_and_lists():
-    assert parse_vary("plant.noise.seed=1:4").values == ("1", "2", "3", "4")
-    assert parse_vary("plant.payload.m=0:2:5").values == ("0.0", "0.5", "1.0", "1.5", "2.0")
+    assert tuple(parse_vary("plant.noise.seed=1:4").values) == ("1", "2", "3", "4")
+    assert tuple(parse_vary("plant.payload.m=0:2:5").values) == ("0.0", "0.5", "1.0", "1.5", "2.0")
     assert parse_vary("plant.payload.m=0:2:11").values[3] == "0.6"     # not 3 x 0.2 = 0.6000000000000001
     assert parse_vary("plant.payload.m=0, 0.5,0.98").values == ("0", "0.5", "0.98")
     assert parse_vary("plant.payload.m=uniform(0,2)") == Vary("plant.payload.m", distribution=("uniform", 0, 2))
@@ -151,7 +161,7 @@ def test_ranges_and_lists():
 def test_fresh_states_and_fmi2reset_give_the_same_rows(system, monkeypatch, scratch):
     """A worker goes back to each instance's state as instantiated; an FMU
     that cannot give its state gets fmi2Reset: both make the same rows."""
-    from fjr_fmu.app import sweep_run
+    from fjr_fmu.app.sweep import run as sweep_run
     from fjr_fmu.fmu.components import DIAGNOSTICS
     settings = sweep_run.Settings(None, (), float(STOP), None, "gauss-seidel", tuple(DIAGNOSTICS))
     ssp = Path(system).read_bytes()
@@ -174,7 +184,7 @@ def test_fresh_states_and_fmi2reset_give_the_same_rows(system, monkeypatch, scra
 def test_a_sweep_runs_the_variant_its_parameter_set_names(system, tmp_path, scratch, capsys):
     # a worker reads the variant named (exp1-payload.ssd: no noise), as
     # fjr-cosim run --parameter-set does: the same doubles
-    from fjr_fmu.app import sweep_run
+    from fjr_fmu.app.sweep import run as sweep_run
     from fjr_fmu.fmu.components import DIAGNOSTICS
     ssp = Path(system).read_bytes()
     rows = {}

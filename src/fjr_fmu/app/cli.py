@@ -75,7 +75,7 @@ def _parser() -> argparse.ArgumentParser:
     plot = sub.add_parser("plot", help="draw the paper's figures from a results CSV")
     plot.add_argument("results", help="a results CSV of fjr-cosim run")
     plot.add_argument("-o", "--outdir", default="figures", help="folder for the PNGs (default: figures)")
-    from .sweep_cli import add_options as add_sweep_options
+    from .sweep import add_options as add_sweep_options
     add_sweep_options(_with_variants(sub, "sweep", help="many runs of an SSP system: a grid or "
                                     "Monte Carlo"), PARAMETER_SET_HELP)
     check = _with_variants(sub, "validate", help="check an FMU or an SSP; exit code = problems found")
@@ -106,6 +106,7 @@ def entry() -> None:
     each call, 0.12 s of a second core in a 0.3 s run, for no speed."""
     for name in BLAS_THREADS:                   # before anything imports numpy
         os.environ.setdefault(name, "1")
+    sys.stdout = _ClosableStdout(sys.stdout)
     code = main()
     if _ended[-1:] == ["run"]:
         for stream in (sys.stdout, sys.stderr):
@@ -115,6 +116,37 @@ def entry() -> None:
                 pass
         os._exit(code)
     sys.exit(code)
+
+
+class _ClosableStdout:
+    """stdout that its reader may close (``fjr-cosim run ... | head``):
+    that is the reader's choice, not a failure, so what is written after it
+    goes to /dev/null and the command ends as it would have (its files
+    whole, its exit code its own), without "Broken pipe"."""
+
+    def __init__(self, stream):
+        self.stream = stream
+
+    def write(self, text: str) -> int:
+        try:
+            return self.stream.write(text)
+        except BrokenPipeError:
+            self._to_devnull()
+            return len(text)
+
+    def flush(self) -> None:
+        try:
+            self.stream.flush()
+        except BrokenPipeError:
+            self._to_devnull()
+
+    def _to_devnull(self) -> None:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, self.stream.fileno())       # the buffered rest goes there too
+        os.close(devnull)
+
+    def __getattr__(self, name):
+        return getattr(self.stream, name)
 
 
 _ended: list[str] = []           # the commands main has run (for entry)
@@ -134,7 +166,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.debug:
             raise
         from ..cosim.results import one_line
-        print(f"fjr-cosim {args.command}: error: {one_line(str(e))}", file=sys.stderr)
+        print(f"fjr-cosim {args.command}: error: {one_line(str(e)) or type(e).__name__}",
+              file=sys.stderr)                    # MemoryError() says nothing
         return 1
 
 
@@ -202,6 +235,7 @@ def _run(args) -> int:
     from ..cosim.output import check_output, results_format
     from ..cosim.results import Fanout, observer_for
     from ..cosim.ssp_read import load
+    from ..cosim.values import parse_overrides
     from .summary import RobotSummary
 
     overrides = parse_overrides(args.set)
@@ -254,16 +288,6 @@ def _run(args) -> int:
         if config is not None:
             config.close()
         stop.restore()
-
-
-def parse_overrides(items: list[str]) -> dict[str, str]:
-    out = {}
-    for item in items:
-        name, sep, value = item.partition("=")
-        if not sep or "." not in name or not value:
-            raise ValueError(f"--set {item!r}: expected COMPONENT.VARIABLE=VALUE")
-        out[name.strip()] = value.strip()
-    return out
 
 
 def _warn_if_the_task_is_cut(config, parameter_set: str | None, overrides: dict) -> None:
