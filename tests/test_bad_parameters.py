@@ -5,6 +5,7 @@ module's own checks are in test_parameters.py."""
 
 import pytest
 
+import bounds
 from fjr_fmu.app.cli import main
 
 
@@ -70,3 +71,25 @@ def test_a_sampler_refuses_a_step_size_it_was_not_designed_for(system, tmp_path,
     err = capsys.readouterr().err
     assert "doStep failed at t = 0 s" in err and "sampling.h = 0.001 s" in err
     assert out.read_text().splitlines()[-1].startswith("# incomplete:")    # the row at t = 0 kept
+
+
+@pytest.mark.parametrize("case", bounds.CASES, ids=str)
+def test_each_bound_accepted_where_closed_and_the_next_value_refused_by_run_set(
+        system, tmp_path, scratch, capsys, case):
+    setting = f"{bounds.COMPONENT[case.identifier]}.{case.parameter}={case.value!r}"
+    if not case.accepted:
+        err = refused(system, tmp_path, capsys, "--set", setting)
+        if case.value == 2 ** 31:      # past the top of an Integer: no fmi2Integer holds it
+            assert f"cannot set '{setting.split('=')[0]}' to {case.value}: outside fmi2Integer" in err
+        else:
+            assert f"initialisation failed: {case.parameter} = " in err, err
+            assert "is outside the allowed range" in err, err
+        return
+    out = tmp_path / "results.csv"
+    code = main(["run", str(system), "-o", str(out), "--stop-time", "0.002", "--set", setting])
+    err = capsys.readouterr().err
+    # accepted at initialisation; a bound may still make no sense with the
+    # rest of the run (sampling.h = 1 s against a 1 ms step, kp = 1e76 whose
+    # torques overflow the plant): then the first doStep says so, not the set-up
+    assert "initialisation failed" not in err and "allowed range" not in err, err
+    assert code == 0 or "doStep failed at t = 0 s" in err, err

@@ -15,6 +15,8 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 import pytest
+
+import bounds
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
@@ -253,6 +255,32 @@ def test_a_parameter_outside_its_range_fails_initialisation_alike(unzipped, name
         parameter.replace(".", "__"): value}))
     assert 3 in s_py, log_py
     assert (s_c, log_c) == (s_py, log_py)
+
+
+@pytest.mark.parametrize("case", bounds.CASES, ids=str)
+def test_each_bound_accepted_where_closed_and_the_next_value_refused_alike(unzipped, case):
+    (s_py, log_py), (s_c, log_c) = _both(unzipped, case.identifier, lambda h: h.start(**{
+        case.parameter.replace(".", "__"): case.value}))
+    if case.accepted:
+        assert s_py == [0, 0, 0, 0], log_py
+    else:
+        assert 3 in s_py and f"{case.parameter} = " in str(log_py), log_py
+    assert (s_c, log_c) == (s_py, log_py)
+
+
+def test_the_bound_cases_cover_every_declared_parameter():
+    # each parameter with a Range has two cases per finite end; the rest
+    # (choices, or no finite end) are covered by the cases above
+    for identifier, row in bounds.parameters():
+        finite = [b for b in (getattr(row.allowed, "lo", -math.inf),
+                              getattr(row.allowed, "hi", math.inf)) if not math.isinf(b)]
+        mine = [c for c in bounds.CASES if (c.identifier, c.parameter) == (identifier, row.name)]
+        assert len(mine) == 2 * len(finite), (identifier, row.name)
+    assert len(bounds.parameters()) == len(PARAMETERS) == 100
+    # 100 parameters: 87 with a finite end; 13 without one, 4 choices (wall.model
+    # three times, estimation.mode) and 9 any real (wall.x_w, task.y_A, task.y_B
+    # in each FMU), refused as "bogus" and as inf by the test above
+    assert len({(c.identifier, c.parameter) for c in bounds.CASES}) == 87
 
 
 def _stretched(h):
