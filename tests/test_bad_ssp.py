@@ -103,9 +103,18 @@ def test_entities_are_never_expanded(unpacked, tmp_path, scratch, capsys):
     assert "do not read" not in err and "xxxxxxxxxx" not in err
 
 
-def test_a_malformed_step_size_annotation_is_refused(unpacked, tmp_path, scratch, capsys):
-    ssp = edited(unpacked, tmp_path, 'baseStepSize="0.001"', 'baseStepSize="fast"')
-    assert "baseStepSize='fast' is not a positive number of seconds" in refused(ssp, tmp_path, capsys)
+@pytest.mark.parametrize("raw", ["fast", "0", "-0.001", "-0", "nan", "inf", "5e-324x", ""])
+def test_a_malformed_step_size_annotation_is_refused(unpacked, tmp_path, scratch, capsys, raw):
+    # 0 and below, and no finite number: at the bound and past it
+    ssp = edited(unpacked, tmp_path, 'baseStepSize="0.001"', f'baseStepSize="{raw}"')
+    assert f"baseStepSize={raw!r} is not a positive number of seconds" in refused(ssp, tmp_path, capsys)
+
+
+def test_a_positive_step_size_annotation_is_the_runs_step(unpacked, tmp_path, scratch, capsys):
+    # inside the bound: the SSD's step is taken as the run's step
+    # (and then refused as not dividing the run, which shows it was taken)
+    ssp = edited(unpacked, tmp_path, 'baseStepSize="0.001"', 'baseStepSize="0.0007"')
+    assert "step size 0.0007 s does not divide the run" in refused(ssp, tmp_path, capsys)
 
 
 # --- the components ---------------------------------------------------------------------

@@ -212,6 +212,28 @@ def test_libcosim_runs_the_same_ssp_and_equals_jacobi_on_its_time_base(system, t
 
 # --- the master on other FMUs --------------------------------------------------------
 
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_the_initial_transfer_goes_through_the_transformation_into_row_0(trivial_fmus, tmp_path,
+                                                                          algorithm):
+    # gain: y = k u, k = 0.5, u = 3 unconnected: y starts at 1.5; gain2.u is
+    # fed 2 gain.y + 0.5 = 3.5 through the transformation, so gain2.y starts
+    # at 0.5 * 3.5 = 1.75 in row 0 already (its own u = 3 would give 1.5, the
+    # value untransformed 0.75, the factor alone 1.5, the offset alone 1.0);
+    # constant from then on. Sums and products of halves: exact in binary.
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, [
+        ("gain", "y", "gain2", "u", '<ssc:LinearTransformation factor="2" offset="0.5"/>')])
+    execution = Execution(load(folder), step_size=0.25, algorithm=algorithm,
+                          record=("gain.y", "gain2.y"))
+    observer = CSVObserver(tmp_path / "r.csv", execution.columns())
+    execution.run(observer)
+    observer.close()
+    execution.close()
+    columns, data = load_csv(tmp_path / "r.csv")
+    assert columns[-2:] == ["gain.y", "gain2.y"] and data[0, 0] == 0.0
+    assert list(data[0, -2:]) == [1.5, 1.75]
+    assert np.all(data[:, -1] == 1.75)
+
+
 def test_master_runs_other_fmus_with_a_linear_transformation(trivial_fmus, tmp_path):
     # gain: y = k u with k = 0.5, u = 3 (its start value, unconnected);
     # integrator: x' = u, fed by 2 y + 1 = 4: x(t) = 4 t exactly (Euler is

@@ -143,11 +143,14 @@ def run_tests(tree: Path, tests: list[str], timeout: float) -> tuple[bool, str]:
 
 
 def scratch_tree() -> Path:
+    """A copy of the tracked files as they are in the work tree."""
     tree = Path(tempfile.mkdtemp(prefix="fjr_mutate_c_"))
-    for part in ("src", "tests"):
-        shutil.copytree(ROOT / part, tree / part,
-                        ignore=shutil.ignore_patterns("__pycache__", "*.so", "*.pyc"))
-    shutil.copy(ROOT / "pyproject.toml", tree)
+    files = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, text=True,
+                           check=True).stdout.split("\0")
+    for name in filter(None, files):
+        if (ROOT / name).is_file():
+            (tree / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / name, tree / name)
     return tree
 
 
