@@ -112,7 +112,8 @@ def scratch(tmp_path, monkeypatch):
 # prevents (fjr_shim.c, point 3; a C host aborted with "corrupted unsorted
 # chunks" before, and the c_host tests caught it). Until CI has shown it
 # gone, the test verdict stays pytest's: the process ends with it once the
-# report is written, without native teardown.
+# report is written, without native teardown. Not under mutmut
+# (MUTANT_UNDER_TEST set), which runs pytest several times in its process.
 
 _EXIT_STATUS = {}
 
@@ -125,8 +126,9 @@ def pytest_sessionfinish(session, exitstatus):
 
 @pytest.hookimpl(trylast=True)
 def pytest_unconfigure(config):
-    if "code" in _EXIT_STATUS and not hasattr(config, "workerinput"):
-        import os
+    import os
+    if "code" in _EXIT_STATUS and not hasattr(config, "workerinput") \
+            and "MUTANT_UNDER_TEST" not in os.environ:
         import sys
         sys.stdout.flush()
         sys.stderr.flush()

@@ -1,0 +1,119 @@
+"""Mutation testing of the Python (src/fjr_fmu) with mutmut, one layer at a
+time against the tests that cover it: each layer's run happens in a scratch
+copy of the tracked files, whose pyproject.toml [tool.mutmut] gets the
+layer's files (only_mutate) and tests; mutmut then runs, for each mutant,
+the tests that reached the mutated function. Prints the kill rate per layer
+and the survivors (``mutmut show NAME`` in the kept folder gives a diff).
+
+    pip install -e ".[mutation]"
+    nice -n 19 python tools/mutate_py.py --layer model          # one layer
+    python tools/mutate_py.py --layer model --only src/fjr_fmu/model/validated.py
+
+The compiled kernels are switched off (FJR_KERNELS=python): a mutant of a
+Python reference is then what the tests run. Not in CI (a layer takes
+minutes to an hour); tools/mutate_c.py does the C."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# layer -> (its files, the tests that cover it). The layers whose tests
+# build FMUs are left out: a pythonfmu FMU built from the mutated copy would
+# carry mutmut's trampolines into another interpreter state.
+LAYERS = {
+    "model": (["src/fjr_fmu/model/*"],
+              ["tests/test_parameters.py", "tests/test_trajectory.py", "tests/test_model.py",
+               "tests/test_plant.py", "tests/test_controller.py", "tests/test_estimator.py"]),
+    "cosim": (["src/fjr_fmu/cosim/ssp_read.py", "src/fjr_fmu/cosim/values.py",
+               "src/fjr_fmu/cosim/rules.py", "src/fjr_fmu/cosim/validate.py"],
+              ["tests/test_bad_ssp.py", "tests/test_bad_systems.py", "tests/test_bad_types.py",
+               "tests/test_cosim.py"]),
+}
+
+
+def _scratch() -> Path:
+    tree = Path(tempfile.mkdtemp(prefix="fjr_mutate_py_"))
+    files = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, text=True,
+                           check=True).stdout.split("\0")
+    for name in filter(None, files):
+        if (ROOT / name).is_file():
+            (tree / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / name, tree / name)
+    return tree
+
+
+def _toml_list(items) -> str:
+    return "[" + ", ".join(f'"{i}"' for i in items) + "]"
+
+
+def configure(tree: Path, files: list[str], tests: list[str]) -> None:
+    """The layer's files and tests into the copy's [tool.mutmut]."""
+    path = tree / "pyproject.toml"
+    text = path.read_text()
+    if "[tool.mutmut]" not in text:
+        raise SystemExit("mutate_py: pyproject.toml has no [tool.mutmut] section")
+    text = text.replace("[tool.mutmut]\n", f"[tool.mutmut]\nonly_mutate = {_toml_list(files)}\n"
+                        f"pytest_add_cli_args_test_selection = {_toml_list(tests)}\n", 1)
+    path.write_text(text)
+
+
+def results(tree: Path, env) -> dict[str, str]:
+    """mutant name -> its fate, from ``mutmut results --all true``."""
+    out = subprocess.run([sys.executable, "-m", "mutmut", "results", "--all", "true"], cwd=tree,
+                         env=env, capture_output=True, text=True).stdout
+    return dict(re.findall(r"^\s*(\S+): (.+?)\s*$", out, re.M))
+
+
+def run_layer(layer: str, only: list[str], keep: bool) -> tuple[int, int, list[str]]:
+    files, tests = LAYERS[layer]
+    tree = _scratch()
+    configure(tree, only or files, tests)
+    env = dict(os.environ, FJR_KERNELS="python")
+    start = time.monotonic()
+    done = subprocess.run([sys.executable, "-m", "mutmut", "run"], cwd=tree, env=env,
+                          capture_output=True, text=True)
+    fates = results(tree, env)
+    if done.returncode or not fates:
+        tail = (done.stdout + done.stderr).replace("\r", "\n").strip().splitlines()[-5:]
+        raise SystemExit(f"mutate_py: mutmut failed on layer {layer}:\n" + "\n".join(tail))
+    killed = sum(1 for f in fates.values() if f in ("killed", "timeout", "segfault"))
+    survivors = sorted(n for n, f in fates.items() if f == "survived")
+    counted = killed + len(survivors)                 # "no tests" mutants are reported apart
+    untested = sum(1 for f in fates.values() if f == "no tests")
+    print(f"{layer}: {killed}/{counted} killed = {100 * killed / max(counted, 1):.0f} %"
+          f" ({untested} reached by no test of the layer; {time.monotonic() - start:.0f} s)")
+    if keep:
+        print(f"  kept: {tree} (mutmut show NAME there)")
+    else:
+        shutil.rmtree(tree, ignore_errors=True)
+    return killed, counted, survivors
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--layer", action="append", choices=list(LAYERS),
+                        help="a layer (repeatable; default: all)")
+    parser.add_argument("--only", action="append", default=[], metavar="GLOB",
+                        help="only these files of the layer (a sample)")
+    parser.add_argument("--keep", action="store_true", help="keep the scratch copy")
+    args = parser.parse_args(argv)
+    for layer in args.layer or list(LAYERS):
+        _, _, survivors = run_layer(layer, args.only, args.keep)
+        print("  survivors:" if survivors else "  survivors: none")
+        for name in survivors:
+            print(f"    {name}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
