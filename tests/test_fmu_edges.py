@@ -171,3 +171,19 @@ def test_a_freed_state_is_refused_by_the_standalone_fmus(fmus):
     assert any("fmi2SetFMUstate" in str(m) for m in inst.logs), inst.logs
     inst.step()
     inst.free()
+
+
+INPUTS = [(d.identifier, v.name) for d in LOOP for v in d.inputs]
+
+
+@pytest.mark.parametrize("name, variable", INPUTS)
+def test_a_nan_in_any_input_is_fmi2_error_naming_it(fmus, name, variable):
+    # every input of every component, on the compiled step's path as on the
+    # reference's: a NaN is refused, never carried into the outputs
+    inst = Instance(fmus[name]).initialize()
+    inst.step()
+    inst.set({variable: float("nan")})
+    with pytest.raises(FMICallException):
+        inst.step()
+    assert any(f"input {variable} is not finite" in str(m) for m in inst.logs), inst.logs
+    inst.free()

@@ -479,3 +479,35 @@ def test_a_state_serialised_by_one_instance_continues_in_a_fresh_one(unzipped, n
     assert b.call("getReal", [b.vr[o] for o in outputs]) == expected
     a.free()
     b.free()
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.xfail(
+    n == "FjrEstimator", strict=True, reason="found by this test (issue 25): after the restore "
+    "both flavours build the model again, but the C estimator's next sample is an update of "
+    "that fresh filter (core k != held) where Python's fresh model starts its filters "
+    "(model.started): q_hat ~ 1e-22 against the start pose")) for n in NAMES])
+def test_a_state_restored_in_initialisation_mode_then_started_is_treated_alike(unzipped, name):
+    # a host restores a state of a stepped run while the instance is being
+    # initialised again (after fmi2Reset): what exitInitializationMode then
+    # builds, the outputs at t0 and the next steps, is the same in both flavours
+    outputs = [v.name for v in DECLARATION[name].outputs]
+    seen = []
+    for flavour in ("pythonfmu", "standalone"):
+        h = Host(unzipped, flavour, name)
+        h.start()
+        for k in range(20):
+            h.step(k)
+        state = h.call("getFMUstate")
+        h.call("reset")
+        h.call("setupExperiment", None, 0.0)
+        h.call("enterInitializationMode")
+        h.call("getReal", [h.vr[o] for o in outputs])         # the start outputs, computed
+        h.call("setFMUstate", state)
+        h.call("exitInitializationMode")
+        rows = [h.call("getReal", [h.vr[o] for o in outputs])]
+        for k in (0, 20):                                     # one of the two is expected
+            h.call("doStep", k * H, H)
+            rows.append(h.call("getReal", [h.vr[o] for o in outputs]))
+        seen.append((h.statuses, h.logs, rows))
+        h.free()
+    assert seen[1] == seen[0]
