@@ -113,3 +113,23 @@ def test_readme_parameter_table_is_generated_from_the_code():
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     assert markdown_table(DOCUMENTED) in readme, \
         "README parameter table is stale: paste `python -m fjr_fmu.model.parameters`"
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda: Robot(k2="stiff"), "Robot.k2 = 'stiff' is outside the allowed range (0, inf): not a number"),
+    (lambda: Robot(k2=True), "Robot.k2 = True is outside the allowed range (0, inf): not a number"),
+    (lambda: Robot(d3=float("nan")),
+     "Robot.d3 = nan is outside the allowed range (0, inf): not a finite number"),
+    (lambda: Noise(sigma_q=float("inf")),
+     "Noise.sigma_q = inf is outside the allowed range [0, inf): not a finite number"),
+    (lambda: Payload(m=50.5), "Payload.m = 50.5 is outside the allowed range [0, 50]: "
+                              + dict((r["name"], r["doc"]) for r in describe(Payload))["m"]),
+    (lambda: Wall(model="sticky"), "Wall.model = 'sticky' is outside the allowed range "
+                                   "('rigid', 'compliant', 'none'): "
+                                   + dict((r["name"], r["doc"]) for r in describe(Wall))["model"]),
+])
+def test_each_kind_of_refusal_says_the_whole_sentence(make, message):
+    # the one sentence a user reads: owner.name = value, the range, the reason
+    with pytest.raises(ParameterError) as e:
+        make()
+    assert str(e.value) == message

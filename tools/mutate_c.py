@@ -84,9 +84,8 @@ MUTANTS = [
            "if (from->held < 0 || from->held > from->k) return", "if (from->held < 0) return"),
     Mutant("fmi2.c", "a value not reset (the handle after fmi2FreeFMUstate)",
            "            *state = NULL;\n", ""),
-    Mutant("fmi2.c", "a state freed but still known (fmi2FreeFMUstate)",
-           "            *at = node->next;\n            fjr_state_free(node->saved);\n"
-           "            free(node);\n", ""),
+    Mutant("fmi2.c", "a wrong status (freeing the null state is an error)",
+           "if (!*state) return fmi2OK;", "if (!*state) return fmi2Error;"),
     Mutant("fmi2.c", "an off-by-one status (errors not logged with logging off)",
            "(status < fmi2Error && !logging)", "(status <= fmi2Error && !logging)"),
     Mutant("validate.c", "a bound loosened (an open lower bound taken as closed)",
