@@ -97,7 +97,7 @@ MUTANTS = [
     Mutant("instance.c", "a check removed (a NaN input)",
            "if (isfinite(s->values[vr])) continue;", "continue;"),
     Mutant("instance.c", "a wrong count (one sample for a step of n sample times)",
-           "*n = m < 1.0 ? 1 : (long long)m;", "*n = 1;"),
+           "*n = m < 1.0 ? 1 : (long long)m;", "*n = m < 1.0 ? 1 : 1;"),
 ]
 
 
