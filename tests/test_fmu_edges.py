@@ -187,3 +187,20 @@ def test_a_nan_in_any_input_is_fmi2_error_naming_it(fmus, name, variable):
         inst.step()
     assert any(f"input {variable} is not finite" in str(m) for m in inst.logs), inst.logs
     inst.free()
+
+
+@pytest.mark.parametrize("name", ["FjrEstimator", "FjrController"])
+def test_a_step_of_n_sample_times_is_n_samples_with_the_inputs_held(fmus, name):
+    # a host stepping 3 ms gets what three 1 ms steps with the same inputs give
+    inputs = _drive(name, 5)
+    one = Instance(fmus[name]).initialize()
+    one.h = 3e-3
+    one.set(inputs)
+    one.step()
+    many = Instance(fmus[name]).initialize()
+    for _ in range(3):
+        many.set(inputs)
+        many.step()
+    assert one.get(OUTPUTS[name]) == many.get(OUTPUTS[name])
+    one.free()
+    many.free()
