@@ -62,11 +62,12 @@ def test_a_bad_step_or_stop_time(system, tmp_path, scratch, capsys, options, fra
 
 
 def test_a_sampler_refuses_a_step_size_it_was_not_designed_for(system, tmp_path, scratch, capsys):
-    # 0.002 s divides the run but the estimator's and controller's maths are
-    # discretised at sampling.h = 0.001 s: the first doStep says so.
+    # 0.0025 s divides the run but is no whole multiple of sampling.h =
+    # 0.001 s, at which the estimator's and controller's maths are
+    # discretised (2 ms would be two samples a step): the first doStep says so.
     out = tmp_path / "results.csv"
     assert main(["run", str(system), "-o", str(out), "--stop-time", "0.01",
-                 "--step-size", "0.002"]) == 1
+                 "--step-size", "0.0025"]) == 1
     err = capsys.readouterr().err
     assert "doStep failed at t = 0 s" in err and "sampling.h = 0.001 s" in err
     assert out.read_text().splitlines()[-1].startswith("# incomplete:")    # the row at t = 0 kept

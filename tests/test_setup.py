@@ -105,3 +105,68 @@ def test_the_held_outputs_are_the_reference(robot, wall, task):
             np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-15)
         assert got.tau.tolist() == c.hold.tolist()
         assert not np.any(got.v) and got.S_f == 0.0 and got.e_f == 0.0
+
+
+# --- the per-sample kernels over random parameters (test_kernels.py holds them at the
+# --- defaults, with the tolerances' reasons)
+
+from fjr_fmu.model.controller import desired_jets          # noqa: E402
+from fjr_fmu.model.estimator import ChainKF, Transform     # noqa: E402
+from fjr_fmu.model.sensors import Measurement              # noqa: E402
+
+
+@pytest.mark.parametrize("robot, wall, task", _setups(10, seed=21))
+def test_the_controller_sample_over_random_parameters_is_the_reference(robot, wall, task,
+                                                                      python_only):
+    rng = np.random.default_rng(5)
+    gains = _draw(rng, Gains)
+    setup = Setup(robot=robot, wall=wall, task=task)
+    made = [Controller(robot, wall, task, gains, 1e-3) for _ in range(2)]
+    for k in range(60):
+        t = task.t_rest + k * task.duration / 60
+        q, F = desired_jets(robot, setup, t)
+        x = q[:4] + rng.normal(0.0, 1.0, (4, 2)) * np.array([[1e-3], [1e-2], [0.1], [1.0]])
+        f, fd = F[0, 0] + rng.normal(0.0, 0.5), F[1, 0] + rng.normal(0.0, 5.0)
+        out = []
+        for i, c in enumerate(made):
+            python_only(i == 1)
+            out.append(c.update(t, x, f, fd))
+        for field, a, b in zip(out[0]._fields, *out):
+            # as test_kernels: the jets' sums in another order, times kp^4 (up
+            # to 16x the default's): a few 1e-12 relative
+            np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-10, err_msg=field)
+
+
+@pytest.mark.parametrize("robot, wall, task", _setups(10, seed=23))
+def test_the_transform_over_random_parameters_is_the_reference(robot, wall, task, python_only):
+    rng = np.random.default_rng(6)
+    estimator = Transform(robot, wall)
+    Y0, _ = rest_state(robot, wall, task)
+    for k in range(40):
+        Y = Y0 + rng.normal(0.0, 0.05, 8)
+        y = Measurement(Y[0:2], Y[4:6], Y[2:4], Y[6:8], float(rng.normal(2.0, 3.0)))
+        python_only(False)
+        compiled = estimator.update(y)
+        python_only()
+        reference = estimator.update(y)
+        # as test_kernels: W's Leibniz sums in another order, q''' ~ 100 rad/s3
+        np.testing.assert_allclose(compiled.x, reference.x, rtol=1e-12, atol=1e-11)
+        assert compiled.fd == pytest.approx(reference.fd, rel=1e-11, abs=1e-11)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_kalman_step_over_random_filters_is_the_reference(seed, python_only):
+    rng = np.random.default_rng(seed)
+    h = 10 ** rng.uniform(-4, -2)
+    q, r, prior = 10 ** rng.uniform(-3, 1, 2), 10 ** rng.uniform(-3, -1, 2), 10 ** rng.uniform(-2, 2, 4)
+    filters = [ChainKF(4, 2, h, q, r, prior) for _ in range(2)]
+    ys = rng.normal(0.0, 0.1, (50, 2, 2))
+    us = rng.normal(0.0, 10.0, (50, 2))
+    for i, kf in enumerate(filters):
+        python_only(i == 1)
+        for y, u in zip(ys, us):
+            kf.update(y, u)
+    # the Riccati recursion in another association order: 1e-10 relative
+    # (test_kernels measures the same filter at the defaults)
+    np.testing.assert_allclose(filters[0].x, filters[1].x, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(filters[0].P, filters[1].P, rtol=1e-9, atol=1e-18)
