@@ -20,7 +20,9 @@ shim calls without Python (fast.c, fast.h; :mod:`fjr_fmu.fmu.fast`), the
 CSV formatter (:func:`format_rows`) and the co-simulation master's fixed-step
 loop for any FMUs (master.c, master.h; :func:`master_run`). Every struct they
 share with the Python is named in kernels.h, fast.h or master.h and filled
-by name (:mod:`fjr_fmu.native.layout`).
+by name (:mod:`fjr_fmu.native.layout`). Their sin, cos, acos, atan2 and
+integer powers are fjr_math.c's, not the C library's: the same bits from
+gcc on linux64 and mingw-w64 on win64 (tests/test_fjr_math.py).
 
 Where the library comes from:
 
@@ -58,7 +60,7 @@ from . import layout
 
 SOURCES = tuple(Path(__file__).with_name(n)
                 for n in ("kernels.c", "plant.c", "arm.c", "setup.c", "fast.c", "master.c",
-                          "noise.c"))
+                          "noise.c", "fjr_math.c"))
 SOURCE = SOURCES[0]
 SHIPPED = Path(__file__).with_name("fjr_kernels.so")     # where the FMU build puts it
 CFLAGS = ["-shared", "-fPIC", "-O2", "-ffp-contract=off", "-Wall", "-Werror"]

@@ -7,6 +7,7 @@
 #include <math.h>
 #include <string.h>
 
+#include "fjr_math.h"
 #include "kernels.h"
 #include "small.h"
 
@@ -30,15 +31,14 @@ static void move(const fjr_controller_t *c, double t, double start, double end, 
     int k;
     for (k = 0; k <= order; k++) {
         double s = u >= 1.0 ? (k == 0 ? 1.0 : 0.0) : (u > 0.0 ? horner(c->s9[k], u) : 0.0);
-        jet[k] = (end - start) * s / pow(T, k);
+        jet[k] = (end - start) * s / fjr_powi(T, k);
     }
     jet[0] += start;
 }
 
 static void sin_cos_jet(const double *u, int n, double *s, double *c)
 {
-    s[0] = sin(u[0]);
-    c[0] = cos(u[0]);
+    fjr_sincos(u[0], &s[0], &c[0]);
     if (n > 1) { s[1] = c[0] * u[1]; c[1] = -s[0] * u[1]; }
     if (n > 2) { s[2] = c[1] * u[1] + c[0] * u[2]; c[2] = -(s[1] * u[1] + s[0] * u[2]); }
     if (n > 3) {
@@ -223,15 +223,15 @@ int fjr_controller_update(const fjr_controller_t *c, fjr_controller_state_t *s, 
     s->started = 1.0;
     for (j = 0; j < ndir; j++) {
         double P4;
-        S_p[j] = (z[3][j] + 4 * kp * z[2][j] + 6 * pow(kp, 2) * z[1][j] + 4 * pow(kp, 3) * z[0][j]
-                  + pow(kp, 4) * s->I_p[j]);
-        P4 = (Xd[4][0] * dirs[j][0] + Xd[4][1] * dirs[j][1] + 4 * kp * z[3][j] + 6 * pow(kp, 2) * z[2][j]
-              + 4 * pow(kp, 3) * z[1][j] + pow(kp, 4) * z[0][j] + g->Kd_p * sat(S_p[j] / g->phi_p));
+        S_p[j] = (z[3][j] + 4 * kp * z[2][j] + 6 * fjr_powi(kp, 2) * z[1][j] + 4 * fjr_powi(kp, 3) * z[0][j]
+                  + fjr_powi(kp, 4) * s->I_p[j]);
+        P4 = (Xd[4][0] * dirs[j][0] + Xd[4][1] * dirs[j][1] + 4 * kp * z[3][j] + 6 * fjr_powi(kp, 2) * z[2][j]
+              + 4 * fjr_powi(kp, 3) * z[1][j] + fjr_powi(kp, 4) * z[0][j] + g->Kd_p * sat(S_p[j] / g->phi_p));
         X4[0] += dirs[j][0] * P4;
         X4[1] += dirs[j][1] * P4;
     }
-    S_f = z_f[1] + 2 * kf * z_f[0] + pow(kf, 2) * s->I_f;
-    f2 = fdj[2] + 2 * kf * z_f[1] + pow(kf, 2) * z_f[0] + g->Kd_f * sat(S_f / g->phi_f);
+    S_f = z_f[1] + 2 * kf * z_f[0] + fjr_powi(kf, 2) * s->I_f;
+    f2 = fdj[2] + 2 * kf * z_f[1] + fjr_powi(kf, 2) * z_f[0] + g->Kd_f * sat(S_f / g->phi_f);
     for (k = 0; k < 3; k++) F[k][0] = F[k][1] = 0.0;
     if (contact) {
         F[0][0] = n[0] * f;  F[0][1] = n[1] * f;

@@ -11,6 +11,7 @@
 #include <string.h>
 
 #include "fast.h"
+#include "fjr_math.h"
 #include "kernels.h"
 #include "master.h"
 #include "noise.h"
@@ -209,9 +210,9 @@ int fjr_fast_step(fjr_fast_t *f, double t, double h)
     }
     /* the samplers' link angles: a stretched arm (an unconnected q = 0) is
        Python's to refuse (fmi.stretched) */
-    if ((f->component == FJR_LQE || f->component == FJR_TRANSFORM) && sin(in.estimator.q_meas[1]) == 0.0)
+    if ((f->component == FJR_LQE || f->component == FJR_TRANSFORM) && fjr_sin(in.estimator.q_meas[1]) == 0.0)
         return FJR_FAST_DECLINED;
-    if (f->component == FJR_CONTROLLER && sin(in.controller.q_hat[1]) == 0.0) return FJR_FAST_DECLINED;
+    if (f->component == FJR_CONTROLLER && fjr_sin(in.controller.q_hat[1]) == 0.0) return FJR_FAST_DECLINED;
     for (i = 0; i < f->n_out; i++) out.v[i] = NAN;   /* an output the step forgets shows */
     switch (f->component) {
     case FJR_PLANT: declined = plant_step(f, &in.plant, &out.plant, h); break;

@@ -21,6 +21,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "fjr_math.h"
 #include "kernels.h"
 #include "small.h"
 
@@ -35,8 +36,10 @@ static void terms(const fjr_plant_t *p, const double *Y, terms_t *o)
     const robot_t *r = &p->robot;
     double nx = p->wall.n[0], ny = p->wall.n[1];
     double q1 = Y[0], q2 = Y[1], qm1 = Y[2], qm2 = Y[3], w1 = Y[4], w2 = Y[5];
-    double s1 = sin(q1), c1 = cos(q1), s2 = sin(q2), c2 = cos(q2);
-    double s12 = sin(q1 + q2), c12 = cos(q1 + q2);
+    double s1, c1, s2, c2, s12, c12;
+    fjr_sincos(q1, &s1, &c1);
+    fjr_sincos(q2, &s2, &c2);
+    fjr_sincos(q1 + q2, &s12, &c12);
     double D11 = r->d1 + 2 * r->d2 * c2, D12 = r->d3 + r->d2 * c2, D22 = r->d3;
     double h1a = r->k1 * (qm1 - q1) + r->d2 * s2 * (2 * w1 * w2 + w2 * w2) - r->bl1 * w1;
     double h1b = r->k2 * (qm2 - q2) - r->d2 * s2 * w1 * w1 - r->bl2 * w2;
@@ -105,7 +108,9 @@ void fjr_plant_end_effector(const fjr_plant_t *p, const double *Y, double *X)
 {
     const robot_t *r = &p->robot;
     double q1 = Y[0], q12 = Y[0] + Y[1], w1 = Y[4], w12 = Y[4] + Y[5];
-    double s1 = sin(q1), c1 = cos(q1), s12 = sin(q12), c12 = cos(q12), l1 = r->l1, l2 = r->l2;
+    double s1, c1, s12, c12, l1 = r->l1, l2 = r->l2;
+    fjr_sincos(q1, &s1, &c1);
+    fjr_sincos(q12, &s12, &c12);
     X[0] = l1 * c1 + l2 * c12;
     X[1] = l1 * s1 + l2 * s12;
     X[2] = -l1 * s1 * w1 - l2 * s12 * w12;
