@@ -28,6 +28,51 @@ def python_only(monkeypatch):
     return switch
 
 
+class _NumpyWith:
+    """numpy, but for the attributes given (a module's ``np`` replaced by it)."""
+
+    def __init__(self, **functions):
+        self.__dict__.update(functions)
+
+    def __getattr__(self, name):
+        import numpy
+        return getattr(numpy, name)
+
+
+@pytest.fixture
+def kernel_trig(monkeypatch):
+    """The Python reference's sin and cos (the jets' in model/jets.py, the
+    plant's in plant.py: what the kernels stand in for; arm.py's inverse
+    kinematics, which the tests draw states with, keeps numpy's) made the
+    kernels' own (fjr_math.c, through the compiled library), for
+    the tests that hold C and Python to the bit: the formulas are what they
+    compare; numpy's and math's sin/cos round their own way in the last bit
+    (fjr_math is tested against mpmath in tests/test_fjr_math.py)."""
+    import ctypes
+
+    import numpy as np
+
+    from fjr_fmu.model import arm, jets, plant
+    lib = native.kernels()
+    if lib is None:
+        pytest.skip("needs the compiled kernels")
+    functions = {}
+    for name in ("sin", "cos"):
+        scalar = getattr(lib, f"fjr_{name}")
+        scalar.argtypes, scalar.restype = [ctypes.c_double], ctypes.c_double
+
+        def elementwise(x, scalar=scalar):
+            a = np.asarray(x, dtype=float)
+            out = np.array([scalar(v) for v in a.ravel().tolist()]).reshape(a.shape)
+            return out if a.ndim else np.float64(out)
+        functions[name] = elementwise
+        monkeypatch.setattr(plant, name, lambda x, scalar=scalar: scalar(float(x)))
+    monkeypatch.setattr(jets, "np", _NumpyWith(**functions))
+    arm._trig_cached.cache_clear()          # no jet of the other sin/cos, before or after
+    yield
+    arm._trig_cached.cache_clear()
+
+
 @pytest.fixture(scope="session")
 def system(tmp_path_factory):
     """system.ssp as fjr-cosim build writes it."""

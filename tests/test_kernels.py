@@ -31,9 +31,10 @@ pytestmark = pytest.mark.skipif(native.kernels() is None, reason="no C compiler 
 
 
 @pytest.mark.parametrize("wall", ["rigid", "compliant", "none"])
-def test_the_plant_step_is_the_python_reference(wall, python_only):
-    # The same formulas in the same order with the same libm: equal to the
-    # last bit in practice; 4 ulp of slack for another compiler's choices.
+def test_the_plant_step_is_the_python_reference(wall, python_only, kernel_trig):
+    # The same formulas in the same order with the same sin and cos (the
+    # kernels' fjr_math, kernel_trig): equal to the last bit in practice;
+    # 4 ulp of slack for another compiler's choices.
     plant = Plant(robot=Setup(payload=Payload()).plant_robot, wall=Wall(model=wall))
     rng = np.random.default_rng(3)
     Y0 = initial_state(Setup()).Y
@@ -117,12 +118,14 @@ def test_the_transform_estimator_is_the_python_reference(wall, python_only):
 
 
 @pytest.mark.parametrize("wall, t_rest", [("rigid", 0.0), ("none", 0.0), ("rigid", 0.7)])
-def test_the_controller_sample_is_the_python_reference(wall, t_rest, python_only):
+def test_the_controller_sample_is_the_python_reference(wall, t_rest, python_only, kernel_trig):
     # 300 samples of a perturbed task state (so S leaves the boundary layer
     # and sat() saturates), integrals running. The C sums the jets' Leibniz
     # terms in its own order, numpy's einsum, matmul and solve in theirs:
     # measured relative 1.7e-13 in v (kp^4 = 3.9e5 multiplies ulp-level
-    # differences of z), 1.3e-14 in tau; 1e-12 allowed. With a rest at A
+    # differences of z), 1.3e-14 in tau; 1e-12 allowed. Both with the same
+    # sin and cos (kernel_trig): numpy's last bit, not the formulas, moved v
+    # by 7e-12 relative when the C's were fjr_math's. With a rest at A
     # first (t_rest), both shift the task by it.
     setup = Setup(wall=Wall(model=wall), task=Task(t_rest=t_rest))
     gains = Gains()

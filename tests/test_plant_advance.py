@@ -86,9 +86,10 @@ def _kinds(contact: bool, events) -> set[str]:
     ("compliant", {"impact", "lift-off", "lost and regained", "contact chatters"}),
     ("none", set()),
 ])
-def test_a_step_is_the_python_reference(wall, expected, python_only):
+def test_a_step_is_the_python_reference(wall, expected, python_only, kernel_trig):
     # Without a plastic impact the C does the Python's float operations in
-    # its order with the same libm: equal to the last bit in practice, 4 ulp
+    # its order with the same sin and cos (the kernels' fjr_math,
+    # kernel_trig): equal to the last bit in practice, 4 ulp
     # of the state's largest entry allowed for another compiler's choices.
     # The impact solves D by small.h's Cramer rule where plant.py uses the
     # jets' J and numpy's LU: q'+ differs by a few ulp, which the rest of
@@ -121,7 +122,7 @@ def test_a_step_is_the_python_reference(wall, expected, python_only):
     assert wall != "none" or not seen, seen
 
 
-def test_more_events_than_the_first_buffer_holds(python_only):
+def test_more_events_than_the_first_buffer_holds(python_only, kernel_trig):
     # An elastic wall (c_w = 0) under a steady push: the arm bounces, ~40
     # events over 0.5 s (500 sub-steps) in one call, where the compiled
     # twin's buffer has room for MAX_EVENTS_PER_STEP: it asks again with room.
