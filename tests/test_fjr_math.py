@@ -107,6 +107,15 @@ def test_sin_and_cos_are_within_one_ulp(probe, f, function, name):
     assert error < ULP, f"fjr_{name}({x[i]!r}) = {got[i]!r} is {error:.3f} ulp off"
 
 
+def test_beyond_the_reduction_sin_and_cos_are_the_c_librarys(probe):
+    """|x| >= 2^19 pi/2 (8.2e5 rad) is past what three parts of pi/2 reduce
+    exactly: there fjr_math hands over to the C library (Python's math.sin
+    and math.cos are the C library's)."""
+    x = [823550.0, -3e7, 1e300, -5.0e15]
+    assert probe(SIN, x).tolist() == [math.sin(v) for v in x]
+    assert probe(COS, x).tolist() == [math.cos(v) for v in x]
+
+
 def test_sin_keeps_the_sign_of_zero_and_cos_of_zero_is_one(probe):
     got = probe(SIN, [0.0, -0.0])
     assert got.tolist() == [0.0, 0.0] and math.copysign(1.0, got[1]) == -1.0

@@ -4,7 +4,7 @@ binaries, with nothing to install on the host (no Python, no numpy).
 Each FMU's binary is the FMI 2.0 layer written once for all three
 (native/fmi2.c), the instance (native/instance.c, instance_state.c: what
 fmi.Component and the slaves do in Python), the kernels every FMU runs
-(kernels.c, arm.c, setup.c, fast.c, noise.c, validate.c), and the
+(kernels.c, arm.c, setup.c, fast.c, noise.c, validate.c, fjr_math.c), and the
 component's own tables generated here from its declaration: its variables
 (:func:`fjr_fmu.fmu.description.c_source`), the variables its compiled step
 reads and writes (kernels.h's ``_in_t``, ``_out_t``, by name), the inputs
