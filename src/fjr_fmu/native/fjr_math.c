@@ -21,7 +21,9 @@
 
 #define PIO4 0x1.921fb54442d18p-1       /* pi/4 rounded: no reduction up to here */
 #define REDUCE_MAX 0x1.921fb54442d18p+19 /* 2^19 pi/2: |n| <= 2^19, so n Pk is exact */
-#define TOINT 0x1.8p52                  /* (v + TOINT) - TOINT: v to the nearest integer */
+/* (v + TOINT) - TOINT: v to the nearest integer for |v| < 2^51, in double
+ * arithmetic (SSE2 on both x86_64 targets; never built with -ffast-math) */
+#define TOINT 0x1.8p52
 
 static double horner(const double *c, int n, double z)
 {
