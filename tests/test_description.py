@@ -79,7 +79,7 @@ def _strings(p) -> list[str]:
 
 PROBE = '#include "validate.c"\n' \
         "double probe_hypot(double x, double y) { return py_hypot(x, y); }\n" \
-        "double probe_squared(double x, int *overflow) { return squared(x, overflow); }\n"
+        "double probe_squared(double x) { return squared(x); }\n"
 
 
 def compile_component(declaration: Declaration, folder: Path) -> ctypes.CDLL:
@@ -103,7 +103,7 @@ def compile_component(declaration: Declaration, folder: Path) -> ctypes.CDLL:
     lib.fjr_check_finite_parameters.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
                                                 _i, _c, _i]
     lib.probe_hypot.argtypes, lib.probe_hypot.restype = [_d, _d], _d
-    lib.probe_squared.argtypes = [_d, ctypes.POINTER(_i)]
+    lib.probe_squared.argtypes = [_d]
     lib.probe_squared.restype = _d
     return lib
 
@@ -355,7 +355,7 @@ def test_a_non_finite_input_passes_and_the_first_bad_parameter_is_named(checks):
 # --- the checks of more than one field -------------------------------------------------
 
 _D = Robot()
-_DET_EDGE = (_D.d3 ** 2 + _D.d2 ** 2) / _D.d3         # d1 where d1 d3 - d3^2 - d2^2 crosses 0
+_DET_EDGE = (_D.d3 * _D.d3 + _D.d2 * _D.d2) / _D.d3         # d1 where d1 d3 - d3^2 - d2^2 crosses 0
 _A2_LO, _A2_HI = _D.a2_consistent_range()
 _X_EDGE = math.sqrt((_D.l1 + _D.l2) ** 2 - 0.2 ** 2)   # x_w where A = (x_w, -0.2) leaves the reach
 
@@ -363,7 +363,7 @@ CROSS = [   # (the rule, the values that break it)
     # D(q) singular at some q2
     ("Robot.check", {"robot.d1": 0.5}),
     ("Robot.check", {"robot.d1": 0.05, "robot.d2": 0.0}),
-    # its d3 ** 2 or d2 ** 2 overflows: Python's OverflowError
+    # its d3 * d3 or d2 * d2 overflows to inf
     ("Robot.check", {"robot.d3": 1e200}),
     ("Robot.check", {"robot.d2": 1e160}),
     # a2 outside its consistent range (the plant's payload)
@@ -373,7 +373,7 @@ CROSS = [   # (the rule, the values that break it)
     # the arm with the payload: its d1 overflows, the replaced Robot refuses it
     ("Robot.with_payload", {"robot.d1": 1.7976931348623157e308, "robot.d3": 1e150,
                             "payload.m": 50.0, "payload.a2": 1e150}),
-    # side ** 2, a2 ** 2 overflow
+    # side * side, a2 * a2 overflow to inf
     ("Payload.inertia_increments", {"payload.side": 1e200}),
     ("Payload.inertia_increments", {"robot.d2": 0.0, "payload.a2": 1e300}),
     # A or B out of reach
@@ -531,20 +531,13 @@ def test_hypot_is_pythons_math_hypot(lib):
     assert not wrong, wrong[:5]
 
 
-def test_square_is_pythons_power_with_its_overflow(lib):
+def test_a_square_is_the_product_the_python_spells(lib):
+    # parameters.py squares as x * x (x ** 2 is the platform's pow, whose last
+    # bit differs between C libraries): so does validate.c, overflow and all
     rng = random.Random(11)
     xs = [rng.uniform(0.5, 2) * 10 ** rng.uniform(-3, 3) for _ in range(100_000)]
     xs += [x for x in _doubles(20_000) if math.isfinite(x)] + [1e-160, 1e-170, 1e154, 1.4e154]
-    wrong = []
-    for x in xs:
-        flag = _i(0)
-        got = lib.probe_squared(x, ctypes.byref(flag))
-        try:
-            expected, overflow = x ** 2, 0
-        except OverflowError:
-            expected, overflow = None, 1
-        if flag.value != overflow or (not overflow and got != expected):
-            wrong.append(x)
+    wrong = [x for x in xs if lib.probe_squared(x) != x * x]
     assert not wrong, wrong[:5]
 
 

@@ -57,9 +57,11 @@ class Robot(Validated):
 
     def check(self) -> None:
         # det D(q) = d1 d3 - d3^2 - d2^2 cos^2 q2 is smallest at cos^2 q2 = 1.
-        det_min = self.d1 * self.d3 - self.d3 ** 2 - self.d2 ** 2
+        # (Squares as products, here and in Payload: x ** 2 is the platform's
+        # pow, whose last bit differs between C libraries; the C spells them alike.)
+        det_min = self.d1 * self.d3 - self.d3 * self.d3 - self.d2 * self.d2
         if det_min <= 0:
-            fail("Robot", "d1", self.d1, f"(({self.d3 ** 2 + self.d2 ** 2:g})/d3, inf)",
+            fail("Robot", "d1", self.d1, f"(({self.d3 * self.d3 + self.d2 * self.d2:g})/d3, inf)",
                  f"D(q) must be positive definite for every q2: "
                  f"d1 d3 - d3^2 - d2^2 = {det_min:g} <= 0")
 
@@ -137,10 +139,10 @@ class Payload(Validated):
     side: float = parameter(0.05, "s_b", "m", "side of the cubic payload", NON_NEGATIVE)
 
     def inertia_increments(self, l1: float) -> tuple[float, float, float]:
-        Ib = self.m * self.side ** 2 / 6.0
-        return (self.m * (l1 ** 2 + self.a2 ** 2) + Ib,
+        Ib = self.m * (self.side * self.side) / 6.0
+        return (self.m * (l1 * l1 + self.a2 * self.a2) + Ib,
                 self.m * l1 * self.a2,
-                self.m * self.a2 ** 2 + Ib)
+                self.m * (self.a2 * self.a2) + Ib)
 
 
 NO_PAYLOAD = Payload(m=0.0)

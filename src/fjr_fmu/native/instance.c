@@ -107,8 +107,8 @@ static void robot_of(const fjr_instance_t *s, fjr_robot_t *r)
 static void with_payload(const fjr_instance_t *s, fjr_robot_t *r)
 {
     double m = value(s, "payload.m"), a2 = value(s, "payload.a2"), side = value(s, "payload.side");
-    double Ib = m * pow(side, 2) / 6.0;
-    double dd1 = m * (pow(r->l1, 2) + pow(a2, 2)) + Ib, dd2 = m * r->l1 * a2, dd3 = m * pow(a2, 2) + Ib;
+    double Ib = m * (side * side) / 6.0;
+    double dd1 = m * (r->l1 * r->l1 + a2 * a2) + Ib, dd2 = m * r->l1 * a2, dd3 = m * (a2 * a2) + Ib;
     r->d1 = r->d1 + dd1;
     r->d2 = r->d2 + dd2;
     r->d3 = r->d3 + dd3;
@@ -197,9 +197,9 @@ static void chain(int order, int p, int m, double h, const double *q, const doub
     for (c = 0; c < m; c++)
         for (i = 0; i < n * n; i++) Qd[c * n * n + i] = q[c] * unit[i];
     for (i = 0; i < p; i++)
-        for (j = 0; j < p; j++) R[i * p + j] = i == j ? pow(r_std[i], 2) : 0.0;
+        for (j = 0; j < p; j++) R[i * p + j] = i == j ? r_std[i] * r_std[i] : 0.0;      /* numpy's ** 2: x * x */
     for (i = 0; i < n; i++)
-        for (j = 0; j < n; j++) prior[i * n + j] = i == j ? pow(prior_std[i], 2) : 0.0;
+        for (j = 0; j < n; j++) prior[i * n + j] = i == j ? prior_std[i] * prior_std[i] : 0.0;
 }
 
 static int build_estimator(fjr_instance_t *s)

@@ -26,7 +26,6 @@
 #if defined(__MINGW32__) && !defined(__USE_MINGW_ANSI_STDIO)
 #define __USE_MINGW_ANSI_STDIO 1     /* C99 printf and strtod, correctly rounded */
 #endif
-#include <errno.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -285,25 +284,10 @@ void fjr_repr_string(const char *s, char *out, int size)
 
 /* --- Python's arithmetic ------------------------------------------------------- */
 
-/* CPython's float_pow for x ** 2 (x finite): libm's pow, and an overflow
-   (errno ERANGE but for an underflow to 0) is an OverflowError. */
-static double (*volatile libm_pow)(double, double) = pow;      /* never folded to x * x */
-
-static double squared(double x, int *overflow)
-{
-    double r;
-    if (x == 0.0)
-        return 0.0;
-    errno = 0;
-    r = libm_pow(fabs(x), 2.0);
-    if (errno == 0 && isinf(r))
-        errno = ERANGE;
-    else if (errno == ERANGE && r == 0.0)
-        errno = 0;
-    if (errno != 0)
-        *overflow = 1;
-    return r;
-}
+/* x squared as model/parameters.py spells it, x * x (x ** 2 would be the
+   platform's pow, which differs from x * x in the last bit for some x on
+   glibc and not on mingw-w64: one spelling, the same bits everywhere). */
+static double squared(double x) { return x * x; }
 
 /* a * a exactly as p + q (Dekker's product with Veltkamp's split) */
 static void exact_square(double a, double *p, double *q)
@@ -482,11 +466,6 @@ static int check_field(const fjr_description_t *d, const view_t *v, int vr, text
     return 1;
 }
 
-static void overflow_into(text_t *t)
-{
-    add(t, "OverflowError: (34, 'Numerical result out of range')");
-}
-
 /* --- Robot.check ------------------------------------------------------------ */
 
 typedef struct { double l1, l2, d1, d2, d3; } robot_t;
@@ -514,13 +493,8 @@ static int read_robot(const fjr_description_t *d, const view_t *v, int g, robot_
 /* det D(q) = d1 d3 - d3^2 - d2^2 > 0 at cos^2 q2 = 1 */
 static int robot_check(const robot_t *r, text_t *t)
 {
-    int overflow = 0;
-    double d3_2 = squared(r->d3, &overflow), d2_2 = squared(r->d2, &overflow);
+    double d3_2 = squared(r->d3), d2_2 = squared(r->d2);
     double det_min = r->d1 * r->d3 - d3_2 - d2_2;
-    if (overflow) {
-        overflow_into(t);
-        return 1;
-    }
     if (!(det_min <= 0))
         return 0;
     fail_real(t, "Robot", "d1", r->d1);
@@ -587,7 +561,7 @@ static int payload_check(const fjr_description_t *d, const view_t *v, int g_robo
     double lo = r->d1 > r->d3 ? r->d2 * r->l1 / (r->d1 - r->d3) : INFINITY;
     double hi = r->d2 > 0 ? r->d3 * r->l1 / r->d2 : INFINITY;
     double Ib, dd[3];
-    int overflow = 0, i;
+    int i;
     view_t w = *v;
     if (m > 0 && !(lo < a2 && a2 < hi)) {
         fail_real(t, "Payload", "a2", a2);
@@ -596,14 +570,10 @@ static int payload_check(const fjr_description_t *d, const view_t *v, int g_robo
                "for this robot");
         return 1;
     }
-    Ib = m * squared(side, &overflow) / 6.0;            /* Payload.inertia_increments */
-    dd[0] = m * (squared(r->l1, &overflow) + squared(a2, &overflow)) + Ib;
+    Ib = m * squared(side) / 6.0;            /* Payload.inertia_increments */
+    dd[0] = m * (squared(r->l1) + squared(a2)) + Ib;
     dd[1] = m * r->l1 * a2;
-    dd[2] = m * squared(a2, &overflow) + Ib;
-    if (overflow) {
-        overflow_into(t);
-        return 1;
-    }
+    dd[2] = m * squared(a2) + Ib;
     w.n = 3;
     for (i = 0; i < 3; i++) {
         w.vr[i] = find_field(d, g_robot, changed[i]);
