@@ -180,11 +180,13 @@ def test_jacobi_stays_stable(system, name, tmp_path):
 
 
 @pytest.mark.slow
-def test_libcosim_runs_the_same_ssp_and_equals_jacobi_on_its_time_base(system, tmp_path):
+@pytest.mark.parametrize("flavour", ["system", "standalone_system"])
+def test_libcosim_runs_the_same_ssp_and_equals_jacobi_on_its_time_base(flavour, request, tmp_path):
     # libcosim: Jacobi, SystemStructure.ssd with each component's first
     # binding (its only one: exp2), time from integer nanoseconds. Our
     # master with the same coupling and time base on exp2 gives the same
-    # numbers.
+    # numbers; the standalone C FMUs' system.ssp alike.
+    system = request.getfixturevalue(flavour)
     from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
