@@ -67,14 +67,21 @@ static const char *R(double x)
 
 /* The error of a failed call, as fmi.Component._guard logs it:
    "<instance>: <what> failed: <message>"; the status variable 3. */
+/* What a failed doStep is called ("step at t = ... s"), written only when
+   one fails: Python's repr of t costs more than a step. */
+static const char STEP[] = "a step";
+
 int fjr_fail(fjr_instance_t *s, const char *what, const char *fmt, ...)
 {
-    char text_[FJR_MESSAGE - 256];
+    char text_[FJR_MESSAGE - 256], step_at[96], whole[FJR_MESSAGE];
     va_list ap;
     va_start(ap, fmt);
     vsnprintf(text_, sizeof text_, fmt, ap);
     va_end(ap);
-    char whole[FJR_MESSAGE];
+    if (what == STEP) {
+        snprintf(step_at, sizeof step_at, "step at t = %s s", R(s->step_t));
+        what = step_at;
+    }
     snprintf(whole, sizeof whole, "%s: %s failed: %s", s->name, what, text_);
     fjr_fmu_names(s->d, whole, s->message, sizeof s->message);
     s->values[s->d->status_vr] = 3;
@@ -134,14 +141,15 @@ static void task_of(const fjr_instance_t *s, fjr_task_t *t)
     t->t_rest = value(s, "task.t_rest");
 }
 
+static const char *const GAINS[6] = {"gains.kp", "gains.kf", "gains.phi_p", "gains.phi_f",
+                                     "gains.Kd_p", "gains.Kd_f"};       /* fjr_gains_t's order */
+
+/* the gains by the value references found once (they are read every step) */
 static void gains_of(const fjr_instance_t *s, fjr_gains_t *g)
 {
-    g->kp = value(s, "gains.kp");
-    g->kf = value(s, "gains.kf");
-    g->phi_p = value(s, "gains.phi_p");
-    g->phi_f = value(s, "gains.phi_f");
-    g->Kd_p = value(s, "gains.Kd_p");
-    g->Kd_f = value(s, "gains.Kd_f");
+    double *slot = &g->kp;
+    int i;
+    for (i = 0; i < 6; i++) slot[i] = s->gain_vr[i] < 0 ? NAN : s->values[s->gain_vr[i]];
 }
 
 /* The rest state at A of (robot, wall, task): Setup's checks first, as
@@ -638,7 +646,7 @@ static int check_inputs(fjr_instance_t *s, const char *what)
    the plant one step of any size. */
 static int samples(fjr_instance_t *s, double h, const char *what, long long *n)
 {
-    int vr = find(s->d, "sampling.h");
+    int vr = s->h_vr;
     double h_param;
     *n = 1;
     if (vr < 0) return OK;
@@ -660,7 +668,7 @@ static int step(fjr_instance_t *s, double t, double h, const char *what)
     long long n, i;
     if (c->kind < 0) return fjr_fail(s, what, "doStep before initialisation finished");
     if (samples(s, h, what, &n)) return FAILED;
-    if (c->h == 0.0) c->h = find(s->d, "sampling.h") < 0 ? h / (double)n : value(s, "sampling.h");
+    if (c->h == 0.0) c->h = s->h_vr < 0 ? h / (double)n : s->values[s->h_vr];
     expected = c->t0 + (double)c->k * c->h;
     if (fabs(h - (double)n * c->h) > 1e-9 * c->h ||
         fabs(t - expected) > 1e-9 * fmax(1.0, fabs(expected)))
@@ -684,9 +692,8 @@ static int step(fjr_instance_t *s, double t, double h, const char *what)
 
 int fjr_do_step(fjr_instance_t *s, double t, double h)
 {
-    char what[96];
-    snprintf(what, sizeof what, "step at t = %s s", R(t));
-    return step(s, t, h, what) ? FAILED : ok(s);
+    s->step_t = t;
+    return step(s, t, h, STEP) ? FAILED : ok(s);
 }
 
 /* --- reading and setting variables ---------------------------------------------- */
@@ -804,8 +811,11 @@ fjr_instance_t *fjr_instance_new(const fjr_description_t *d, const fjr_io_t *io,
                                  fjr_log_t *log, void *host)
 {
     fjr_instance_t *s = calloc(1, sizeof *s);
+    int vr;
     if (!s) return NULL;
     s->d = d, s->io = io, s->log = log, s->host = host;
+    s->h_vr = find(d, "sampling.h");
+    for (vr = 0; vr < 6; vr++) s->gain_vr[vr] = find(d, GAINS[vr]);
     s->name = strdup(name ? name : "");
     s->values = calloc(d->n_vars, sizeof *s->values);
     s->strings = calloc(d->n_vars, sizeof *s->strings);

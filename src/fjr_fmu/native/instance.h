@@ -74,6 +74,8 @@ struct fjr_instance {
     char **strings;                 /* every String by value reference, else NULL */
     fjr_core_t core;
     int initialising;
+    double step_t;                  /* the communication point of the step being taken */
+    int h_vr, gain_vr[6];           /* sampling.h, gains.* (-1: none), found once */
     int start_valid;                /* the start outputs belong to start_values (Python's _start) */
     double *start_values;
     char **start_strings;
