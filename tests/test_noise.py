@@ -163,10 +163,10 @@ def test_a_restored_plant_state_with_a_hostile_generator_is_refused():
     cases = {"the noise generator's state must be 8 integers":
              [{"model.sensors.draws.rng": np.where(np.arange(8) == k, bad, rng)}
               for bad in HOSTILE for k in (0, 5)],
-             "the noise cursor must be [used, 1000]":
+             f"the noise cursor must be [used, {BLOCK}]":
              [{"model.sensors.draws.cursor": np.array(c)}
-              for c in ([5.0, 1e9], [-1.0, 1000.0], [1001.0, 1000.0], [0.5, 1000.0],
-                        [np.nan, 1000.0], [3.0, np.nan])]}
+              for c in ([5.0, 1e9], [-1.0, BLOCK], [BLOCK + 1.0, BLOCK], [0.5, BLOCK],
+                        [np.nan, BLOCK], [3.0, np.nan])]}
     for fragment, changes in cases.items():
         for change in changes:
             serialized = cls._fmu_state_from_bytes(state.encode("FjrPlant", snapshot["guid"],

@@ -26,7 +26,7 @@ import numpy as np
 from .. import native
 from .parameters import Noise
 
-BLOCK = 1000                  # samples of noise drawn at once
+BLOCK = 64                    # samples of noise drawn at once (the stream is the same for any size)
 WORDS = 8                     # the generator's state: 8 words of 32 bits
 _WORD = 2 ** 32
 
@@ -112,7 +112,7 @@ class Sensors:
         draws can go on from: the generator's words, and the cursor an
         integer count of used samples of this block."""
         check_words(self.draws.rng)
-        used, size = self.draws.cursor
+        used, size = self.draws.cursor.tolist()
         if size != BLOCK or not (0 <= used <= BLOCK and used == int(used)):
             raise NoiseStateError(f"the noise cursor must be [used, {BLOCK}] with used an "
                                   f"integer in [0, {BLOCK}], got [{used!r}, {size!r}]")
