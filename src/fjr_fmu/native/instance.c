@@ -596,7 +596,9 @@ static int advance(fjr_instance_t *s, double t, double h, const char *what)
     fjr_core_t *c = &s->core;
     char msg[1024];
     if (c->kind == FJR_CONTROLLER && controller_gains(s, what)) return FAILED;
-    if (!(c->kind == FJR_LQE && c->k == c->held)) {     /* the first sample starts the filters */
+    /* ChainKF.update: the filters' first call starts them (a model built again after a
+       state restored in initialisation too, whatever k) */
+    if (!(c->kind == FJR_LQE && c->m.lqe.started == 0.0)) {
         fjr_arm_fast(s);
         if (!fjr_fast_step(&s->fast, t, h)) return OK;
     }
@@ -611,7 +613,7 @@ static int advance(fjr_instance_t *s, double t, double h, const char *what)
         return plant_signals(s, what);
     }
     case FJR_LQE:
-        if (c->k == c->held) {
+        if (c->m.lqe.started == 0.0) {
             lqe_first(s, &c->m.lqe);
             return OK;
         }
