@@ -122,15 +122,15 @@ def _slave(path, name):
     return fmu, {v.name: v for v in md.modelVariables}, md
 
 
-@pytest.mark.parametrize("scenario", ["exp1", "exp2"])
-def test_a_plain_fmpy_jacobi_loop_runs_the_task(system, fmus, scenario, tmp_path):
-    # instantiate, setupExperiment, the parameter set, enter and exit
-    # initialisation with no input passed; then per step: get every
-    # output, set every input, doStep every FMU. Logging off.
-    slaves = {c: _slave(fmus[i], c) for c, i in COMPONENTS.items()}
+def _initialise_with_no_transfer(slaves, scenario, logs=None):
+    """instantiate, setupExperiment, the parameter set, enter and exit
+    initialisation with no input passed. Logging off."""
     values = parameter_values(SCENARIOS[scenario])
     for component, (fmu, variables, md) in slaves.items():
-        fmu.instantiate(loggingOn=False)
+        if logs is None:
+            fmu.instantiate(loggingOn=False)
+        else:
+            fmu.instantiate(loggingOn=False, callbacks=callbacks_logging_to(logs))
         fmu.setupExperiment(startTime=0.0)
         for name, value in values[component].items():
             vr = [variables[name].valueReference]
@@ -138,6 +138,15 @@ def test_a_plain_fmpy_jacobi_loop_runs_the_task(system, fmus, scenario, tmp_path
                 variables[name].type](vr, [value])
         fmu.enterInitializationMode()
         fmu.exitInitializationMode()
+
+
+@pytest.mark.parametrize("scenario", ["exp1", "exp2"])
+def test_a_plain_fmpy_jacobi_loop_runs_the_task(system, fmus, scenario, tmp_path):
+    # instantiate, setupExperiment, the parameter set, enter and exit
+    # initialisation with no input passed; then per step: get every
+    # output, set every input, doStep every FMU. Logging off.
+    slaves = {c: _slave(fmus[i], c) for c, i in COMPONENTS.items()}
+    _initialise_with_no_transfer(slaves, scenario)
     recorded = [("controller", "P_d"), ("controller", "f_d"), ("controller", "tau[1]"),
                 ("controller", "tau[2]"), ("plant", "y"), ("plant", "yd"), ("plant", "f")]
     get = {c: (lambda n, c=c: slaves[c][0].getReal([slaves[c][1][n].valueReference])[0])
@@ -613,17 +622,8 @@ def test_gauss_seidel_in_any_order_with_no_initial_transfer_runs(fmus, scenario,
     # one after the other, each getting what the ones before it just gave:
     # at t0 some inputs hold values and others their start or 0.0
     slaves = {c: _slave(fmus[COMPONENTS[c]], c) for c in order}
-    values = parameter_values(SCENARIOS[scenario])
     logs = []
-    for component, (fmu, variables, md) in slaves.items():
-        fmu.instantiate(loggingOn=False, callbacks=callbacks_logging_to(logs))
-        fmu.setupExperiment(startTime=0.0)
-        for name, value in values[component].items():
-            vr = [variables[name].valueReference]
-            {"Real": fmu.setReal, "Integer": fmu.setInteger, "String": fmu.setString}[
-                variables[name].type](vr, [value])
-        fmu.enterInitializationMode()
-        fmu.exitInitializationMode()
+    _initialise_with_no_transfer(slaves, scenario, logs)
     feeds = connections(LOOP)
     steps = 300
     for k in range(steps):

@@ -129,6 +129,12 @@ def _repack(raw: Path, target: Path, component, digest: str) -> None:
     entries[linux] = compile_shim(identifier, _status_vr(entries["modelDescription.xml"]))
     shipped = native.SHIPPED.relative_to(PACKAGE).as_posix()
     entries[f"resources/fjr_fmu_{digest}/{shipped}"] = compile_kernels()
+    write_archive(entries, target)
+
+
+def write_archive(entries: dict[str, bytes], target: Path) -> None:
+    """An FMU archive of ``entries`` (name -> bytes): sorted, fixed dates and
+    modes, so the same entries give the same bytes; written aside and renamed."""
     tmp_target = target.with_suffix(".fmu.part")
     with zipfile.ZipFile(tmp_target, "w", zipfile.ZIP_DEFLATED) as zout:
         for name in sorted(entries):

@@ -29,7 +29,7 @@ from xml.etree import ElementTree as ET
 
 from .. import native
 from ..native import layout
-from .build import BuildError, ZIP_DATE, build_one, source_hash
+from .build import BuildError, build_one, source_hash, write_archive
 from .components import LOOP
 from .description import c_source, rows
 from .snapshot import guid
@@ -146,14 +146,7 @@ def build_one_standalone(declaration, dest: Path, platforms: list[str], descript
         entries[f"binaries/{platform}/{declaration.identifier}{suffix}"] = \
             compile_binary(declaration, platform)
     target = dest / f"{declaration.identifier}.fmu"
-    part = target.with_suffix(".fmu.part")
-    with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as zout:
-        for name in sorted(entries):
-            info = zipfile.ZipInfo(name, ZIP_DATE)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.external_attr = 0o644 << 16
-            zout.writestr(info, entries[name])
-    part.replace(target)
+    write_archive(entries, target)
     return target
 
 
