@@ -5,11 +5,17 @@
  * n_unreadable (6); Integer n (0, output: steps taken). Faults, each an
  * fmi2Error that the logger explains: a step that would take x past x_max;
  * after initialisation, an input u above u_max; n read once it reaches
- * n_unreadable. */
+ * n_unreadable. Compiled with -DMISBEHAVE=<statement>, the fourth step
+ * runs that statement instead (hangs, exits, crashes, returns fmi2Pending). */
 #include <stdlib.h>
 #include <string.h>
 
 #include "fmi2Functions.h"
+
+#ifdef MISBEHAVE
+#include <signal.h>
+#include <unistd.h>
+#endif
 
 typedef struct {
     fmi2CallbackFunctions cb;
@@ -113,6 +119,9 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
     Decay *d = c;
     double x = d->r[3] + h * (-d->r[0] * d->r[3] + d->r[2]);
     if (x > d->r[4]) return fault(d, "x would pass x_max");
+#ifdef MISBEHAVE          /* a hostile variant (test_hostile_fmus.py): the fourth step */
+    if (d->n == 3) MISBEHAVE;
+#endif
     d->r[3] = x;
     d->n++;
     return fmi2OK;

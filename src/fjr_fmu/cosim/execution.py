@@ -39,7 +39,7 @@ from .errors import MasterError
 from .rules import check_connections
 from .slave import Slave, instantiate
 from .ssp_read import EXTRACT_LIMIT, SSPError, SystemConfig
-from .transfer import Link, call_error, plan
+from .transfer import Link, call_error, described, plan
 from .values import checked, step_count, typed
 
 TIME_BASES = ("float", "nanoseconds")
@@ -228,7 +228,7 @@ class Execution:
             raise e
         slave.fatal = slave.fatal or getattr(e, "status", None) == 4
         raise MasterError(f"{slave.name}: {what} failed at t = {t:.9g} s: {slave.last_error()} "
-                          f"({e})", slave.name, t) from None
+                          f"({described(e)})", slave.name, t) from None
 
     def _get(self, slave_index: int, vrs, kind="Real"):
         fmu = self.slaves[slave_index].fmu

@@ -117,10 +117,39 @@ def _check(name: str, status: int) -> None:
         raise call_error(name, status)
 
 
+STATUS_NAMES = ("ok", "warning", "discard", "error", "fatal")    # fmpy's words for 0 - 4
+
+
+def status_text(name: str, status: int) -> str:
+    """What FMI function ``name`` returning ``status`` means, fmpy's words
+    for fmi2OK ... fmi2Fatal; fmpy calls fmi2Pending (5) an "illegal return
+    code" (its check is ``status in range(5)``)."""
+    if 0 <= status < len(STATUS_NAMES):
+        label = STATUS_NAMES[status]
+    elif status == 5:
+        label = ("fmi2Pending: the FMU would finish the step asynchronously, which FMI 2.0 "
+                 "allows only after the master asked for it; fjr-cosim never does")
+    else:
+        label = "not an fmi2Status"
+    return f"{name} failed with status {status} ({label})."
+
+
 def call_error(name: str, status: int) -> Exception:
-    """The error of FMI function ``name`` returning ``status``, as fmpy raises it."""
+    """The error of FMI function ``name`` returning ``status``, as fmpy
+    raises it, in :func:`status_text`'s words."""
     from fmpy.fmi1 import FMICallException
-    return FMICallException(function=name, status=status)
+    error = FMICallException(function=name, status=status)
+    error.args = (status_text(name, status),)
+    return error
+
+
+def described(e: Exception) -> str:
+    """An FMU call's failure in words: fmpy's FMICallException (raised by
+    fmpy or by :func:`call_error`) as :func:`status_text` says it."""
+    from fmpy.fmi1 import FMICallException
+    if isinstance(e, FMICallException):
+        return status_text(e.function, e.status)
+    return str(e)
 
 
 @dataclass

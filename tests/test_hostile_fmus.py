@@ -1,0 +1,100 @@
+"""FMUs that do what no FMU should inside a step (issue 23, items 4 and
+10): return fmi2Pending, never return, exit the process, crash it. Each
+is tests/c_fmu/decay.c compiled with -DMISBEHAVE=<statement>: its fourth
+step (from t = 0.03 s at h = 0.01 s) runs the statement. ``fjr-cosim run``
+runs in a child process, as a user runs it."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from fjr_fmu.cosim.ssp_read import NS
+
+HERE = Path(__file__).parent
+SRC = HERE.parent / "src"
+
+
+def decay_variant(work: Path, statement: str) -> Path:
+    """Decay.fmu whose fourth doStep runs ``statement``."""
+    import fmpy
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.fail("the hostile FMU tests need a C compiler (cc)")
+    work.mkdir(parents=True, exist_ok=True)
+    library = work / "Decay.so"
+    subprocess.run([cc, "-shared", "-fPIC", "-O1", "-Wall", "-Werror", "-Wno-unused-parameter",
+                    f"-DMISBEHAVE={statement}", f"-I{Path(fmpy.__file__).parent / 'c-code'}",
+                    str(HERE / "c_fmu" / "decay.c"), "-o", str(library)], check=True)
+    fmu = work / "Decay.fmu"
+    with zipfile.ZipFile(fmu, "w") as z:
+        z.write(HERE / "c_fmu" / "modelDescription.xml", "modelDescription.xml")
+        z.write(library, "binaries/linux64/Decay.so")
+    return fmu
+
+
+def decay_system(folder: Path, fmu: Path) -> Path:
+    """A system of one Decay component, 1 s at 0.01 s steps."""
+    (folder / "resources").mkdir(parents=True)
+    shutil.copy(fmu, folder / "resources" / "Decay.fmu")
+    (folder / "SystemStructure.ssd").write_text(
+        f'<?xml version="1.0" encoding="UTF-8"?><ssd:SystemStructureDescription '
+        f'xmlns:ssd="{NS["ssd"]}" xmlns:ssc="{NS["ssc"]}" version="1.0" name="hostile">'
+        f'<ssd:System name="s"><ssd:Elements><ssd:Component name="decay" '
+        f'source="resources/Decay.fmu"><ssd:Connectors>'
+        f'<ssd:Connector name="x" kind="output"><ssc:Real/></ssd:Connector>'
+        f'</ssd:Connectors></ssd:Component></ssd:Elements></ssd:System>'
+        f'<ssd:DefaultExperiment startTime="0" stopTime="1"/></ssd:SystemStructureDescription>')
+    return folder
+
+
+def start_run(tmp_path: Path, statement: str, *options: str) -> tuple[subprocess.Popen, Path]:
+    """``fjr-cosim run`` of the system of the Decay variant, started; its
+    results file (not written yet)."""
+    system = decay_system(tmp_path / "system", decay_variant(tmp_path / "build", statement))
+    out = tmp_path / "results.csv"
+    env = dict(os.environ, PYTHONPATH=str(SRC), FJR_NO_CACHE="1")
+    child = subprocess.Popen([sys.executable, "-m", "fjr_fmu", "run", str(system), "-o", str(out),
+                              "--step-size", "0.01", *options], env=env, cwd=tmp_path,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return child, out
+
+
+class Rows:
+    """An observer that counts rows."""
+
+    def __init__(self):
+        self.count = 0
+
+    def rows(self, block):
+        self.count += len(block)
+
+
+def rows(path: Path) -> list[str]:
+    return [line for line in path.read_text().splitlines() if line and not line.startswith("#")][1:]
+
+
+@pytest.mark.parametrize("loop", ["compiled", "python"])
+def test_fmi2pending_is_named_not_an_illegal_return_code(tmp_path, loop, monkeypatch):
+    from fjr_fmu.cosim.execution import Execution
+    from fjr_fmu.cosim.errors import MasterError
+    from fjr_fmu.cosim.ssp_read import load
+    system = decay_system(tmp_path / "system", decay_variant(tmp_path / "build", "return fmi2Pending"))
+    config = load(system)
+    execution = Execution(config, step_size=0.01, loop=loop, cache=False)
+    try:
+        with pytest.raises(MasterError) as e:
+            execution.run(Rows())
+    finally:
+        execution.close()
+        config.close()
+    assert "doStep failed at t = 0.03 s" in str(e.value), e.value
+    assert "status 5 (fmi2Pending" in str(e.value) and "illegal" not in str(e.value), e.value
