@@ -1,6 +1,7 @@
 """Bad FMUs in a system: a corrupt archive, a modelDescription that fails
-validation, binaries for another platform only. The run refuses them with
-the component and the reason; validate counts them (issue 7, "FMUs")."""
+validation, binaries for another platform only, a DTD with an entity
+(issue 23 item 9). The run refuses them with the component and the
+reason; validate counts them (issue 7, "FMUs")."""
 
 import zipfile
 from pathlib import Path
@@ -33,6 +34,14 @@ def invalid_description(fmu: Path) -> None:
         if name == "modelDescription.xml" else (name, data))
 
 
+def with_entity(fmu: Path) -> None:
+    # an internal entity that fmpy's parser would expand into the description
+    rewrite(fmu, lambda name, data: (name, data.replace(
+        b"<fmiModelDescription", b'<!DOCTYPE fmiModelDescription [<!ENTITY e "expanded">]>'
+        b"<fmiModelDescription", 1).replace(b'modelName="', b'modelName="&e;', 1))
+        if name == "modelDescription.xml" else (name, data))
+
+
 def other_platform_only(fmu: Path) -> None:
     rewrite(fmu, lambda name, data: (name, data) if not name.startswith("binaries/linux64/")
             else ("binaries/darwin64/TrivialGain.dylib", data))
@@ -42,6 +51,8 @@ def other_platform_only(fmu: Path) -> None:
     (corrupt, "component 'gain': TrivialGain.fmu is not a usable FMU"),
     (invalid_description, "component 'gain': TrivialGain.fmu is not a usable FMU: "
                           "Failed to validate modelDescription.xml"),
+    (with_entity, "component 'gain': TrivialGain.fmu: modelDescription.xml: DOCTYPE "
+                  "declarations (DTDs, entities) are not allowed"),
     (other_platform_only, "component 'gain': TrivialGain.fmu has binaries for darwin64, win64 "
                           "only; this machine is linux64"),
 ])
@@ -59,6 +70,8 @@ def test_a_bad_fmu_is_refused_naming_component_and_reason(trivial_fmus, tmp_path
 @pytest.mark.parametrize("damage, fragment", [
     (corrupt, "File is not a zip file"),
     (invalid_description, 'Variable "y"'),
+    (with_entity, "TrivialGain.fmu: modelDescription.xml: DOCTYPE declarations (DTDs, entities) "
+                  "are not allowed"),
 ])
 def test_validate_reports_a_bad_fmu(trivial_fmus, tmp_path, scratch, capsys, damage, fragment):
     fmu = tmp_path / "TrivialGain.fmu"

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from . import fmu_cache
 from .rules import feedthrough, start_dependencies
-from .ssp_read import EXTRACT_LIMIT, SSPError, extract
+from .ssp_read import EXTRACT_LIMIT, SSPError, extract, refuse_dtd
 
 
 @dataclass
@@ -129,6 +129,7 @@ def _load(name: str, path, folder: Path) -> Slave:
     from fmpy import platform, read_model_description, sharedLibraryExtension, supported_platforms
     from fmpy.fmi2 import FMU2Slave
     with _component_errors(name, path):
+        refuse_dtd(Path(folder, "modelDescription.xml").read_bytes(), f"{path.name}: modelDescription.xml")
         md = read_model_description(str(folder), validate=True)
     if md.fmiVersion != "2.0" or md.coSimulation is None:
         raise SSPError(f"component {name!r}: {path.name} is FMI {md.fmiVersion} "

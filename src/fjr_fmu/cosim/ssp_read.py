@@ -224,6 +224,31 @@ def _schema(name: str):
 _validating = threading.Lock()     # a schema's error_log is its own: one validation at a time
 
 
+def refuse_dtd(data: bytes, where) -> None:
+    """An SSPError if the document ``data`` (from ``where``) declares a DTD
+    or entities: refused before parsing, so no entity is ever expanded or
+    fetched. The rule of every XML document read: SSDs, .ssv files and
+    FMUs' modelDescription.xml."""
+    if b"<!DOCTYPE" in data or b"<!ENTITY" in data:
+        raise SSPError(f"{where}: DOCTYPE declarations (DTDs, entities) are not allowed")
+
+
+def model_description_problem(fmu: Path, limit: float = EXTRACT_LIMIT) -> str | None:
+    """Why the modelDescription.xml of the FMU archive ``fmu`` may not be
+    read (a DTD or entities), or None (also when it cannot be read at all:
+    the reading says why)."""
+    try:
+        with zipfile.ZipFile(fmu) as z:
+            checked_members(fmu, z, limit, {PurePosixPath("modelDescription.xml")})
+            with z.open("modelDescription.xml") as md:
+                refuse_dtd(md.read(int(limit) + 1), f"{fmu.name}: modelDescription.xml")
+    except SSPError as e:
+        return str(e)
+    except (zipfile.BadZipFile, KeyError, OSError):
+        return None
+    return None
+
+
 def parse(path: Path, schema: str):
     """Parse and validate one document; an SSPError names file and line."""
     from lxml import etree
@@ -231,9 +256,7 @@ def parse(path: Path, schema: str):
         data = Path(path).read_bytes()
     except OSError as e:
         raise SSPError(f"{path}: cannot be read: {e.strerror}") from None
-    if b"<!DOCTYPE" in data or b"<!ENTITY" in data:
-        # refused before parsing: no entity is ever expanded or fetched
-        raise SSPError(f"{path}: DOCTYPE declarations (DTDs, entities) are not allowed")
+    refuse_dtd(data, path)
     try:
         tree = etree.ElementTree(etree.fromstring(data, _parser(), base_url=str(path)))
     except etree.XMLSyntaxError as e:
@@ -413,9 +436,9 @@ def _variant_name(path: Path) -> str:
     from lxml import etree
     try:
         data = path.read_bytes()
-        if b"<!DOCTYPE" not in data and b"<!ENTITY" not in data:
-            return etree.fromstring(data, _parser()).get("name") or path.stem
-    except (OSError, etree.XMLSyntaxError):
+        refuse_dtd(data, path)
+        return etree.fromstring(data, _parser()).get("name") or path.stem
+    except (OSError, etree.XMLSyntaxError, SSPError):
         pass
     return path.stem
 
@@ -526,7 +549,9 @@ def fmu_variable_names(fmu: Path, limit: float = EXTRACT_LIMIT) -> set[str]:
         with zipfile.ZipFile(fmu) as z:
             checked_members(fmu, z, limit, {PurePosixPath("modelDescription.xml")})
             with z.open("modelDescription.xml") as md:
-                root = etree.fromstring(md.read(int(limit) + 1)[:int(limit)], _parser())
+                data = md.read(int(limit) + 1)[:int(limit)]
+        refuse_dtd(data, fmu)
+        root = etree.fromstring(data, _parser())
     except (zipfile.BadZipFile, KeyError, OSError, etree.XMLSyntaxError, SSPError):
         return set()
     return {sv.get("name") for sv in root.iter("ScalarVariable")}

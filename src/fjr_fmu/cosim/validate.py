@@ -43,9 +43,11 @@ def _too_large(path: Path, limit: float) -> str | None:
 def fmu_problems(path: Path, limit: float) -> list[str]:
     """fmpy's validation of an FMU whose declared size is within ``limit``."""
     from fmpy.validation import validate_fmu
-    too_large = _too_large(path, limit)
-    if too_large:
-        return [too_large]
+
+    from .ssp_read import model_description_problem
+    refused = _too_large(path, limit) or model_description_problem(path, limit)
+    if refused:
+        return [refused]
     try:
         found = validate_fmu(str(path))
     except Exception as e:          # not a zip, no modelDescription.xml, ...
@@ -115,8 +117,9 @@ def _fmu_facts(fmu: Path, limit: float) -> tuple[list[str], tuple | None]:
     from fmpy import read_model_description
 
     from .rules import feedthrough
+    from .ssp_read import model_description_problem
     found = fmu_problems(fmu, limit)
-    if _too_large(fmu, limit):
+    if _too_large(fmu, limit) or model_description_problem(fmu, limit):
         return found, None
     try:
         md = read_model_description(str(fmu))
