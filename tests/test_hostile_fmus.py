@@ -98,3 +98,76 @@ def test_fmi2pending_is_named_not_an_illegal_return_code(tmp_path, loop, monkeyp
         config.close()
     assert "doStep failed at t = 0.03 s" in str(e.value), e.value
     assert "status 5 (fmi2Pending" in str(e.value) and "illegal" not in str(e.value), e.value
+
+
+def wait_for_the_run(child: subprocess.Popen, out: Path, seconds: float = 30) -> None:
+    """Until the run has begun (its .part file is there) and some more:
+    the step that misbehaves comes microseconds after."""
+    deadline = time.monotonic() + seconds
+    while not list(out.parent.glob(f"{out.name}.*.part")):
+        assert child.poll() is None, child.communicate()
+        assert time.monotonic() < deadline, "the run did not begin"
+        time.sleep(0.05)
+    time.sleep(0.5)
+
+
+def finished(child: subprocess.Popen, seconds: float) -> tuple[int, str]:
+    try:
+        _, err = child.communicate(timeout=seconds)
+    except subprocess.TimeoutExpired:
+        child.kill()
+        child.communicate()
+        pytest.fail(f"the run did not end within {seconds} s")
+    return child.returncode, err
+
+
+def kept_rows(out: Path, why: str) -> None:
+    """The results are the rows before the fourth step (t = 0, 0.01, 0.02,
+    0.03), marked incomplete for ``why``."""
+    text = out.read_text()
+    assert [float(r.split(",")[0]) for r in rows(out)] == [0, 0.01, 0.02, 0.03], text
+    assert text.splitlines()[-1].startswith("# incomplete: ") and why in text.splitlines()[-1], text
+
+
+HANG = "for (;;) pause()"
+
+
+def test_a_second_ctrl_c_ends_a_run_whose_step_never_returns(tmp_path):
+    child, out = start_run(tmp_path, HANG)
+    wait_for_the_run(child, out)
+    child.send_signal(signal.SIGINT)
+    time.sleep(0.5)
+    assert child.poll() is None          # the first asks the run to stop after the step
+    child.send_signal(signal.SIGINT)
+    code, err = finished(child, 10)
+    assert code == 130, err
+    assert "a second Ctrl-C: ending at once" in err, err
+    kept_rows(out, "a second Ctrl-C")
+
+
+def test_sigterm_ends_a_run_whose_step_never_returns_after_the_grace(tmp_path):
+    from fjr_fmu.app.guard import GRACE
+    child, out = start_run(tmp_path, HANG)
+    wait_for_the_run(child, out)
+    began = time.monotonic()
+    child.send_signal(signal.SIGTERM)
+    code, err = finished(child, GRACE + 10)
+    assert code == 130 and time.monotonic() - began >= GRACE, err
+    kept_rows(out, "SIGTERM")
+
+
+def test_an_fmu_that_exits_in_a_step_fails_the_run_and_replaces_no_file_silently(tmp_path):
+    (tmp_path / "results.csv").write_text("time,decay.x\n0,1\n")       # an earlier run's
+    child, out = start_run(tmp_path, "exit(0)")
+    code, err = finished(child, 60)
+    assert code == 70, err
+    assert "error: component 'decay' ended the process (exit) in the step from t = 0.03 s" in err, err
+    kept_rows(out, "an FMU ended the process (exit)")
+
+
+def test_an_fmu_that_crashes_leaves_a_line_naming_component_and_time(tmp_path):
+    child, out = start_run(tmp_path, "*(volatile int *)0 = 0")
+    code, err = finished(child, 60)
+    # the null write is a SIGSEGV (a compiler may make it a trap: SIGILL)
+    assert code in (-signal.SIGSEGV, -signal.SIGILL), (code, err)
+    assert "error: component 'decay' crashed (SIG" in err and "the step from t = 0.03 s" in err, err

@@ -205,30 +205,6 @@ def _sweep(args) -> int:
     return sweep(args)
 
 
-class _StopRequests:
-    """Ctrl-C and SIGTERM during a run set a flag the master reads between
-    steps. Raising from the handler would raise inside whatever FMU code
-    runs at that moment (pythonfmu FMUs share our interpreter), which the
-    FMU reports as fmi2Fatal. The run then ends cleanly: rows kept, FMUs
-    terminated, temporary folders removed."""
-
-    def __init__(self):
-        import signal
-        self.requested = False
-        self.previous = {s: signal.signal(s, self._handle) for s in (signal.SIGINT, signal.SIGTERM)}
-
-    def _handle(self, signum, frame):
-        self.requested = True
-
-    def __call__(self) -> bool:
-        return self.requested
-
-    def restore(self):
-        import signal
-        for s, handler in self.previous.items():
-            signal.signal(s, handler)
-
-
 def _run(args) -> int:
     from ..fmu.components import DIAGNOSTICS
     from ..cosim.execution import Execution
@@ -242,7 +218,8 @@ def _run(args) -> int:
     check_output(args.output, args.ssp)
     if args.plot and results_format(args.output) != ".csv":
         raise ValueError("--plot draws from a CSV results file (-o results.csv)")
-    stop = _StopRequests()
+    from .guard import RunGuard
+    stop = RunGuard(lambda line: print(f"fjr-cosim run: {line}", file=sys.stderr, flush=True))
     execution, config = None, None
     try:
         config = load(args.ssp, args.max_extract_mb * 1e6, args.parameter_set)
@@ -262,8 +239,9 @@ def _run(args) -> int:
         summary = RobotSummary(execution.columns())
         failure = None
         try:
-            execution.run(Fanout(observer, summary), _progress() if sys.stderr.isatty() else None,
-                          stop)
+            with stop.watching(execution, _keeper(execution, observer)):
+                execution.run(Fanout(observer, summary),
+                              _progress() if sys.stderr.isatty() else None, stop)
         except (Exception, KeyboardInterrupt) as e:     # any failure: the file says incomplete
             failure = e
         finally:
@@ -288,6 +266,19 @@ def _run(args) -> int:
         if config is not None:
             config.close()
         stop.restore()
+
+
+def _keeper(execution, observer):
+    """What keeps the rows of a run that the process ends in the middle of
+    (fjr_fmu.app.guard): those not yet handed over, then the file closed
+    as incomplete, saying why."""
+    def keep(why: str) -> None:
+        observer.rows(execution.rows_so_far())
+        path = observer.close(why)
+        if path is not None:
+            print(f"fjr-cosim run: the rows so far are in {path} ({observer.count} rows, "
+                  f"incomplete)", file=sys.stderr, flush=True)
+    return keep
 
 
 def _warn_if_the_task_is_cut(config, parameter_set: str | None, overrides: dict) -> None:

@@ -56,6 +56,7 @@ class Position:
 
     k: int
     rows: int
+    current: int = -1    # the slave whose call runs now (master.h's fjr_stop_t.current)
 
 
 class Execution:
@@ -74,6 +75,8 @@ class Execution:
         if loop not in LOOPS:
             raise MasterError(f"unknown loop {loop!r}; choose {', '.join(LOOPS)}")
         self.config, self.algorithm, self.time_base = config, algorithm, time_base
+        self.at, self.block = Position(0, 0), np.empty((0, 0))     # where run() is
+        self.compiled = None
         self.h = step_size if step_size is not None else config.step_size
         if self.h is None:
             warn(f"the system gives no step size; using {DEFAULT_STEP:g} s")
@@ -109,6 +112,7 @@ class Execution:
             self.compiled = compiled_steps(
                 transfers, self.order, algorithm == "jacobi", time_base, self.t0,
                 self.h) if loop == "compiled" else None
+            self.at = self.compiled.stop if self.compiled is not None else _position()
         except BaseException:
             self.close()
             raise
@@ -175,7 +179,7 @@ class Execution:
 
     def read(self, i: int, t: float) -> None:
         """Read slave i's values at communication point t into the buffer."""
-        port = self.ports[i]
+        port, self.at.current = self.ports[i], i
         try:
             port.read()
             if self.other_reads[i] is not None:
@@ -196,6 +200,7 @@ class Execution:
 
     def feed(self, i: int, t: float) -> None:
         """Set slave i's inputs for the step from t."""
+        self.at.current = i
         try:
             self.ports[i].feed()
             for link in self.other_links[i]:
@@ -317,6 +322,7 @@ class Execution:
         self._setter(link.target, link.type)([link.target_vr], [value])
 
     def do_step(self, i: int, t: float, h: float) -> None:
+        self.at.current = i
         try:
             self.ports[i].do_step(t, h)
         except Exception as e:
@@ -338,8 +344,9 @@ class Execution:
         self._record(block[0], 0)
         # where the run is: in the compiled loop's own fjr_stop_t, which it
         # updates as it goes (nothing to copy back, that a signal could cut)
-        at = self.compiled.stop if self.compiled is not None else Position(0, 0)
-        at.k, at.rows = 0, 1
+        at = self.at             # the compiled loop's own, or _position()
+        at.k, at.rows, at.current = 0, 1, -1
+        self.block = block       # for rows_so_far
         steps = 1                # per call of _steps: grown to last about CALL_SECONDS
         try:
             while at.k < self.steps:
@@ -370,9 +377,19 @@ class Execution:
             return
         while at.k < k_end and at.rows < len(block):
             self.step(at.k)
+            at.current = -1
             at.k += 1
             self._record(block[at.rows], at.k)
             at.rows += 1
+
+    def rows_so_far(self) -> np.ndarray:
+        """The rows of a running :meth:`run` not yet handed to its observer."""
+        return self.block[:self.at.rows]
+
+    def stepping_names(self) -> list[str]:
+        """The components by the index the run's position (``at.current``) uses."""
+        order = self.compiled.order if self.compiled is not None else range(len(self.slaves))
+        return [self.slaves[i].name for i in order]
 
     def _compiled_failed(self):
         """The MasterError the Python loop raises for the call the compiled
@@ -418,6 +435,13 @@ class Execution:
                 continue
             slave.give_back_folder(reusable=True)
         self.slaves = []
+
+
+def _position():
+    """Where a run of the Python loop is: master.h's fjr_stop_t where the
+    library is (fjr_fmu.app.guard reads it from C), else a Position."""
+    from ..native import kernels, layout
+    return layout.struct("fjr_stop_t")() if kernels() is not None else Position(0, 0)
 
 
 def _grouped(items, key) -> list[tuple[object, list]]:

@@ -36,9 +36,10 @@ from .snapshot import guid
 
 NATIVE = Path(native.__file__).parent
 # the FMI layer, the instance and the parameter checks, on top of the kernels
-# every FMU runs (native.SOURCES, but the co-simulation master's loop)
+# every FMU runs (native.SOURCES, but the co-simulation master's loop and
+# its crash guard, which is POSIX)
 SOURCES = ("fmi2.c", "instance.c", "instance_state.c", "validate.c") + tuple(
-    p.name for p in native.SOURCES if p.name != "master.c")
+    p.name for p in native.SOURCES if p.name not in ("master.c", "guard.c"))
 FLAGS = ["-shared", "-O2", "-ffp-contract=off", "-std=c99", "-Wall", "-Werror"]
 # platform -> (compiler, its Debian package, binary suffix, flags, libraries)
 PLATFORMS = {

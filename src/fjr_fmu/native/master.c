@@ -44,6 +44,7 @@ static int feed(const fjr_plan_t *p, int i, fjr_stop_t *stop)
     const fjr_slave_t *s = &p->slaves[i];
     int f, j, status, pass;
     double since = clock_now(p);
+    stop->current = i;                /* for guard.c */
     for (pass = 0; pass < 2; pass++)
         for (f = 0; f < s->n_feeds; f++) {
             const fjr_feed_t *d = &s->feeds[f];
@@ -67,6 +68,7 @@ static int step(const fjr_plan_t *p, int i, double t, double h, fjr_stop_t *stop
 {
     const fjr_slave_t *s = &p->slaves[i];
     double since = clock_now(p);
+    stop->current = i;                /* for guard.c */
     int status = s->do_step(s->component, t, h, 1);
     spent(p, FJR_STEPPING, since);
     return status > FMI2_WARNING ? failed(stop, i, FJR_STEPPING, status) : 0;
@@ -78,6 +80,7 @@ static int read_outputs(const fjr_plan_t *p, int i, fjr_stop_t *stop)
     const fjr_slave_t *s = &p->slaves[i];
     int r, j, status;
     double since = clock_now(p);
+    stop->current = i;                /* for guard.c */
     if (s->n_read) {
         status = s->get_real(s->component, s->read_vr, (size_t)s->n_read, s->read_into);
         if (status > FMI2_WARNING) return failed(stop, i, FJR_READING, status);
@@ -122,6 +125,7 @@ int fjr_master_run(const fjr_plan_t *p, long long k_end, double *block, int capa
     while (stop->k < k_end && stop->rows < capacity) {
         double *row = block + (size_t)stop->rows * (size_t)(1 + p->n_record);
         if (communication_step(p, stop->k, stop)) return 1;
+        stop->current = -1;
         stop->k++;
         row[0] = time_at(p, stop->k);
         for (j = 0; j < p->n_record; j++) row[1 + j] = p->values[p->record[j]];

@@ -69,6 +69,7 @@ typedef struct {                  /* where fjr_master_run stopped */
     int phase;                     /* FJR_FEEDING ... FJR_NOT_FINITE */
     int status;                    /* the fmi2Status of the failed call */
     int call;                      /* FJR_READING_OTHERS: which of the slave's other_reads */
+    int current;                   /* the slave whose FMI call runs now, else -1 (guard.c) */
 } fjr_stop_t;
 
 /* Steps from stop->k until k_end, a row (time, then the recorded slots)
@@ -79,5 +80,15 @@ typedef struct {                  /* where fjr_master_run stopped */
  * Returns 0 if no call failed. */
 int fjr_master_run(const fjr_plan_t *plan, long long k_end, double *block, int capacity,
                    fjr_stop_t *stop);
+
+/* guard.c: while armed, an FMU that ends the process from inside a call
+ * (exit(), a crash) leaves one line on stderr naming the component
+ * names[at->current] and the step's time t0 + k h; after exit() the
+ * process ends with code FJR_EXITED_CODE once kept() (the rows so far
+ * kept) has run, a crash is re-raised with its default action. */
+#define FJR_EXITED_CODE 70
+int fjr_guard_arm(const fjr_stop_t *at, const char *const *names, double t0, double h,
+                  void (*kept)(void));
+void fjr_guard_disarm(void);
 
 #endif
