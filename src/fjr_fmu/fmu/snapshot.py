@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import math
 import uuid
 
 import numpy as np
@@ -103,6 +104,7 @@ class Snapshots:
             if type(value) not in types:
                 raise state.StateError(f"field {name} is a {type(value).__name__}, "
                                        f"expected {' or '.join(t.__name__ for t in types)}")
+        _check_counters({name: value for name, (_, value) in fields.items()})
         reals = fields["values.reals"][1]
         if reals.shape != values.reals.shape:
             raise state.StateError(f"field values.reals has shape {reals.shape}, "
@@ -120,3 +122,22 @@ class Snapshots:
         serialized.snapshot = {"fmu": identifier, "guid": own_guid(identifier), "values": values,
                                "t0": fields["t0"][1], "k": fields["k"][1], "h": fields["h"][1],
                                "held": fields["held"][1], "model": model}
+
+
+def _check_counters(fields: dict) -> None:
+    """StateError unless the instance's own counters are ones it can go on
+    from: k steps done (k >= 0), held of them held (0 <= held <= k), the
+    status an fmi2Status (0 - 4), t0 finite and h positive (or not yet
+    set). The model's own fields are checked by state.apply."""
+    k, held, t0, h = fields["k"], fields["held"], fields["t0"], fields["h"]
+    if k < 0:
+        raise state.StateError(f"field k = {k}: the steps done cannot be negative")
+    if not 0 <= held <= k:
+        raise state.StateError(f"field held = {held}: the steps held are in [0, k = {k}]")
+    if not math.isfinite(t0):
+        raise state.StateError(f"field t0 = {t0!r} is not a finite time")
+    if h is not None and not (math.isfinite(h) and h > 0):
+        raise state.StateError(f"field h = {h!r} is not a positive step size")
+    status = fields.get("values.status", 0)
+    if not 0 <= status <= 4:
+        raise state.StateError(f"field values.status = {status}: an fmi2Status is 0 - 4")

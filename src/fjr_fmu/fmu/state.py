@@ -46,6 +46,9 @@ _RETIRED_RNG = 7
 _TYPE_NAMES = {_FLOAT: "float", _INT: "int", _BOOL: "bool", _NONE: "none", _TEXT: "text",
                _ARRAY: "array"}
 MAX_NDIM = 4
+# float fields a compiled step takes as a flag (plant.c's int contact: C's
+# conversion of a NaN or a huge double to int is undefined behaviour)
+FLAGS = ("model.contact", "model.plant.kernel_buffers.contact")
 
 
 class StateError(ValueError):
@@ -128,7 +131,17 @@ def apply(model, decoded: dict[str, tuple[int, object]]) -> None:
         if kind == _ARRAY and value.shape != current.shape:
             raise StateError(f"field {name} has shape {value.shape}, expected {current.shape}")
         write(value)
+    for name in FLAGS:
+        if name in targets:
+            check_flags(name, targets[name][0])
     _check_parts(model)
+
+
+def check_flags(name: str, values) -> None:
+    """StateError unless every one of ``values`` (field ``name``) is 0 or 1."""
+    for value in np.ravel(values).tolist():
+        if value not in (0.0, 1.0):
+            raise StateError(f"field {name} holds {value!r}: a flag must be 0 or 1")
 
 
 def _check_parts(model) -> None:

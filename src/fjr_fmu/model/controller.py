@@ -109,6 +109,14 @@ class Controller:
                                      out=np.zeros(len(layout.slots("fjr_sample_t"))))
         self.packed_gains = gains            # the gains kernel.params holds
 
+    def check_state(self) -> None:
+        """ValueError unless the state (a restored one) says 0 or 1 for
+        whether there was a sample (``started``, a flag to the kernel)."""
+        started = self.kernel.state[layout.slots("fjr_controller_state_t")["started"]]
+        if started not in (0.0, 1.0):
+            raise ValueError(f"field model.kernel.state holds started = {float(started)!r}: "
+                             f"a flag must be 0 or 1")
+
     def params(self) -> np.ndarray:
         """fjr_controller_t of kernels.h."""
         s9 = [[0.0] * (10 - len(c)) + c for c in S9_DERIVATIVES[:5]]
