@@ -93,6 +93,9 @@ class Execution:
             if not config.components:
                 raise SSPError("the system has no components: nothing to run")
             cache = fmu_cache.enabled() if cache is None else cache   # None: unless FJR_NO_CACHE
+            if cache and (why := fmu_cache.untrusted()):
+                warn(f"the cache of unpacked FMUs is not used: {why}")
+                cache = False
             for name, comp in config.components.items():
                 self.slaves.append(instantiate(name, comp.source, extract_limit, cache))
             self.index = {s.name: i for i, s in enumerate(self.slaves)}

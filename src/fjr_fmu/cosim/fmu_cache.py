@@ -13,9 +13,18 @@ unpacking and pruning happen under one lock of the cache (flock), so two
 runs that start at once unpack an archive once; where the lock does not
 hold (runs on two machines sharing a network file system whose flock is
 local to each), the run whose rename comes second uses the winner's
-folder. Before every use the entry is checked against the archive (the
-marker, then each member's size and CRC-32); a damaged or incomplete one
-is moved aside, removed and unpacked again.
+folder. Before every use the entry is checked (:func:`_state`): its
+marker names the archive's SHA-256 and lists the SHA-256 of every file of
+the entry, which must be exactly the files there (the archive's members,
+and the bytecode the cache compiled for them: a file added, a .pyc edited
+or cut short, a library planted beside the binary, all fail), each a
+regular file of the user running that no one else may write; a damaged,
+incomplete or foreign one is moved aside, removed and unpacked again.
+The FMUs' Python writes no bytecode into an entry (``sys.dont_write_bytecode``
+once the cache is used: the cache compiled it all at unpacking, so a start
+costs nothing for it). The cache's own folders must belong to the user
+and not be writable by others (:mod:`fjr_fmu.native.trust`, as ssh checks
+``~/.ssh``): otherwise the run goes on without the cache, saying why.
 
 One process never gives one copy to two live instances: an FMU may keep
 global state in its shared library (canBeInstantiatedOnlyOncePerProcess),
@@ -39,13 +48,15 @@ import hashlib
 import os
 import re
 import shutil
+import stat
+import sys
 import tempfile
 import threading
 import time
 import zipfile
-import zlib
 from pathlib import Path, PurePosixPath
 
+from ..native.trust import private_folder, why_untrusted
 from .ssp_read import SSPError, checked_members, extract
 
 OFF = "FJR_NO_CACHE"         # set (to anything but "" or "0"): no cache
@@ -68,12 +79,20 @@ def root() -> Path:
     return cache_root() / "fmus"
 
 
+def untrusted() -> str | None:
+    """Why the cache may not be used (its folders are someone else's or
+    writable by others), or None."""
+    base = root()
+    return why_untrusted(base.parent) or why_untrusted(base)
+
+
 def checkout(archive: Path, limit: float) -> Path:
     """The folder of an intact copy of the FMU ``archive`` unpacked (at most
     ``limit`` bytes) that no other live instance of this process uses; give
     it back with :func:`release`."""
     digest = _sha256(archive)
     base = root()
+    sys.dont_write_bytecode = True       # the FMUs' Python imports from entries: read only
     with _lock:
         copy = 0
         while base / f"{digest}-{copy}" in _in_use:
@@ -108,7 +127,7 @@ def _ensure(archive: Path, entry: Path, digest: str, limit: float) -> None:
     with zipfile.ZipFile(archive) as z:
         members = checked_members(archive, z, limit)
     try:
-        entry.parent.mkdir(parents=True, exist_ok=True)
+        private_folder(entry.parent)
         with _locked(entry.parent):
             state = _state(entry, digest, members)
             if state == "intact":
@@ -156,7 +175,41 @@ def _unpack(archive: Path, part: Path, digest: str, limit: float) -> None:
     _compile_python(part / "fmu" / "resources")
     with _lock:
         extractions += 1
-    (part / MARKER).write_text(digest)
+    _private(part / "fmu")
+    files = _hashes(part / "fmu")
+    (part / MARKER).write_text("".join([f"{digest}\n"] + [f"{h} {name}\n" for name, h in files.items()]))
+    _private(part)
+
+
+def _private(folder: Path) -> None:
+    """No file or folder under ``folder`` writable by others, whatever the umask."""
+    for path in [folder, *folder.rglob("*")]:
+        mode = os.lstat(path).st_mode
+        if mode & 0o022 and not stat.S_ISLNK(mode):
+            os.chmod(path, stat.S_IMODE(mode) & ~0o022)
+
+
+def _hashes(folder: Path) -> dict[str, str]:
+    """SHA-256 of every file under ``folder`` by its path there; an
+    OSError if anything under it is not a regular file or folder of the
+    user running that only the user may write."""
+    files = {}
+    for dirpath, dirnames, filenames in os.walk(folder, onerror=_raise):
+        for name in dirnames + filenames:
+            path = Path(dirpath, name)
+            st = os.lstat(path)
+            why = why_untrusted(path, st)
+            if why is None and not (stat.S_ISDIR(st.st_mode) or stat.S_ISREG(st.st_mode)):
+                why = f"{path} is not a regular file or folder"
+            if why:
+                raise OSError(why)
+            if stat.S_ISREG(st.st_mode):
+                files[path.relative_to(folder).as_posix()] = _sha256(path)
+    return files
+
+
+def _raise(error: OSError) -> None:
+    raise error
 
 
 def _compile_python(resources: Path) -> None:
@@ -170,30 +223,26 @@ def _compile_python(resources: Path) -> None:
 
 
 def _state(entry: Path, digest: str, members) -> str:
-    """"missing", "intact" (the marker and every member of the archive
-    with its size and CRC-32; files the FMU added, like __pycache__, do not
-    count) or "damaged"."""
+    """"missing", "intact" (the marker names ``digest`` and lists the
+    SHA-256 of exactly the files of the entry, among them every member of
+    the archive with its size; everything the user's own and written by
+    the user alone: see the module's doc) or "damaged"."""
     if not os.path.lexists(entry):
         return "missing"
     try:
-        if (entry / MARKER).read_text() != digest:
+        if why_untrusted(entry) or why_untrusted(entry / MARKER) or why_untrusted(entry / "fmu"):
+            return "damaged"
+        first, *lines = (entry / MARKER).read_text().splitlines()
+        listed = dict(reversed(line.split(" ", 1)) for line in lines)
+        if first != digest or _hashes(entry / "fmu") != listed:
             return "damaged"
         for m in members:
             path = entry.joinpath("fmu", *PurePosixPath(m.filename).parts)
-            if not (path.is_dir() if m.is_dir() else
-                    path.stat().st_size == m.file_size and _crc32(path) == m.CRC):
+            if not (path.is_dir() if m.is_dir() else path.stat().st_size == m.file_size):
                 return "damaged"
-    except (OSError, UnicodeDecodeError):
+    except (OSError, UnicodeDecodeError, ValueError):
         return "damaged"
     return "intact"
-
-
-def _crc32(path: Path) -> int:
-    crc = 0
-    with open(path, "rb") as f:
-        while chunk := f.read(1 << 20):
-            crc = zlib.crc32(chunk, crc)
-    return crc
 
 
 def _discard(path: Path) -> None:

@@ -167,19 +167,27 @@ def _compiled() -> Path | None:
     """The cached library for these C sources, compiled if need be; None
     where there is no C compiler (the Python reference then runs). A
     compile that fails is a RuntimeError with the compiler's message: a
-    broken kernel must not pass as "no compiler here"."""
+    broken kernel must not pass as "no compiler here". The cached library
+    is loaded only if it and the cache folder are the user's own and no one
+    else may write them (:mod:`.trust`), and its SHA-256 is the one written
+    beside it when it was compiled; otherwise it is compiled anew (into a
+    folder of this process's own where the cache may not be trusted)."""
+    from .trust import why_untrusted
     digest = hashlib.sha256(b"".join(p.read_bytes() for p in sorted(SOURCE.parent.glob("*.[ch]")))
                             + " ".join(CFLAGS + [p.name for p in SOURCES]).encode()).hexdigest()[:16]
     cache = cache_root()
     path = cache / f"kernels-{digest}.so"
-    if path.is_file():
+    trusted = why_untrusted(cache) is None and why_untrusted(path) is None
+    if trusted and path.is_file() and _sealed(path):
         return path
     if shutil.which(os.environ.get("CC", "cc")) is None:
         return None
     try:
+        if not trusted:
+            raise OSError("the cache may not be trusted")
         cache.mkdir(parents=True, exist_ok=True)
         tmp = tempfile.TemporaryDirectory(dir=cache)
-    except OSError:                        # no cache to write: compile for this process only
+    except OSError:                        # no cache to use: compile for this process only
         tmp = tempfile.TemporaryDirectory(prefix="fjr_kernels_")
         path = Path(tmp.name) / path.name
         _loaded["scratch"] = tmp
@@ -188,8 +196,31 @@ def _compiled() -> Path | None:
     with tmp:
         part = Path(tmp.name) / path.name
         compile_to(part)
+        seal = Path(tmp.name) / "seal"
+        seal.write_text(_sha256(part))
+        os.chmod(part, 0o755)              # whatever the umask: no one else writes them
+        os.chmod(seal, 0o644)
         part.replace(path)                 # atomic: a concurrent process sees all or nothing
+        seal.replace(_seal_of(path))
     return path
+
+
+def _seal_of(library: Path) -> Path:
+    return library.with_name(library.name + ".sha256")
+
+
+def _sealed(library: Path) -> bool:
+    """Whether ``library`` has the SHA-256 written beside it when it was compiled."""
+    from .trust import why_untrusted
+    seal = _seal_of(library)
+    try:
+        return why_untrusted(seal) is None and seal.read_text() == _sha256(library)
+    except OSError:
+        return False
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def format_rows(block: np.ndarray) -> str:
