@@ -21,8 +21,8 @@ or cut short, a library planted beside the binary, all fail), each a
 regular file of the user running that no one else may write; a damaged,
 incomplete or foreign one is moved aside, removed and unpacked again.
 The FMUs' Python writes no bytecode into an entry (``sys.dont_write_bytecode``
-once the cache is used: the cache compiled it all at unpacking, so a start
-costs nothing for it). The cache's own folders must belong to the user
+while an FMU is loaded from it, :func:`read_only`; the cache compiled it
+all at unpacking, so a start costs no compiling). The cache's own folders must belong to the user
 and not be writable by others (:mod:`fjr_fmu.native.trust`, as ssh checks
 ``~/.ssh``): otherwise the run goes on without the cache, saying why.
 
@@ -92,7 +92,6 @@ def checkout(archive: Path, limit: float) -> Path:
     it back with :func:`release`."""
     digest = _sha256(archive)
     base = root()
-    sys.dont_write_bytecode = True       # the FMUs' Python imports from entries: read only
     with _lock:
         copy = 0
         while base / f"{digest}-{copy}" in _in_use:
@@ -105,6 +104,17 @@ def checkout(archive: Path, limit: float) -> Path:
         release(entry / "fmu")
         raise
     return entry / "fmu"
+
+
+@contextlib.contextmanager
+def read_only():
+    """No bytecode written meanwhile (``sys.dont_write_bytecode``): around
+    the loading of an FMU from an entry, whose Python the cache compiled."""
+    before, sys.dont_write_bytecode = sys.dont_write_bytecode, True
+    try:
+        yield
+    finally:
+        sys.dont_write_bytecode = before
 
 
 def release(folder: Path) -> None:

@@ -82,7 +82,8 @@ def instantiate(name: str, path, limit: float = EXTRACT_LIMIT, cached: bool = Tr
     with _component_errors(name, path):
         folder = fmu_cache.checkout(path, limit) if cached else _unpacked(path, limit)
     try:
-        slave = _load(name, path, folder)
+        with fmu_cache.read_only() if cached else contextlib.nullcontext():
+            slave = _load(name, path, folder)
     except BaseException:
         _give_back(folder, cached, reusable=True)
         raise
