@@ -171,3 +171,36 @@ def test_an_fmu_that_crashes_leaves_a_line_naming_component_and_time(tmp_path):
     # the null write is a SIGSEGV (a compiler may make it a trap: SIGILL)
     assert code in (-signal.SIGSEGV, -signal.SIGILL), (code, err)
     assert "error: component 'decay' crashed (SIG" in err and "the step from t = 0.03 s" in err, err
+
+
+PYTHON_LOOP = """
+import sys
+from pathlib import Path
+from fjr_fmu.app.guard import RunGuard
+from fjr_fmu.cosim.execution import Execution
+from fjr_fmu.cosim.ssp_read import load
+
+class Rows:
+    def rows(self, block):
+        pass
+
+execution = Execution(load(Path(sys.argv[1])), step_size=0.01, loop="python", cache=False)
+guard = RunGuard(lambda line: print(line, file=sys.stderr))
+kept = lambda why: print(f"kept {len(execution.rows_so_far())} rows: {why}", file=sys.stderr)
+with guard.watching(execution, kept):
+    execution.run(Rows())
+"""
+
+
+@pytest.mark.parametrize("statement, code, said", [
+    ("exit(0)", 70, "component 'decay' ended the process (exit) in the step from t = 0.03 s"),
+    ("*(volatile int *)0 = 0", -signal.SIGSEGV, "component 'decay' crashed (SIGSEGV"),
+])
+def test_the_python_loop_names_component_and_time_too(tmp_path, statement, code, said):
+    system = decay_system(tmp_path / "system", decay_variant(tmp_path / "build", statement))
+    child = subprocess.run([sys.executable, "-c", PYTHON_LOOP, str(system)], capture_output=True,
+                           text=True, timeout=60, env=dict(os.environ, PYTHONPATH=str(SRC)))
+    assert child.returncode in (code, -signal.SIGILL if code < 0 else code), child.stderr
+    assert said.partition(" (")[0] in child.stderr and "t = 0.03 s" in child.stderr, child.stderr
+    if code == 70:
+        assert "kept 4 rows: an FMU ended the process (exit)" in child.stderr, child.stderr

@@ -66,9 +66,11 @@ class RunGuard:
                     if interrupts >= 2:
                         self._end_now("a second Ctrl-C")
                 elif signum == signal.SIGTERM:
-                    threading.Timer(GRACE, self._end_now,
-                                    (f"SIGTERM, and the step in progress did not return "
-                                     f"within {GRACE:g} s",)).start()
+                    timer = threading.Timer(GRACE, self._end_now,
+                                            (f"SIGTERM, and the step in progress did not "
+                                             f"return within {GRACE:g} s",))
+                    timer.daemon = True          # a run that ends meanwhile does not wait for it
+                    timer.start()
         os.close(self._read)
         os.close(self._write)
 
