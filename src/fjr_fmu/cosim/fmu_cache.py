@@ -20,10 +20,11 @@ and the bytecode the cache compiled for them: a file added, a .pyc edited
 or cut short, a library planted beside the binary, all fail), each a
 regular file of the user running that no one else may write; a damaged,
 incomplete or foreign one is moved aside, removed and unpacked again.
-The FMUs' Python writes no bytecode into an entry (``sys.dont_write_bytecode``
-while an FMU is loaded from it, :func:`read_only`; the cache compiled it
-all at unpacking, so a start costs no compiling). The cache's own folders must belong to the user
-and not be writable by others (:mod:`fjr_fmu.native.trust`, as ssh checks
+The FMUs' Python writes no bytecode into an entry
+(``sys.dont_write_bytecode`` while an FMU is loaded from it,
+:func:`read_only`; the cache compiled it all at unpacking, so a start
+costs no compiling). The cache's own folders must belong to the user and
+not be writable by others (:mod:`fjr_fmu.native.trust`, as ssh checks
 ``~/.ssh``): otherwise the run goes on without the cache, saying why.
 
 One process never gives one copy to two live instances: an FMU may keep
@@ -45,6 +46,7 @@ import contextlib
 import errno
 import fcntl
 import hashlib
+import json
 import os
 import re
 import shutil
@@ -61,7 +63,7 @@ from .ssp_read import SSPError, checked_members, extract
 
 OFF = "FJR_NO_CACHE"         # set (to anything but "" or "0"): no cache
 KEEP = 8                     # archives kept
-MARKER = "complete"          # written last: the archive's digest
+MARKER = "complete"          # written last: the archive's digest, the files' SHA-256 (JSON)
 STALE = 3600.0               # s after which a temporary folder is taken as abandoned
 _ENTRY = re.compile(r"([0-9a-f]{64})-(\d+)")
 
@@ -187,7 +189,7 @@ def _unpack(archive: Path, part: Path, digest: str, limit: float) -> None:
         extractions += 1
     _private(part / "fmu")
     files = _hashes(part / "fmu")
-    (part / MARKER).write_text("".join([f"{digest}\n"] + [f"{h} {name}\n" for name, h in files.items()]))
+    (part / MARKER).write_text(f"{digest}\n{json.dumps(files, indent=0)}\n")    # any file name
     _private(part)
 
 
@@ -242,15 +244,14 @@ def _state(entry: Path, digest: str, members) -> str:
     try:
         if why_untrusted(entry) or why_untrusted(entry / MARKER) or why_untrusted(entry / "fmu"):
             return "damaged"
-        first, *lines = (entry / MARKER).read_text().splitlines()
-        listed = dict(reversed(line.split(" ", 1)) for line in lines)
-        if first != digest or _hashes(entry / "fmu") != listed:
+        first, _, rest = (entry / MARKER).read_text().partition("\n")
+        if first != digest or _hashes(entry / "fmu") != json.loads(rest):
             return "damaged"
         for m in members:
             path = entry.joinpath("fmu", *PurePosixPath(m.filename).parts)
             if not (path.is_dir() if m.is_dir() else path.stat().st_size == m.file_size):
                 return "damaged"
-    except (OSError, UnicodeDecodeError, ValueError):
+    except (OSError, UnicodeDecodeError, ValueError):      # json's errors are ValueErrors
         return "damaged"
     return "intact"
 
