@@ -12,7 +12,7 @@ from pathlib import Path
 
 from . import fmu_cache
 from .rules import feedthrough, start_dependencies
-from .ssp_read import EXTRACT_LIMIT, SSPError, extract
+from .ssp_read import EXTRACT_LIMIT, SSPError, extract, refuse_dtd
 
 
 @dataclass
@@ -82,7 +82,8 @@ def instantiate(name: str, path, limit: float = EXTRACT_LIMIT, cached: bool = Tr
     with _component_errors(name, path):
         folder = fmu_cache.checkout(path, limit) if cached else _unpacked(path, limit)
     try:
-        slave = _load(name, path, folder)
+        with fmu_cache.read_only() if cached else contextlib.nullcontext():
+            slave = _load(name, path, folder)
     except BaseException:
         _give_back(folder, cached, reusable=True)
         raise
@@ -129,6 +130,7 @@ def _load(name: str, path, folder: Path) -> Slave:
     from fmpy import platform, read_model_description, sharedLibraryExtension, supported_platforms
     from fmpy.fmi2 import FMU2Slave
     with _component_errors(name, path):
+        refuse_dtd(Path(folder, "modelDescription.xml").read_bytes(), f"{path.name}: modelDescription.xml")
         md = read_model_description(str(folder), validate=True)
     if md.fmiVersion != "2.0" or md.coSimulation is None:
         raise SSPError(f"component {name!r}: {path.name} is FMI {md.fmiVersion} "
