@@ -262,7 +262,8 @@ def test_compiled_on_first_use_into_the_cache(tmp_path, monkeypatch):
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     monkeypatch.setattr(native, "_loaded", {})
     assert native.kernels() is not None
-    assert [p.suffix for p in (tmp_path / "fjr-cosim").iterdir()] == [".so"]
+    # the library and its SHA-256, which a later process checks before loading it
+    assert sorted(p.suffix for p in (tmp_path / "fjr-cosim").iterdir()) == [".sha256", ".so"]
 
 
 def test_without_a_compiler_the_python_runs(tmp_path, monkeypatch):
