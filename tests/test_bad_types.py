@@ -14,7 +14,7 @@ from fjr_fmu.cosim.results import load_csv
 from refusals import refused
 from systems import trivial_ssd
 
-README = Path(__file__).parents[1] / "README.md"
+PARAMETERS_PAGE = Path(__file__).parents[1] / "docs" / "scenarios-and-parameters.md"
 
 
 EVERY_TYPE = [("gain", "y", "integrator", "u", ""), ("gain", "n", "integrator", "m", ""),
@@ -72,7 +72,7 @@ def test_an_integer_binding_beyond_fmi2integer_is_refused(trivial_fmus, tmp_path
 
 def test_the_seeds_advertised_range_is_what_is_accepted(system, tmp_path, scratch, capsys):
     # fmi2Integer is a C int: the largest seed it can carry is 2^31 - 1.
-    row = next(line for line in README.read_text().splitlines() if line.startswith("| `Noise.seed`"))
+    row = next(line for line in PARAMETERS_PAGE.read_text().splitlines() if line.startswith("| `Noise.seed`"))
     assert "| [0, 2147483647] |" in row, row
     out = tmp_path / "ok.csv"
     assert main(["run", str(system), "--stop-time", "0.01", "--set",

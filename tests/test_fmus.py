@@ -569,10 +569,10 @@ def test_libcosim_steps_each_fmu(fmus, name):
     assert execution.status().current_time == int(0.5e9) and np.isfinite(value)
 
 
-def test_readme_interface_table_is_generated_from_the_slaves():
+def test_docs_interface_table_is_generated_from_the_slaves():
     from fjr_fmu.fmu.build import interface_table
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    assert interface_table() in readme, "README FMU table is stale: paste fjr_fmu.fmu.build.interface_table()"
+    page = (Path(__file__).resolve().parents[1] / "docs" / "fmus-in-other-tools.md").read_text()
+    assert interface_table() in page, "docs/fmus-in-other-tools.md's FMU table is stale: paste fjr_fmu.fmu.build.interface_table()"
 
 
 # --- each component declared once (fjr_fmu.fmu.components) -------------------------------

@@ -106,10 +106,10 @@ def test_parameters_are_frozen():
         Robot().k1 = 1.0
 
 
-def test_readme_parameter_table_is_generated_from_the_code():
+def test_docs_parameter_table_is_generated_from_the_code():
     from pathlib import Path
 
     from fjr_fmu.model.parameters import DOCUMENTED, markdown_table
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    assert markdown_table(DOCUMENTED) in readme, \
-        "README parameter table is stale: paste `python -m fjr_fmu.model.parameters`"
+    page = (Path(__file__).resolve().parents[1] / "docs" / "scenarios-and-parameters.md").read_text()
+    assert markdown_table(DOCUMENTED) in page, \
+        "docs/scenarios-and-parameters.md's parameter table is stale: paste `python -m fjr_fmu.model.parameters`"

@@ -11,3 +11,15 @@ pure), :mod:`fjr_fmu.fmu` (the FMI layer and the component declarations),
 """
 
 __version__ = "0.1.0"
+
+__all__ = ["run", "sweep"]
+
+
+def __getattr__(name):
+    """``fjr_fmu.run`` and ``fjr_fmu.sweep`` (:mod:`fjr_fmu.app.api`),
+    imported when first used: ``import fjr_fmu`` stays light (each FMU
+    carries a copy of this package and imports it)."""
+    if name in __all__:
+        from .app import api
+        return getattr(api, name)
+    raise AttributeError(f"module 'fjr_fmu' has no attribute {name!r}")

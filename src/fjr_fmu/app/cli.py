@@ -230,12 +230,12 @@ class _StopRequests:
 
 
 def _run(args) -> int:
-    from ..fmu.components import DIAGNOSTICS
     from ..cosim.execution import Execution
     from ..cosim.output import check_output, results_format
     from ..cosim.results import Fanout, observer_for
     from ..cosim.ssp_read import load
     from ..cosim.values import parse_overrides
+    from .api import recorded_signals
     from .summary import RobotSummary
 
     overrides = parse_overrides(args.set)
@@ -246,12 +246,10 @@ def _run(args) -> int:
     execution, config = None, None
     try:
         config = load(args.ssp, args.max_extract_mb * 1e6, args.parameter_set)
-        known = {f"{c}.{v}" for c, comp in config.components.items() for v in comp.connectors}
-        wanted = [s for s in DIAGNOSTICS if s in known or _in_fmu(config, s)] + args.record
         if args.stop_time is None:
             _warn_if_the_task_is_cut(config, args.parameter_set, overrides)
         execution = Execution(config, args.parameter_set, args.step_size, args.stop_time,
-                              args.algorithm, tuple(dict.fromkeys(wanted)),
+                              args.algorithm, recorded_signals(config, args.record),
                               warn=lambda m: print(f"fjr-cosim run: warning: {m}", file=sys.stderr),
                               time_base=args.time_base, overrides=overrides,
                               extract_limit=args.max_extract_mb * 1e6,
@@ -311,15 +309,6 @@ def _warn_if_the_task_is_cut(config, parameter_set: str | None, overrides: dict)
               f"{length:g} s (task.t_rest + 2 task.T_move), the system stops at "
               f"{config.stop_time:g} s: pass --stop-time {length:g} to run all of it",
               file=sys.stderr)
-
-
-def _in_fmu(config, name: str) -> bool:
-    """Whether component.variable exists, reading only the FMU's description."""
-    comp, _, var = name.partition(".")
-    if comp not in config.components or not config.components[comp].source.is_file():
-        return False
-    from ..cosim.ssp_read import fmu_variable_names
-    return var in fmu_variable_names(config.components[comp].source)
 
 
 def _progress():

@@ -259,5 +259,5 @@ def slave_classes() -> dict[str, type]:
 
 
 def interface_table() -> str:
-    """The README's table of FMU inputs and outputs, from the declarations."""
+    """The table (docs/fmus-in-other-tools.md) of FMU inputs and outputs, from the declarations."""
     return _interface_table(LOOP)

@@ -4,7 +4,7 @@ variables, parameter groups, sampling role and place in the loop.
 Generic (it knows nothing of the robot): :mod:`fjr_fmu.fmu.components`
 declares the robot's three. From a declaration come the FMU slave's
 registrations (:class:`fjr_fmu.fmu.fmi.Component`), the SSP connectors and
-connections of the system file, the README's interface table and the
+connections of the system file, the interface table of docs/fmus-in-other-tools.md and the
 variables a compiled step reads and writes (kernels.h, by name).
 """
 
@@ -85,7 +85,7 @@ def unconnected_outputs(loop: tuple[Declaration, ...]) -> list[str]:
 
 
 def interface_table(loop: tuple[Declaration, ...]) -> str:
-    """The README's table of the components' inputs, outputs and parameters."""
+    """The table (docs/fmus-in-other-tools.md) of the components' inputs, outputs and parameters."""
     rows = ["| FMU | variable | causality | unit | meaning |", "|---|---|---|---|---|"]
     for d in loop:
         for causality, variables in (("input", d.inputs), ("output", d.outputs)):

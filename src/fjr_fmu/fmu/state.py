@@ -2,7 +2,7 @@
 
 A host hands fmi2DeSerializeFMUstate any bytes it likes; unpickling them
 would run code in its process. The format instead holds plain fields only
-(README "Serialised FMU state"), all little-endian:
+(docs/guarantees.md, "Serialised FMU state"), all little-endian:
 
     magic    8 bytes  b"FJRSTATE"
     version  u16      FORMAT_VERSION

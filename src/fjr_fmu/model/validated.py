@@ -2,7 +2,7 @@
 unit, meaning and allowed range (:func:`parameter`), :class:`Validated`
 checks every field against it, and :class:`ParameterError` names the
 parameter, the value and the range. :func:`markdown_table` makes the
-README's parameter table from the metadata."""
+parameter table of docs/scenarios-and-parameters.md from the metadata."""
 
 from __future__ import annotations
 
@@ -93,7 +93,7 @@ def describe(cls) -> list[dict[str, Any]]:
 
 
 def markdown_table(classes) -> str:
-    """The README's parameter table, generated from the field metadata."""
+    """The parameter table of docs/scenarios-and-parameters.md, generated from the field metadata."""
     rows = ["| parameter | symbol | default | unit | allowed | meaning |",
             "|---|---|---|---|---|---|"]
     for cls in classes:

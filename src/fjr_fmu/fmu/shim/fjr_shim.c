@@ -24,7 +24,7 @@
  *    and fmi2DoStep in C; a Python call per variable and step costs more
  *    than the step's maths. Everything else, and every step the C
  *    declines, goes to Python, which stays the authority.
- * 5. What a host from elsewhere needs (README "FMUs in other tools"):
+ * 5. What a host from elsewhere needs (docs/fmus-in-other-tools.md):
  *    fmi2Error and fmi2Fatal messages reach the host's logger whether or
  *    not logging is on (pythonfmu gets logging on; the shim filters the
  *    rest); the resource URI is decoded here (pythonfmu strips only
