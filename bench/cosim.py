@@ -149,10 +149,14 @@ def report(figures: dict[str, dict]) -> None:
     us = lambda s: f"{s:.3f} s {1e6 * s / STEPS:5.1f} us"   # noqa: E731
     line("fjr-cosim run, compiled loop", lambda f: us(f["run"]))
     line("fjr-cosim run, Python loop", lambda f: us(f["python"]))
-    line("libcosim, no observer", lambda f: us(f["lc_bare"]))
-    line("libcosim, same columns observed", lambda f: us(f["lc_observed"]))
-    line("fjr-cosim / libcosim (no observer)", lambda f: f"{f['run'] / f['lc_bare']:.2f}")
-    line("fjr-cosim / libcosim (observed)", lambda f: f"{f['run'] / f['lc_observed']:.2f}")
+    with_libcosim = all(f["lc_bare"] == f["lc_bare"] for f in figures.values())   # not nan
+    if with_libcosim:
+        line("libcosim, no observer", lambda f: us(f["lc_bare"]))
+        line("libcosim, same columns observed", lambda f: us(f["lc_observed"]))
+        line("fjr-cosim / libcosim (no observer)", lambda f: f"{f['run'] / f['lc_bare']:.2f}")
+        line("fjr-cosim / libcosim (observed)", lambda f: f"{f['run'] / f['lc_observed']:.2f}")
+    else:
+        print("  libcosim: not measured (libcosimpy is not installed: pip install libcosimpy)")
     line("real-time factor", lambda f: f"{T_TASK / f['run']:.0f}")
     line("the FMUs' own doSteps", lambda f: us(f["doStep"]))
     line("  fmi2SetReal, fmi2GetReal", lambda f: us(f["feed"] + f["read"]))
@@ -161,7 +165,8 @@ def report(figures: dict[str, dict]) -> None:
     line("the compiled loop / the FMUs' doSteps", lambda f: f"{f['stepping'] / f['doStep']:.2f}")
     line("run / the FMUs' doSteps", lambda f: f"{f['run'] / f['doStep']:.2f}")
     line("set-up: load, extract, instantiate", lambda f: f"{f['setup']:.3f} s")
-    line("libcosim set-up", lambda f: f"{f['lc_setup']:.3f} s")
+    if with_libcosim:
+        line("libcosim set-up", lambda f: f"{f['lc_setup']:.3f} s")
     print("targets: fjr-cosim / libcosim <= 1.0 pinned and ahead unpinned; real-time factor "
           ">= 80; within 1.5x of the FMUs' doSteps")
 
@@ -202,7 +207,7 @@ def main():
     work = Path(tempfile.mkdtemp(prefix="fjr_bench_"))
     ssp = build_system(work / "build")
     if not _has_libcosim():
-        print("libcosimpy is not installed (pip install libcosimpy): its figures are nan")
+        print("libcosimpy is not installed (pip install libcosimpy): libcosim is not measured")
     figures = {"unpinned": measured(ssp, args.repeat, False)}
     if shutil.which("taskset"):
         figures["pinned (taskset -c 0)"] = measured(ssp, args.repeat, True)

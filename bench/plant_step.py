@@ -13,7 +13,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from open_loop import task_torque  # noqa: E402
 
-from fjr_fmu import model  # noqa: E402
+from fjr_fmu.model import arm  # noqa: E402
 from fjr_fmu.model.parameters import Integration, Setup  # noqa: E402
 from fjr_fmu.model.plant import Plant, advance, initial_state  # noqa: E402
 
@@ -52,9 +52,9 @@ def main():
 
     def jets():
         for _ in range(n // 100):
-            model.link_acceleration(r, Y[0:2], Y[4:6], Y[2:4], F)
+            arm.link_acceleration(r, Y[0:2], Y[4:6], Y[2:4], F)
     t_jets = best_of(jets) / (n // 100)
-    print(f"rhs (kernel): {t_kernel * 1e6:.1f} us; model.link_acceleration (jets): "
+    print(f"rhs (kernel): {t_kernel * 1e6:.1f} us; arm.link_acceleration (jets): "
           f"{t_jets * 1e6:.1f} us; jets / kernel = {t_jets / t_kernel:.0f}")
     t_id = best_of(lambda: [task_torque(setup, 0.7) for _ in range(200)]) / 200
     print(f"inverse dynamics + joint jets of one task sample (controller-side maths): "
