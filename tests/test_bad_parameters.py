@@ -42,12 +42,36 @@ def test_the_inertia_must_stay_positive_definite(system, tmp_path, scratch, caps
 @pytest.mark.parametrize("setting, fragment", [
     ("controller.gains.kp=fast", "cannot set 'controller.gains.kp' to 'fast': not a Real value"),
     ("plant.noise.seed=1.5", "cannot set 'plant.noise.seed' to '1.5': not a Integer value"),
-    ("robot.k1=1", "cannot set 'robot.k1': no such component.variable"),
     ("plant.q[1]=1", "cannot set 'plant.q[1]': it is an output, not a parameter or input"),
-    ("plant.robot.k1", "--set 'plant.robot.k1': expected COMPONENT.VARIABLE=VALUE"),
 ])
 def test_a_setting_that_cannot_apply_is_refused(system, tmp_path, scratch, capsys, setting, fragment):
     assert fragment in refused(system, tmp_path, capsys, "--set", setting)
+
+
+@pytest.mark.parametrize("options, fragment", [
+    (["--set", "robot.k1=1"], "cannot set 'robot.k1': no such component.variable; "
+                              "did you mean controller.robot.k1 or estimator.robot.k1 or plant.robot.k1?"),
+    (["--set", "controller.gains.kpp=30"], "no such component.variable; did you mean controller.gains.kp"),
+    (["--set", "plant.robot.k1"], "--set 'plant.robot.k1': expected COMPONENT.VARIABLE=VALUE "
+                                  "(--set plant.robot.k1=VALUE"),
+    (["--record", "plant.yy"], "cannot record 'plant.yy': no such component.variable; did you mean plant.y"),
+    (["--parameter-set", "exp1-paylod"], "did you mean exp1-payload"),
+])
+def test_a_misspelt_name_is_a_usage_mistake_with_a_suggestion(system, tmp_path, scratch, capsys,
+                                                               options, fragment):
+    # exit code 2 in run as in sweep (test_bad_sweep), one line, no results
+    out = tmp_path / "results.csv"
+    assert main(["run", str(system), "-o", str(out), "--stop-time", "0.01", *options]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and fragment in err, err
+    assert not out.exists()
+
+
+def test_a_set_value_after_a_space_gets_the_equals_hint(system, tmp_path, capsys):
+    with pytest.raises(SystemExit) as stop:
+        main(["run", str(system), "--set", "plant.payload.m", "0"])
+    assert stop.value.code == 2
+    assert "--set takes COMPONENT.VARIABLE=VALUE: write --set plant.payload.m=..." in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("options, fragment", [

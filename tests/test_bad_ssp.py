@@ -183,9 +183,13 @@ def test_a_connector_declared_with_the_wrong_kind(trivial_fmus, tmp_path, scratc
 # --- the parameter sets ------------------------------------------------------------------
 
 def test_an_unknown_parameter_set(system, tmp_path, scratch, capsys):
-    err = refused(system, tmp_path, capsys, "--parameter-set", "exp3")
+    # a name the system lacks is a usage mistake: exit code 2, as in sweep
+    out = tmp_path / "results.csv"
+    assert main(["run", str(system), "-o", str(out), "--parameter-set", "exp3"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and not out.exists(), err
     assert ("unknown parameter set 'exp3'; the system's variants: exp2 (default), exp1, "
-            "exp1-mismatch, " in err and err.endswith(", free"))
+            "exp1-mismatch, " in err and ", free; did you mean exp2 or exp1?" in err)
 
 
 def test_a_binding_to_a_variable_the_fmu_lacks(trivial_fmus, tmp_path, scratch, capsys):

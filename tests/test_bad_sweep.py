@@ -13,6 +13,11 @@ from fjr_fmu.app.cli import main
 
 @pytest.mark.parametrize("options, fragment", [
     (["--vary", "plant.nope=1,2"], "--vary plant.nope: no such component.variable"),
+    (["--vary", "plant.noise.sed=1:2"], "no such component.variable; did you mean plant.noise.seed"),
+    # the same mistake as in run (test_bad_parameters): the same exit code
+    (["--vary", "plant.payload.m=0,1", "--set", "controller.gains.kpp=3"],
+     "cannot set 'controller.gains.kpp': no such component.variable; did you mean controller.gains.kp"),
+    (["--vary", "plant.payload.m=0,1", "--parameter-set", "exp1-paylod"], "did you mean exp1-payload"),
     (["--vary", "plant.y=0,1"], "--vary plant.y: it is an output, not a parameter or input"),
     (["--vary", "plant.noise.seed=5:1"], "--vary plant.noise.seed=5:1: the range is empty"),
     (["--vary", "plant.payload.m=0:2:0"], "--vary plant.payload.m=0:2:0: the range is empty"),

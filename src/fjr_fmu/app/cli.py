@@ -16,13 +16,24 @@ class _Parser(argparse.ArgumentParser):
     """argparse that reports a usage mistake in one line (exit code 2); an
     epilog may be a function, called only when the help is shown."""
 
+    argv: list[str] | None = None
+
     def error(self, message):
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        self.exit(2, f"{self.prog}: error: {message}{_equals_hint(self.argv)} (see {self.prog} --help)\n")
 
     def format_help(self):
         if callable(self.epilog):
             self.epilog = self.epilog()
         return super().format_help()
+
+
+def _equals_hint(argv) -> str:
+    """For ``--set plant.payload.m 0``: the value belongs after an '='."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    for option, item in zip(argv, argv[1:]):
+        if option in ("--set", "--vary") and "=" not in item:
+            return f"; {option} takes COMPONENT.VARIABLE=VALUE: write {option} {item}=..."
+    return ""
 
 
 PARAMETER_SET_HELP = ("a variant of the system by name (default: its SystemStructure.ssd), "
@@ -43,8 +54,9 @@ def _with_variants(sub, name: str, **kw):
                           formatter_class=argparse.RawDescriptionHelpFormatter, **kw)
 
 
-def _parser() -> argparse.ArgumentParser:
+def _parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     parser = _Parser(prog="fjr-cosim", description=__doc__.splitlines()[0])
+    parser.argv = argv
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = parser.add_subparsers(dest="command", required=True)
     build = sub.add_parser("build", help="build the three FMUs and system.ssp")
@@ -154,7 +166,8 @@ BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    from ..cosim.errors import UsageError
+    args = _parser(argv).parse_args(argv)
     _ended.append(args.command)
     try:
         return {"build": _build, "run": _run, "validate": _validate, "plot": _plot,
@@ -162,6 +175,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"fjr-cosim {args.command}: interrupted", file=sys.stderr)
         return 130
+    except UsageError as e:                  # a name or text the system does not take
+        if args.debug:
+            raise
+        print(f"fjr-cosim {args.command}: error: {e}", file=sys.stderr)
+        return 2
     except Exception as e:
         if args.debug:
             raise

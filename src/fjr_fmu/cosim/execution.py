@@ -35,10 +35,10 @@ import numpy as np
 from . import fmu_cache
 from .algorithm import ALGORITHMS, start_links
 from .compiled import PHASES, compiled_steps
-from .errors import MasterError
+from .errors import MasterError, did_you_mean
 from .rules import check_connections
 from .slave import Slave, instantiate
-from .ssp_read import EXTRACT_LIMIT, SSPError, SystemConfig
+from .ssp_read import EXTRACT_LIMIT, SSPError, SystemConfig, UnknownName
 from .transfer import Link, call_error, plan
 from .values import checked, step_count, typed
 
@@ -147,11 +147,16 @@ class Execution:
         for item, text in overrides.items():
             comp, _, name = item.partition(".")
             if comp not in self.index or name not in self.slaves[self.index[comp]].variables:
-                raise SSPError(f"cannot set {item!r}: no such component.variable")
+                raise UnknownName(f"cannot set {item!r}: no such component.variable"
+                                  + did_you_mean(item, self.variable_names()))
             var = self.slaves[self.index[comp]].variables[name]
             if var.causality not in ("parameter", "input"):
                 raise SSPError(f"cannot set {item!r}: it is an {var.causality}, not a parameter or input")
             self.parameters[self.index[comp]][name] = (var.type, typed(var.type, text, item))
+
+    def variable_names(self) -> list[str]:
+        """Every ``component.variable`` of the system's FMUs."""
+        return [f"{s.name}.{v}" for s in self.slaves for v in s.variables]
 
     def _recorded(self, extra) -> list[list[str]]:
         """Per slave, the variables to record: every connected output plus ``extra``."""
@@ -162,7 +167,8 @@ class Execution:
         for item in extra:
             comp, _, var = item.partition(".")
             if comp not in self.index or var not in self.slaves[self.index[comp]].variables:
-                raise SSPError(f"cannot record {item!r}: no such component.variable")
+                raise UnknownName(f"cannot record {item!r}: no such component.variable"
+                                  + did_you_mean(item, self.variable_names()))
             if self.slaves[self.index[comp]].variables[var].type == "String":
                 raise SSPError(f"cannot record {item!r}: a String, and the results hold numbers")
             names[self.index[comp]][var] = None

@@ -31,6 +31,8 @@ import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 
+from .errors import UsageError, did_you_mean
+
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
@@ -44,6 +46,10 @@ MAX_DEPTH = 64            # folders an archive member or a source may be nested 
 
 class SSPError(ValueError):
     """A system file that cannot be used; the message says where and why."""
+
+
+class UnknownName(SSPError, UsageError):
+    """A variable or parameter set the system does not have (exit code 2)."""
 
 
 @dataclass
@@ -151,7 +157,7 @@ class SystemConfig:
                            f"system with variant={name!r}")
         if name in self.binding_names():
             return {c: comp.values_of(name) for c, comp in self.components.items()}
-        raise SSPError(self.unknown(name))
+        raise UnknownName(self.unknown(name))
 
     def unknown(self, name: str) -> str:
         """The message for a parameter set this system does not have."""
@@ -159,7 +165,8 @@ class SystemConfig:
                     for v in (self.variants or [self.name])]
         others = [n for n in self.binding_names() if n not in self.variants]
         return (f"unknown parameter set {name!r}; the system's variants: {', '.join(variants)}"
-                + (f"; parameter sets its bindings name: {', '.join(others)}" if others else ""))
+                + (f"; parameter sets its bindings name: {', '.join(others)}" if others else "")
+                + did_you_mean(name, list(self.variants or [self.name]) + others))
 
     def binding_conflicts(self) -> list[str]:
         """One line per component whose bindings set one variable to
@@ -186,7 +193,7 @@ class SystemConfig:
         this configuration keeps and removes), what it references unpacked
         there first."""
         if name not in self.variants:
-            raise SSPError(self.unknown(name))
+            raise UnknownName(self.unknown(name))
         if self.archive is not None:
             _extract_sources(self.archive, self.root, self.limit, self.variants[name])
         config = _read_ssd(self.root, self.variants, name)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 import re
 
-from .errors import MasterError
+from .errors import MasterError, UsageError
 from .ssp_read import SSPError
 
 FMI2_INTEGER = (-2 ** 31, 2 ** 31 - 1)     # fmi2Integer is a C int
@@ -83,6 +83,7 @@ def parse_overrides(items: list[str]) -> dict[str, str]:
     for item in items:
         name, sep, value = item.partition("=")
         if not sep or "." not in name or not value:
-            raise ValueError(f"--set {item!r}: expected COMPONENT.VARIABLE=VALUE")
+            hint = f" (--set {name.strip()}=VALUE, no spaces around '=')" if "." in name else ""
+            raise UsageError(f"--set {item!r}: expected COMPONENT.VARIABLE=VALUE{hint}")
         out[name.strip()] = value            # as given: " 12 " is no number
     return out

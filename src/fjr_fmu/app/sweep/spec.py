@@ -13,10 +13,11 @@ from typing import Iterator
 
 import numpy as np
 
+from ...cosim.errors import UsageError, did_you_mean
 from ...cosim.values import FMI2_INTEGER, integer, real
 
 
-class SpecError(ValueError):
+class SpecError(UsageError):
     """A usage mistake in the sweep's options (exit code 2)."""
 
 
@@ -189,7 +190,7 @@ def check_vary(vary: Vary, variables: dict[str, object], grid: bool) -> None:
     where = f"--vary {vary.name}"
     var = variables.get(vary.name)
     if var is None:
-        raise SpecError(f"{where}: no such component.variable")
+        raise SpecError(f"{where}: no such component.variable" + did_you_mean(vary.name, variables))
     if var.causality not in ("parameter", "input"):
         raise SpecError(f"{where}: it is an {var.causality}, not a parameter or input")
     if vary.distribution is not None:
