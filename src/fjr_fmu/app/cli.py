@@ -84,8 +84,8 @@ def _parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
                      help="unpack the FMUs into temporary folders, not the cache of unpacked "
                           "FMUs (also FJR_NO_CACHE=1)")
     _extract_limit_option(run)
-    plot = sub.add_parser("plot", help="draw the paper's figures from a results CSV")
-    plot.add_argument("results", help="a results CSV of fjr-cosim run")
+    plot = sub.add_parser("plot", help="draw the figures of a results CSV (run) or a sweep's CSV")
+    plot.add_argument("results", help="a results CSV of fjr-cosim run, or the CSV of fjr-cosim sweep")
     plot.add_argument("-o", "--outdir", default="figures", help="folder for the PNGs (default: figures)")
     from .sweep import add_options as add_sweep_options
     add_sweep_options(_with_variants(sub, "sweep", help="many runs of an SSP system: a grid or "
@@ -213,9 +213,27 @@ def _validate(args) -> int:
 
 def _plot(args) -> int:
     from .plot import plot_results
-    for path in plot_results(args.results, args.outdir):
+    draw = plot_sweep_csv if _is_sweep_csv(args.results) else plot_results
+    for path in draw(args.results, args.outdir):
         print(f"figure: {path}")
     return 0
+
+
+def _is_sweep_csv(path) -> bool:
+    """A sweep's CSV: its first line names a status column (a run's CSV
+    starts with time and holds numbers only)."""
+    from .sweep.run import STATUS
+    try:
+        with open(path, "rb") as f:
+            first = f.readline(1 << 20)
+    except OSError:
+        return False                  # plot_results says what is wrong with it
+    return not first.startswith(b"time") and STATUS.encode() in first
+
+
+def plot_sweep_csv(path, outdir):
+    from .sweep.report import plot_sweep_csv as draw
+    return draw(path, outdir)
 
 
 def _sweep(args) -> int:

@@ -100,12 +100,12 @@ def _sweep(args) -> int:
             signal.signal(s, handler)
         progress.end()
         writer.close()
-    from .report import plot, table
+    from .report import plot, table, title_of
     print(f"sweep: {output} ({progress.done} of {total} runs; this time "
           f"{progress.done - progress.skipped} run, {progress.failed} failed)")
     print(table(output, names))
     if args.plot:
-        for path in plot(output, names, args.plot):
+        for path in plot(output, names, args.plot, title_of(output)):
             print(f"figure: {path}")
     return 0
 

@@ -26,7 +26,54 @@ SIMULATION_BOUNDS = {P_ERR: 0.25e-3, V_ERR: 1.25e-3, F_ERR: 0.006}
 
 ERRORS = {P_ERR: ("P err (mm)", 1e3), V_ERR: ("P' err (mm/s)", 1e3), F_ERR: ("f err (N)", 1.0)}
 MAX_GROUPS = 20
+MAX_BOXES = 50       # box plots per value up to this many values, when each holds several runs
 BINS = 5
+
+
+def varied_names(header: list[str]) -> tuple[str, ...]:
+    """The varied parameters of a sweep CSV: the columns before its first
+    figure (a row is the varied values, then the figures, then status)."""
+    from .run import STATUS
+    known = [c for c in list(ERRORS) + [STATUS] if c in header]
+    if not known:
+        raise ValueError("not a sweep's CSV: it has no status column")
+    return tuple(header[:min(header.index(c) for c in known)])
+
+
+def unit_of(name: str) -> str:
+    """The unit of a robot parameter (``plant.payload.m``: kg), else ''."""
+    from ...model.parameters import DOCUMENTED
+    from ...model.validated import describe
+    group, _, field = name.partition(".")[2].partition(".")
+    for cls in DOCUMENTED:
+        if cls.__name__.lower() == group:
+            unit = next((row["unit"] for row in describe(cls) if row["name"] == field), "-")
+            return "" if unit == "-" else unit
+    return ""
+
+
+def title_of(path: Path) -> str:
+    """The scenario a sweep ran, from its record (``<output>.json``), or ''."""
+    import json
+    from .record import sidecar
+    try:
+        record = json.loads(sidecar(Path(path)).read_text())
+    except (OSError, ValueError):
+        return ""
+    fixed = ", ".join(f"{k}={v}" for k, v in (record.get("set") or {}).items())
+    return (f"sweep of {record.get('parameter set') or 'the default variant'}"
+            + (f" with {fixed}" if fixed else ""))
+
+
+def plot_sweep_csv(path: Path, outdir: str | Path) -> list[Path]:
+    """``fjr-cosim plot`` of a sweep's CSV: the figures ``sweep --plot`` draws."""
+    header, _ = read_rows(Path(path))
+    return plot(Path(path), varied_names(header), outdir, title_of(path))
+
+
+def axis_label(name: str) -> str:
+    unit = unit_of(name)
+    return f"{name} ({unit})" if unit else name
 
 
 class Sweep:
@@ -55,16 +102,27 @@ class Sweep:
                 keep &= np.nan_to_num(self.figures[:, self.errors.index(name)], nan=np.inf) < bound
         return keep
 
+    def per_value(self, j: int) -> list[tuple[str, np.ndarray]]:
+        """(value, mask) per distinct value of parameter j, in numeric order
+        where the values are numbers."""
+        texts = self.values[:, j]
+        distinct = list(dict.fromkeys(texts))
+        try:
+            distinct.sort(key=float)
+        except ValueError:
+            pass
+        return [(v, texts == v) for v in distinct]
+
+    def boxes(self, j: int) -> bool:
+        """Box plots per value: few values, or a grid's (each value several runs)."""
+        n = len(set(self.values[:, j]))
+        return n <= MAX_GROUPS or (n <= MAX_BOXES and len(self.values) >= 2 * n)
+
     def groups(self, j: int) -> list[tuple[str, np.ndarray]]:
         """(label, mask) per value of parameter j, or per quantile bin."""
         texts = self.values[:, j]
-        distinct = list(dict.fromkeys(texts))
-        if len(distinct) <= MAX_GROUPS:
-            try:
-                distinct.sort(key=float)
-            except ValueError:
-                pass
-            return [(v, texts == v) for v in distinct]
+        if len(set(texts)) <= MAX_GROUPS:
+            return self.per_value(j)
         x = texts.astype(float)
         edges = np.quantile(x, np.linspace(0, 1, BINS + 1))
         which = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, BINS - 1)
@@ -95,7 +153,7 @@ def _line(s: Sweep, label: str, mask: np.ndarray) -> str:
             + "  ".join(f"{c:>30s}" for c in cells) + f"  {exp:13.0%}  {sim:13.0%}")
 
 
-def plot(path: Path, names: tuple[str, ...], outdir: str | Path) -> list[Path]:
+def plot(path: Path, names: tuple[str, ...], outdir: str | Path, title: str = "") -> list[Path]:
     """Each error figure against each varied parameter (box plots per value,
     a strip of points for draws), a heat map of the median position error
     for two parameters, and histograms of the error figures over all runs."""
@@ -108,23 +166,25 @@ def plot(path: Path, names: tuple[str, ...], outdir: str | Path) -> list[Path]:
     written = []
 
     def save(fig, name):
+        if title:
+            fig.suptitle(title)
         fig.tight_layout()
         fig.savefig(outdir / name, dpi=110)
         plt.close(fig)
         written.append(outdir / name)
     for j, name in enumerate(names):
         fig, axes = plt.subplots(1, len(s.errors), figsize=(4.5 * len(s.errors), 3.6), squeeze=False)
-        distinct = len(set(s.values[:, j])) <= MAX_GROUPS
+        boxes = s.boxes(j)
         for k, e in enumerate(s.errors):
             ax, scale = axes[0, k], ERRORS[e][1]
-            if distinct:
-                groups = s.groups(j)
+            if boxes:
+                groups = s.per_value(j)
                 ax.boxplot([s.figures[m & s.ok, k] * scale for _, m in groups],
                            tick_labels=[v for v, _ in groups])
                 ax.tick_params(axis="x", labelrotation=45)
             else:
                 ax.plot(s.values[s.ok, j].astype(float), s.figures[s.ok, k] * scale, ".", ms=3)
-            ax.set_xlabel(name)
+            ax.set_xlabel(axis_label(name))
             ax.set_ylabel(ERRORS[e][0])
         save(fig, f"sweep-{name.replace('[', '_').replace(']', '')}.png")
     if len(names) == 2 and P_ERR in s.errors and all(len(s.groups(j)) <= MAX_GROUPS for j in (0, 1)):
@@ -136,8 +196,8 @@ def plot(path: Path, names: tuple[str, ...], outdir: str | Path) -> list[Path]:
         im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
         ax.set_xticks(range(len(cols)), [v for v, _ in cols], rotation=45)
         ax.set_yticks(range(len(rows)), [v for v, _ in rows])
-        ax.set_xlabel(names[1])
-        ax.set_ylabel(names[0])
+        ax.set_xlabel(axis_label(names[1]))
+        ax.set_ylabel(axis_label(names[0]))
         fig.colorbar(im, label=f"median {ERRORS[P_ERR][0]}")
         save(fig, "sweep-heatmap.png")
     fig, axes = plt.subplots(1, len(s.errors), figsize=(4.5 * len(s.errors), 3.4), squeeze=False)
