@@ -95,6 +95,11 @@ def _parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     check.add_argument("--parameter-set", metavar="NAME",
                        help="check only this variant of a system (default: every variant)")
     _extract_limit_option(check)
+    about = _with_variants(sub, "info", help="what a system holds: variants, components, their "
+                                            "inputs, outputs and parameters (value, default, range, unit)")
+    about.add_argument("ssp", help="an .ssp archive or a folder with SystemStructure.ssd")
+    about.add_argument("--parameter-set", metavar="NAME", help="show this variant's values")
+    _extract_limit_option(about)
     return parser
 
 
@@ -171,7 +176,7 @@ def main(argv: list[str] | None = None) -> int:
     _ended.append(args.command)
     try:
         return {"build": _build, "run": _run, "validate": _validate, "plot": _plot,
-                "sweep": _sweep}[args.command](args)
+                "sweep": _sweep, "info": _info}[args.command](args)
     except KeyboardInterrupt:
         print(f"fjr-cosim {args.command}: interrupted", file=sys.stderr)
         return 130
@@ -209,6 +214,12 @@ def _validate(args) -> int:
         print(p)
     print(f"{args.file}: {len(found)} problem{'s' if len(found) != 1 else ''}")
     return min(len(found), 255)
+
+
+def _info(args) -> int:
+    from .info import info
+    print(info(args.ssp, args.parameter_set, args.max_extract_mb * 1e6))
+    return 0
 
 
 def _plot(args) -> int:
