@@ -94,7 +94,7 @@ def test_the_sweep_is_one_package_without_a_circle_through_the_cli():
     # the way in: the CLI reaches the package through its __init__ only,
     # and building the parser loads the options, not the engine
     cli = (PACKAGE / "app" / "cli.py").read_text()
-    assert re.findall(r"from \.sweep(\.\w+)? import", cli) == ["", ""]
+    assert re.findall(r"from \.sweep(\.\w+)? import", cli) == ["", "", ""]
     loaded = subprocess.run([sys.executable, "-c", "import sys; from fjr_fmu.app import cli; "
                              "cli._parser(); print(sorted(m for m in sys.modules if 'sweep' in m))"],
                             capture_output=True, text=True, check=True).stdout

@@ -224,27 +224,11 @@ def _info(args) -> int:
 
 def _plot(args) -> int:
     from .plot import plot_results
-    draw = plot_sweep_csv if _is_sweep_csv(args.results) else plot_results
+    from .sweep import is_sweep_csv, plot_sweep_csv
+    draw = plot_sweep_csv if is_sweep_csv(args.results) else plot_results
     for path in draw(args.results, args.outdir):
         print(f"figure: {path}")
     return 0
-
-
-def _is_sweep_csv(path) -> bool:
-    """A sweep's CSV: its first line names a status column (a run's CSV
-    starts with time and holds numbers only)."""
-    from .sweep.run import STATUS
-    try:
-        with open(path, "rb") as f:
-            first = f.readline(1 << 20)
-    except OSError:
-        return False                  # plot_results says what is wrong with it
-    return not first.startswith(b"time") and STATUS.encode() in first
-
-
-def plot_sweep_csv(path, outdir):
-    from .sweep.report import plot_sweep_csv as draw
-    return draw(path, outdir)
 
 
 def _sweep(args) -> int:

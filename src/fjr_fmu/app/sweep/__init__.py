@@ -37,7 +37,25 @@ from __future__ import annotations
 
 from .options import add_options
 
-__all__ = ["add_options", "sweep"]
+__all__ = ["add_options", "sweep", "is_sweep_csv", "plot_sweep_csv"]
+
+
+def is_sweep_csv(path) -> bool:
+    """A sweep's CSV: its first line names a status column (a run's CSV
+    starts with time and holds numbers only)."""
+    from .run import STATUS
+    try:
+        with open(path, "rb") as f:
+            first = f.readline(1 << 20)
+    except OSError:
+        return False                  # the run's plot says what is wrong with it
+    return not first.startswith(b"time") and STATUS.encode() in first
+
+
+def plot_sweep_csv(path, outdir):
+    """``fjr-cosim plot`` of a sweep's CSV: the figures ``sweep --plot`` draws."""
+    from .report import plot_sweep_csv as draw
+    return draw(path, outdir)
 
 
 def sweep(args) -> int:
