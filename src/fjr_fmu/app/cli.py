@@ -222,7 +222,16 @@ def _info(args) -> int:
     return 0
 
 
+def _needs(module: str, extra: str, what: str) -> None:
+    """An optional dependency, or one line saying which extra brings it."""
+    import importlib.util
+    if importlib.util.find_spec(module) is None:
+        raise RuntimeError(f"{what} needs {module}, which is not installed: "
+                           f"pip install -e \".[{extra}]\" (or pip install {module})")
+
+
 def _plot(args) -> int:
+    _needs("matplotlib", "plot", "plotting")
     from .plot import plot_results
     from .sweep import is_sweep_csv, plot_sweep_csv
     draw = plot_sweep_csv if is_sweep_csv(args.results) else plot_results
@@ -232,6 +241,9 @@ def _plot(args) -> int:
 
 
 def _sweep(args) -> int:
+    _needs("distributed", "sweep", "fjr-cosim sweep")
+    if args.plot:
+        _needs("matplotlib", "plot", "--plot")
     from .sweep import sweep
     return sweep(args)
 
@@ -273,6 +285,8 @@ def _run(args) -> int:
     check_output(args.output, args.ssp)
     if args.plot and results_format(args.output) != ".csv":
         raise ValueError("--plot draws from a CSV results file (-o results.csv)")
+    if args.plot:
+        _needs("matplotlib", "plot", "--plot")
     stop = _StopRequests()
     execution, config = None, None
     try:
