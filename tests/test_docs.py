@@ -137,3 +137,19 @@ def test_the_commands_run_as_written(page, copy):
         assert (dest / "figures" / "trajectories.png").is_file()
     for n, (kind, code) in enumerate(blocks(_text(page)), 1):
         _run(kind, code, dest, env, f"{page}, block {n}")
+
+
+def _slug(heading: str) -> str:
+    """GitHub's anchor of a heading: lower case, punctuation dropped, spaces to '-'."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+@pytest.mark.parametrize("page", PAGES + ["bench/README.md"])
+def test_every_link_between_the_pages_lands(page):
+    here = (ROOT / page).parent
+    for target, anchor in re.findall(r"\]\(([^)#:\s]*)(?:#([^)\s]*))?\)", _text(page)):
+        path = (here / target).resolve() if target else ROOT / page
+        assert path.exists(), f"{page}: link to {target} that does not exist"
+        if anchor:
+            headings = re.findall(r"^#+ (.*)$", path.read_text(), flags=re.M)
+            assert anchor in {_slug(h) for h in headings}, f"{page}: no heading #{anchor} in {target}"

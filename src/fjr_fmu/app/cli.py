@@ -196,11 +196,12 @@ def main(argv: list[str] | None = None) -> int:
 
 def _build(args) -> int:
     from .system import build_system
+    def progress(line):
+        print(line, file=sys.stderr, flush=True)
     if args.standalone:
-        ssp = build_system(args.standalone, standalone=True,
-                           progress=lambda line: print(line, file=sys.stderr))
+        ssp = build_system(args.standalone, standalone=True, progress=progress)
     else:
-        ssp = build_system(args.dest)
+        ssp = build_system(args.dest, progress=progress)
     for path in sorted(ssp.parent.glob("*.fmu")) + [ssp]:
         print(path)
     return 0

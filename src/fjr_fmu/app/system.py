@@ -95,7 +95,7 @@ def build_system(dest: str | Path = "build", standalone: bool = False, progress=
         fmus = {p.stem: p for p in build_all(dest, progress=progress)}
     else:
         from ..fmu.build import build_all
-        fmus = {p.stem: p for p in build_all(dest)}
+        fmus = {p.stem: p for p in build_all(dest, progress=progress)}
     return write_ssp(fmus, Path(dest) / "system.ssp")
 
 

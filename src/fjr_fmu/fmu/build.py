@@ -54,14 +54,20 @@ def source_hash() -> str:
     return digest.hexdigest()[:12]
 
 
-def build_all(dest: str | Path = "build") -> list[Path]:
-    """Build FjrPlant.fmu, FjrEstimator.fmu, FjrController.fmu into ``dest``."""
+def build_all(dest: str | Path = "build", progress=None) -> list[Path]:
+    """Build FjrPlant.fmu, FjrEstimator.fmu, FjrController.fmu into ``dest``;
+    ``progress(line)`` before each (a build takes seconds each)."""
     if not SLAVES_DIR.is_dir():
         raise BuildError(f"slave scripts not found in {SLAVES_DIR}: build from a source "
                          f"checkout (pip install -e .)")
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
-    return [build_one(identifier, dest) for identifier in SLAVES]
+    built = []
+    for identifier in SLAVES:
+        if progress:
+            progress(f"building {dest / identifier}.fmu")
+        built.append(build_one(identifier, dest))
+    return built
 
 
 
