@@ -347,3 +347,17 @@ def test_resume_skips_the_points_done_as_it_walks_counting_repeats():
     assert next(todo) == (0, ("1",)) and progress.skipped == 0   # nothing walked ahead
     assert list(todo) == [(4, ("3",)), (5, ("2",))]
     assert (progress.skipped, progress.done) == (3, 3)
+
+
+def test_the_time_left_waits_for_rows_past_the_start(monkeypatch):
+    # the first rows carry the cluster's start and the workers' first runs
+    # (extraction, instantiation): no estimate until ESTIMATE_AFTER s of rows
+    progress = Progress(100)
+    progress.done = 1
+    assert progress.time_left(50.0) == "time left: estimating"      # the first row, at 50 s
+    progress.done = 10
+    assert progress.time_left(51.0) == "time left: estimating"      # 1 s of rows: too soon
+    progress.done = 21                                              # 20 runs in 2 s after the first
+    assert progress.time_left(52.0) == "8 s left"                   # 10 runs/s, 79 runs to go
+    progress.done = 100
+    assert progress.time_left(53.0) == "0 s left"

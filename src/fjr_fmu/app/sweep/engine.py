@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import collections
 import itertools
-import math
 import os
 import shutil
 import statistics
@@ -104,12 +103,18 @@ def _local_cluster(workers: int | None):
 
 
 class Progress:
-    """One line on stderr: runs done, failed, time left."""
+    """One line on stderr: runs done, failed, time left. The rate is
+    measured from the first row on, and not given before ESTIMATE_AFTER
+    seconds of rows: the cluster's start and each worker's first run
+    (extracting and instantiating the system) are no guide to the rest."""
+
+    ESTIMATE_AFTER = 2.0
 
     def __init__(self, total: int, skipped: int = 0):
         self.total, self.done, self.failed = total, skipped, 0
         self.start, self.skipped, self.shown = time.perf_counter(), skipped, 0.0
         self.tty = sys.stderr.isatty()
+        self.first = None               # (time, runs done) at the first row
 
     def skip(self) -> None:
         """A run that --resume found done (counted as the points are walked)."""
@@ -123,10 +128,19 @@ class Progress:
         if now - self.shown < (0.2 if self.tty else 10.0) and self.done < self.total:
             return
         self.shown = now
-        rate = (self.done - self.skipped) / (now - self.start)
-        left = (self.total - self.done) / rate if rate > 0 else math.inf
         print(f"{chr(13) if self.tty else ''}{self.done}/{self.total} runs, {self.failed} failed, "
-              f"{left:.0f} s left  ", end="" if self.tty else "\n", file=sys.stderr, flush=True)
+              f"{self.time_left(now)}  ", end="" if self.tty else "\n", file=sys.stderr, flush=True)
+
+    def time_left(self, now: float) -> str:
+        if self.first is None:
+            self.first = (now, self.done)
+        since, done_then = self.first
+        if self.done >= self.total:
+            return "0 s left"
+        if now - since < self.ESTIMATE_AFTER or self.done <= done_then:
+            return "time left: estimating"
+        rate = (self.done - done_then) / (now - since)
+        return f"{(self.total - self.done) / rate:.0f} s left"
 
     def end(self) -> None:
         if self.tty and self.shown:
