@@ -41,7 +41,7 @@ def test_the_inertia_must_stay_positive_definite(system, tmp_path, scratch, caps
 
 @pytest.mark.parametrize("setting, fragment", [
     ("controller.gains.kp=fast", "cannot set 'controller.gains.kp' to 'fast': not a Real value"),
-    ("plant.noise.seed=1.5", "cannot set 'plant.noise.seed' to '1.5': not a Integer value"),
+    ("plant.noise.seed=1.5", "cannot set 'plant.noise.seed' to '1.5': not an Integer value"),
     ("plant.q[1]=1", "cannot set 'plant.q[1]': it is an output, not a parameter or input"),
 ])
 def test_a_setting_that_cannot_apply_is_refused(system, tmp_path, scratch, capsys, setting, fragment):

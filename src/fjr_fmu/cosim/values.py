@@ -19,6 +19,12 @@ FORMS = {"Real": "as in an SSV file: 0.98, -1.5e-3, INF, -INF, NaN",
          "Integer": "as in an SSV file: ASCII digits, an optional sign"}
 
 
+def a_value(kind: str) -> str:
+    """'a Real value (as in an SSV file: ...)', 'an Integer value (...)'."""
+    article = "an" if kind[:1] in "AEIOU" else "a"
+    return f"{article} {kind} value" + (f" ({FORMS[kind]})" if kind in FORMS else "")
+
+
 def real(text: str) -> float:
     """The double an xs:double text stands for; ValueError for any other text."""
     if not _REAL.fullmatch(text):
@@ -38,8 +44,7 @@ def typed(kind: str, text: str, item: str):
     try:
         value = real(text) if kind == "Real" else integer(text) if kind == "Integer" else None
     except ValueError:
-        raise SSPError(f"cannot set {item!r} to {text!r}: not a {kind} value "
-                       f"({FORMS[kind]})") from None
+        raise SSPError(f"cannot set {item!r} to {text!r}: not {a_value(kind)}") from None
     if value is not None:
         return checked(kind, value, f"cannot set {item!r} to {text}")
     if kind == "Boolean":

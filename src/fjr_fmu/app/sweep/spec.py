@@ -14,7 +14,7 @@ from typing import Iterator
 import numpy as np
 
 from ...cosim.errors import UsageError, did_you_mean
-from ...cosim.values import FMI2_INTEGER, integer, real
+from ...cosim.values import FMI2_INTEGER, a_value, integer, real
 
 
 class SpecError(UsageError):
@@ -230,7 +230,7 @@ def _unfit(kind: str, text: str) -> str | None:
             lo, hi = FMI2_INTEGER
             return None if lo <= integer(text) <= hi else f"an Integer in [{lo}, {hi}]"
     except ValueError:
-        return f"a {kind} value"
+        return a_value(kind)
     if kind == "Boolean" and text.lower() not in ("true", "false", "1", "0"):
         return "a Boolean value"
     return None
