@@ -324,7 +324,9 @@ def _run(args) -> int:
         if failure is not None:
             raise failure
         if args.plot:
-            _plot(argparse.Namespace(results=path, outdir=args.plot))
+            from .plot import plot_results
+            for figure in plot_results(path, args.plot, args.parameter_set or config.default_variant):
+                print(f"figure: {figure}")
         return 0
     finally:
         if execution is not None:

@@ -29,7 +29,8 @@ import numpy as np
 from ..fmu.components import SAMPLERS
 from ..cosim.results import Aligned, load_csv
 
-def plot_results(csv: str | Path, outdir: str | Path) -> list[Path]:
+def plot_results(csv: str | Path, outdir: str | Path, scenario: str = "") -> list[Path]:
+    """The figures of a run's CSV into ``outdir``; their titles name ``scenario`` if given."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -54,7 +55,7 @@ def plot_results(csv: str | Path, outdir: str | Path) -> list[Path]:
             ax.grid(True, alpha=0.3)
             ax.legend(loc="best", fontsize=8)
         axes[-1, 0].set_xlabel("time (s)")
-        fig.suptitle(title)
+        fig.suptitle(f"{title}: {scenario}" if scenario else title)
         fig.tight_layout()
         outdir.mkdir(parents=True, exist_ok=True)
         path = outdir / f"{name}.png"
