@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 import re
 
-from .errors import MasterError
+from .errors import MasterError, UsageError
 from .ssp_read import SSPError
 
 FMI2_INTEGER = (-2 ** 31, 2 ** 31 - 1)     # fmi2Integer is a C int
@@ -17,6 +17,12 @@ _REAL = re.compile(r"[+-]?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][+-]?[0-9]+)?|[+-]?IN
 _INTEGER = re.compile(r"[+-]?[0-9]+")
 FORMS = {"Real": "as in an SSV file: 0.98, -1.5e-3, INF, -INF, NaN",
          "Integer": "as in an SSV file: ASCII digits, an optional sign"}
+
+
+def a_value(kind: str) -> str:
+    """'a Real value (as in an SSV file: ...)', 'an Integer value (...)'."""
+    article = "an" if kind[:1] in "AEIOU" else "a"
+    return f"{article} {kind} value" + (f" ({FORMS[kind]})" if kind in FORMS else "")
 
 
 def real(text: str) -> float:
@@ -38,8 +44,7 @@ def typed(kind: str, text: str, item: str):
     try:
         value = real(text) if kind == "Real" else integer(text) if kind == "Integer" else None
     except ValueError:
-        raise SSPError(f"cannot set {item!r} to {text!r}: not a {kind} value "
-                       f"({FORMS[kind]})") from None
+        raise SSPError(f"cannot set {item!r} to {text!r}: not {a_value(kind)}") from None
     if value is not None:
         return checked(kind, value, f"cannot set {item!r} to {text}")
     if kind == "Boolean":
@@ -83,6 +88,7 @@ def parse_overrides(items: list[str]) -> dict[str, str]:
     for item in items:
         name, sep, value = item.partition("=")
         if not sep or "." not in name or not value:
-            raise ValueError(f"--set {item!r}: expected COMPONENT.VARIABLE=VALUE")
+            hint = f" (--set {name.strip()}=VALUE, no spaces around '=')" if "." in name else ""
+            raise UsageError(f"--set {item!r}: expected COMPONENT.VARIABLE=VALUE{hint}")
         out[name.strip()] = value            # as given: " 12 " is no number
     return out
