@@ -13,6 +13,11 @@ from fjr_fmu.app.cli import main
 
 @pytest.mark.parametrize("options, fragment", [
     (["--vary", "plant.nope=1,2"], "--vary plant.nope: no such component.variable"),
+    (["--vary", "plant.noise.sed=1:2"], "no such component.variable; did you mean plant.noise.seed"),
+    # the same mistake as in run (test_bad_parameters): the same exit code
+    (["--vary", "plant.payload.m=0,1", "--set", "controller.gains.kpp=3"],
+     "cannot set 'controller.gains.kpp': no such component.variable; did you mean controller.gains.kp"),
+    (["--vary", "plant.payload.m=0,1", "--parameter-set", "exp1-paylod"], "did you mean exp1-payload"),
     (["--vary", "plant.y=0,1"], "--vary plant.y: it is an output, not a parameter or input"),
     (["--vary", "plant.noise.seed=5:1"], "--vary plant.noise.seed=5:1: the range is empty"),
     (["--vary", "plant.payload.m=0:2:0"], "--vary plant.payload.m=0:2:0: the range is empty"),
@@ -23,7 +28,7 @@ from fjr_fmu.app.cli import main
     (["--vary", "plant.payload.m=normal(1,0.1)"], "a distribution needs --samples N"),
     (["--vary", "plant.noise.seed=normal(1,0.1)", "--samples", "3"],
      "a distribution draws Real values; it is Integer"),
-    (["--vary", "plant.noise.seed=1,2.5"], "'2.5' is not a Integer value"),
+    (["--vary", "plant.noise.seed=1,2.5"], "'2.5' is not an Integer value"),
     (["--vary", "plant.payload.m=0,,1"], "an empty value in the list"),
     (["--vary", "plant.payload.m=0,1,0"], "a value is listed twice"),
     (["--vary", "plant.payload.m=a:b:3"], "is not a list of numbers"),
@@ -281,7 +286,7 @@ def test_the_rows_of_a_file_cut_in_a_character_are_read(finished, tmp_path):
     (["--vary", "plant.noise.seed=2147483640:2147483650"], "not an Integer in [-2147483648, 2147483647]"),
     (["--vary", "plant.payload.m=1:1:5"], "START = STOP gives one value 5 times"),
     (["--vary", "plant.payload.m=0:2:1"], "a COUNT of 1 gives START alone"),
-    (["--vary", "plant.noise.seed=1_2,3"], "'1_2' is not a Integer value"),
+    (["--vary", "plant.noise.seed=1_2,3"], "'1_2' is not an Integer value"),
     (["--vary", "plant.payload.m=-0.5,0.98"],
      "--vary plant.payload.m=-0.5: refused at initialisation: "),
     (["--vary", "plant.noise.seed=-1:3"], "--vary plant.noise.seed=-1: refused at initialisation"),
@@ -342,3 +347,17 @@ def test_resume_skips_the_points_done_as_it_walks_counting_repeats():
     assert next(todo) == (0, ("1",)) and progress.skipped == 0   # nothing walked ahead
     assert list(todo) == [(4, ("3",)), (5, ("2",))]
     assert (progress.skipped, progress.done) == (3, 3)
+
+
+def test_the_time_left_waits_for_rows_past_the_start(monkeypatch):
+    # the first rows carry the cluster's start and the workers' first runs
+    # (extraction, instantiation): no estimate until ESTIMATE_AFTER s of rows
+    progress = Progress(100)
+    progress.done = 1
+    assert progress.time_left(50.0) == "time left: estimating"      # the first row, at 50 s
+    progress.done = 10
+    assert progress.time_left(51.0) == "time left: estimating"      # 1 s of rows: too soon
+    progress.done = 21                                              # 20 runs in 2 s after the first
+    assert progress.time_left(52.0) == "8 s left"                   # 10 runs/s, 79 runs to go
+    progress.done = 100
+    assert progress.time_left(53.0) == "0 s left"

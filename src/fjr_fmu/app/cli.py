@@ -16,13 +16,24 @@ class _Parser(argparse.ArgumentParser):
     """argparse that reports a usage mistake in one line (exit code 2); an
     epilog may be a function, called only when the help is shown."""
 
+    argv: list[str] | None = None
+
     def error(self, message):
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        self.exit(2, f"{self.prog}: error: {message}{_equals_hint(self.argv)} (see {self.prog} --help)\n")
 
     def format_help(self):
         if callable(self.epilog):
             self.epilog = self.epilog()
         return super().format_help()
+
+
+def _equals_hint(argv) -> str:
+    """For ``--set plant.payload.m 0``: the value belongs after an '='."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    for option, item in zip(argv, argv[1:]):
+        if option in ("--set", "--vary") and "=" not in item:
+            return f"; {option} takes COMPONENT.VARIABLE=VALUE: write {option} {item}=..."
+    return ""
 
 
 PARAMETER_SET_HELP = ("a variant of the system by name (default: its SystemStructure.ssd), "
@@ -43,8 +54,9 @@ def _with_variants(sub, name: str, **kw):
                           formatter_class=argparse.RawDescriptionHelpFormatter, **kw)
 
 
-def _parser() -> argparse.ArgumentParser:
+def _parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     parser = _Parser(prog="fjr-cosim", description=__doc__.splitlines()[0])
+    parser.argv = argv
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = parser.add_subparsers(dest="command", required=True)
     build = sub.add_parser("build", help="build the three FMUs and system.ssp")
@@ -72,8 +84,8 @@ def _parser() -> argparse.ArgumentParser:
                      help="unpack the FMUs into temporary folders, not the cache of unpacked "
                           "FMUs (also FJR_NO_CACHE=1)")
     _extract_limit_option(run)
-    plot = sub.add_parser("plot", help="draw the paper's figures from a results CSV")
-    plot.add_argument("results", help="a results CSV of fjr-cosim run")
+    plot = sub.add_parser("plot", help="draw the figures of a results CSV (run) or a sweep's CSV")
+    plot.add_argument("results", help="a results CSV of fjr-cosim run, or the CSV of fjr-cosim sweep")
     plot.add_argument("-o", "--outdir", default="figures", help="folder for the PNGs (default: figures)")
     from .sweep import add_options as add_sweep_options
     add_sweep_options(_with_variants(sub, "sweep", help="many runs of an SSP system: a grid or "
@@ -83,6 +95,11 @@ def _parser() -> argparse.ArgumentParser:
     check.add_argument("--parameter-set", metavar="NAME",
                        help="check only this variant of a system (default: every variant)")
     _extract_limit_option(check)
+    about = _with_variants(sub, "info", help="what a system holds: variants, components, their "
+                                            "inputs, outputs and parameters (value, default, range, unit)")
+    about.add_argument("ssp", help="an .ssp archive or a folder with SystemStructure.ssd")
+    about.add_argument("--parameter-set", metavar="NAME", help="show this variant's values")
+    _extract_limit_option(about)
     return parser
 
 
@@ -154,14 +171,20 @@ BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    from ..cosim.errors import UsageError
+    args = _parser(argv).parse_args(argv)
     _ended.append(args.command)
     try:
         return {"build": _build, "run": _run, "validate": _validate, "plot": _plot,
-                "sweep": _sweep}[args.command](args)
+                "sweep": _sweep, "info": _info}[args.command](args)
     except KeyboardInterrupt:
         print(f"fjr-cosim {args.command}: interrupted", file=sys.stderr)
         return 130
+    except UsageError as e:                  # a name or text the system does not take
+        if args.debug:
+            raise
+        print(f"fjr-cosim {args.command}: error: {e}", file=sys.stderr)
+        return 2
     except Exception as e:
         if args.debug:
             raise
@@ -173,11 +196,12 @@ def main(argv: list[str] | None = None) -> int:
 
 def _build(args) -> int:
     from .system import build_system
+    def progress(line):
+        print(line, file=sys.stderr, flush=True)
     if args.standalone:
-        ssp = build_system(args.standalone, standalone=True,
-                           progress=lambda line: print(line, file=sys.stderr))
+        ssp = build_system(args.standalone, standalone=True, progress=progress)
     else:
-        ssp = build_system(args.dest)
+        ssp = build_system(args.dest, progress=progress)
     for path in sorted(ssp.parent.glob("*.fmu")) + [ssp]:
         print(path)
     return 0
@@ -193,65 +217,62 @@ def _validate(args) -> int:
     return min(len(found), 255)
 
 
+def _info(args) -> int:
+    from .info import info
+    print(info(args.ssp, args.parameter_set, args.max_extract_mb * 1e6))
+    return 0
+
+
+def _needs(module: str, extra: str, what: str) -> None:
+    """An optional dependency, or one line saying which extra brings it."""
+    import importlib.util
+    if importlib.util.find_spec(module) is None:
+        raise RuntimeError(f"{what} needs {module}, which is not installed: "
+                           f"pip install -e \".[{extra}]\" (or pip install {module})")
+
+
 def _plot(args) -> int:
+    _needs("matplotlib", "plot", "plotting")
     from .plot import plot_results
-    for path in plot_results(args.results, args.outdir):
+    from .sweep import is_sweep_csv, plot_sweep_csv
+    draw = plot_sweep_csv if is_sweep_csv(args.results) else plot_results
+    for path in draw(args.results, args.outdir):
         print(f"figure: {path}")
     return 0
 
 
 def _sweep(args) -> int:
+    _needs("distributed", "sweep", "fjr-cosim sweep")
+    if args.plot:
+        _needs("matplotlib", "plot", "--plot")
     from .sweep import sweep
     return sweep(args)
 
 
-class _StopRequests:
-    """Ctrl-C and SIGTERM during a run set a flag the master reads between
-    steps. Raising from the handler would raise inside whatever FMU code
-    runs at that moment (pythonfmu FMUs share our interpreter), which the
-    FMU reports as fmi2Fatal. The run then ends cleanly: rows kept, FMUs
-    terminated, temporary folders removed."""
-
-    def __init__(self):
-        import signal
-        self.requested = False
-        self.previous = {s: signal.signal(s, self._handle) for s in (signal.SIGINT, signal.SIGTERM)}
-
-    def _handle(self, signum, frame):
-        self.requested = True
-
-    def __call__(self) -> bool:
-        return self.requested
-
-    def restore(self):
-        import signal
-        for s, handler in self.previous.items():
-            signal.signal(s, handler)
-
-
 def _run(args) -> int:
-    from ..fmu.components import DIAGNOSTICS
     from ..cosim.execution import Execution
     from ..cosim.output import check_output, results_format
     from ..cosim.results import Fanout, observer_for
     from ..cosim.ssp_read import load
     from ..cosim.values import parse_overrides
+    from .api import recorded_signals
     from .summary import RobotSummary
 
     overrides = parse_overrides(args.set)
     check_output(args.output, args.ssp)
     if args.plot and results_format(args.output) != ".csv":
         raise ValueError("--plot draws from a CSV results file (-o results.csv)")
-    stop = _StopRequests()
+    if args.plot:
+        _needs("matplotlib", "plot", "--plot")
+    from .guard import RunGuard
+    stop = RunGuard(lambda line: print(f"fjr-cosim run: {line}", file=sys.stderr, flush=True))
     execution, config = None, None
     try:
         config = load(args.ssp, args.max_extract_mb * 1e6, args.parameter_set)
-        known = {f"{c}.{v}" for c, comp in config.components.items() for v in comp.connectors}
-        wanted = [s for s in DIAGNOSTICS if s in known or _in_fmu(config, s)] + args.record
         if args.stop_time is None:
             _warn_if_the_task_is_cut(config, args.parameter_set, overrides)
         execution = Execution(config, args.parameter_set, args.step_size, args.stop_time,
-                              args.algorithm, tuple(dict.fromkeys(wanted)),
+                              args.algorithm, recorded_signals(config, args.record),
                               warn=lambda m: print(f"fjr-cosim run: warning: {m}", file=sys.stderr),
                               time_base=args.time_base, overrides=overrides,
                               extract_limit=args.max_extract_mb * 1e6,
@@ -262,8 +283,9 @@ def _run(args) -> int:
         summary = RobotSummary(execution.columns())
         failure = None
         try:
-            execution.run(Fanout(observer, summary), _progress() if sys.stderr.isatty() else None,
-                          stop)
+            with stop.watching(execution, _keeper(execution, observer)):
+                execution.run(Fanout(observer, summary),
+                              _progress() if sys.stderr.isatty() else None, stop)
         except (Exception, KeyboardInterrupt) as e:     # any failure: the file says incomplete
             failure = e
         finally:
@@ -280,7 +302,9 @@ def _run(args) -> int:
         if failure is not None:
             raise failure
         if args.plot:
-            _plot(argparse.Namespace(results=path, outdir=args.plot))
+            from .plot import plot_results
+            for figure in plot_results(path, args.plot, args.parameter_set or config.default_variant):
+                print(f"figure: {figure}")
         return 0
     finally:
         if execution is not None:
@@ -288,6 +312,19 @@ def _run(args) -> int:
         if config is not None:
             config.close()
         stop.restore()
+
+
+def _keeper(execution, observer):
+    """What keeps the rows of a run that the process ends in the middle of
+    (fjr_fmu.app.guard): those not yet handed over, then the file closed
+    as incomplete, saying why."""
+    def keep(why: str) -> None:
+        observer.rows(execution.rows_so_far())
+        path = observer.close(why)
+        if path is not None:
+            print(f"fjr-cosim run: the rows so far are in {path} ({observer.count} rows, "
+                  f"incomplete)", file=sys.stderr, flush=True)
+    return keep
 
 
 def _warn_if_the_task_is_cut(config, parameter_set: str | None, overrides: dict) -> None:
@@ -311,15 +348,6 @@ def _warn_if_the_task_is_cut(config, parameter_set: str | None, overrides: dict)
               f"{length:g} s (task.t_rest + 2 task.T_move), the system stops at "
               f"{config.stop_time:g} s: pass --stop-time {length:g} to run all of it",
               file=sys.stderr)
-
-
-def _in_fmu(config, name: str) -> bool:
-    """Whether component.variable exists, reading only the FMU's description."""
-    comp, _, var = name.partition(".")
-    if comp not in config.components or not config.components[comp].source.is_file():
-        return False
-    from ..cosim.ssp_read import fmu_variable_names
-    return var in fmu_variable_names(config.components[comp].source)
 
 
 def _progress():

@@ -31,6 +31,8 @@ import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 
+from .errors import UsageError, did_you_mean
+
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
@@ -44,6 +46,10 @@ MAX_DEPTH = 64            # folders an archive member or a source may be nested 
 
 class SSPError(ValueError):
     """A system file that cannot be used; the message says where and why."""
+
+
+class UnknownName(SSPError, UsageError):
+    """A variable or parameter set the system does not have (exit code 2)."""
 
 
 @dataclass
@@ -151,7 +157,7 @@ class SystemConfig:
                            f"system with variant={name!r}")
         if name in self.binding_names():
             return {c: comp.values_of(name) for c, comp in self.components.items()}
-        raise SSPError(self.unknown(name))
+        raise UnknownName(self.unknown(name))
 
     def unknown(self, name: str) -> str:
         """The message for a parameter set this system does not have."""
@@ -159,7 +165,8 @@ class SystemConfig:
                     for v in (self.variants or [self.name])]
         others = [n for n in self.binding_names() if n not in self.variants]
         return (f"unknown parameter set {name!r}; the system's variants: {', '.join(variants)}"
-                + (f"; parameter sets its bindings name: {', '.join(others)}" if others else ""))
+                + (f"; parameter sets its bindings name: {', '.join(others)}" if others else "")
+                + did_you_mean(name, list(self.variants or [self.name]) + others))
 
     def binding_conflicts(self) -> list[str]:
         """One line per component whose bindings set one variable to
@@ -186,7 +193,7 @@ class SystemConfig:
         this configuration keeps and removes), what it references unpacked
         there first."""
         if name not in self.variants:
-            raise SSPError(self.unknown(name))
+            raise UnknownName(self.unknown(name))
         if self.archive is not None:
             _extract_sources(self.archive, self.root, self.limit, self.variants[name])
         config = _read_ssd(self.root, self.variants, name)
@@ -224,6 +231,31 @@ def _schema(name: str):
 _validating = threading.Lock()     # a schema's error_log is its own: one validation at a time
 
 
+def refuse_dtd(data: bytes, where) -> None:
+    """An SSPError if the document ``data`` (from ``where``) declares a DTD
+    or entities: refused before parsing, so no entity is ever expanded or
+    fetched. The rule of every XML document read: SSDs, .ssv files and
+    FMUs' modelDescription.xml."""
+    if b"<!DOCTYPE" in data or b"<!ENTITY" in data:
+        raise SSPError(f"{where}: DOCTYPE declarations (DTDs, entities) are not allowed")
+
+
+def model_description_problem(fmu: Path, limit: float = EXTRACT_LIMIT) -> str | None:
+    """Why the modelDescription.xml of the FMU archive ``fmu`` may not be
+    read (a DTD or entities), or None (also when it cannot be read at all:
+    the reading says why)."""
+    try:
+        with zipfile.ZipFile(fmu) as z:
+            checked_members(fmu, z, limit, {PurePosixPath("modelDescription.xml")})
+            with z.open("modelDescription.xml") as md:
+                refuse_dtd(md.read(int(limit) + 1), f"{fmu.name}: modelDescription.xml")
+    except SSPError as e:
+        return str(e)
+    except (zipfile.BadZipFile, KeyError, OSError):
+        return None
+    return None
+
+
 def parse(path: Path, schema: str):
     """Parse and validate one document; an SSPError names file and line."""
     from lxml import etree
@@ -231,9 +263,7 @@ def parse(path: Path, schema: str):
         data = Path(path).read_bytes()
     except OSError as e:
         raise SSPError(f"{path}: cannot be read: {e.strerror}") from None
-    if b"<!DOCTYPE" in data or b"<!ENTITY" in data:
-        # refused before parsing: no entity is ever expanded or fetched
-        raise SSPError(f"{path}: DOCTYPE declarations (DTDs, entities) are not allowed")
+    refuse_dtd(data, path)
     try:
         tree = etree.ElementTree(etree.fromstring(data, _parser(), base_url=str(path)))
     except etree.XMLSyntaxError as e:
@@ -413,9 +443,9 @@ def _variant_name(path: Path) -> str:
     from lxml import etree
     try:
         data = path.read_bytes()
-        if b"<!DOCTYPE" not in data and b"<!ENTITY" not in data:
-            return etree.fromstring(data, _parser()).get("name") or path.stem
-    except (OSError, etree.XMLSyntaxError):
+        refuse_dtd(data, path)
+        return etree.fromstring(data, _parser()).get("name") or path.stem
+    except (OSError, etree.XMLSyntaxError, SSPError):
         pass
     return path.stem
 
@@ -526,7 +556,9 @@ def fmu_variable_names(fmu: Path, limit: float = EXTRACT_LIMIT) -> set[str]:
         with zipfile.ZipFile(fmu) as z:
             checked_members(fmu, z, limit, {PurePosixPath("modelDescription.xml")})
             with z.open("modelDescription.xml") as md:
-                root = etree.fromstring(md.read(int(limit) + 1)[:int(limit)], _parser())
+                data = md.read(int(limit) + 1)[:int(limit)]
+        refuse_dtd(data, fmu)
+        root = etree.fromstring(data, _parser())
     except (zipfile.BadZipFile, KeyError, OSError, etree.XMLSyntaxError, SSPError):
         return set()
     return {sv.get("name") for sv in root.iter("ScalarVariable")}

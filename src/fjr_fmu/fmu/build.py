@@ -54,14 +54,20 @@ def source_hash() -> str:
     return digest.hexdigest()[:12]
 
 
-def build_all(dest: str | Path = "build") -> list[Path]:
-    """Build FjrPlant.fmu, FjrEstimator.fmu, FjrController.fmu into ``dest``."""
+def build_all(dest: str | Path = "build", progress=None) -> list[Path]:
+    """Build FjrPlant.fmu, FjrEstimator.fmu, FjrController.fmu into ``dest``;
+    ``progress(line)`` before each (a build takes seconds each)."""
     if not SLAVES_DIR.is_dir():
         raise BuildError(f"slave scripts not found in {SLAVES_DIR}: build from a source "
                          f"checkout (pip install -e .)")
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
-    return [build_one(identifier, dest) for identifier in SLAVES]
+    built = []
+    for identifier in SLAVES:
+        if progress:
+            progress(f"building {dest / identifier}.fmu")
+        built.append(build_one(identifier, dest))
+    return built
 
 
 
@@ -129,6 +135,12 @@ def _repack(raw: Path, target: Path, component, digest: str) -> None:
     entries[linux] = compile_shim(identifier, _status_vr(entries["modelDescription.xml"]))
     shipped = native.SHIPPED.relative_to(PACKAGE).as_posix()
     entries[f"resources/fjr_fmu_{digest}/{shipped}"] = compile_kernels()
+    write_archive(entries, target)
+
+
+def write_archive(entries: dict[str, bytes], target: Path) -> None:
+    """An FMU archive of ``entries`` (name -> bytes): sorted, fixed dates and
+    modes, so the same entries give the same bytes; written aside and renamed."""
     tmp_target = target.with_suffix(".fmu.part")
     with zipfile.ZipFile(tmp_target, "w", zipfile.ZIP_DEFLATED) as zout:
         for name in sorted(entries):
@@ -259,5 +271,5 @@ def slave_classes() -> dict[str, type]:
 
 
 def interface_table() -> str:
-    """The README's table of FMU inputs and outputs, from the declarations."""
+    """The table (docs/fmus-in-other-tools.md) of FMU inputs and outputs, from the declarations."""
     return _interface_table(LOOP)

@@ -4,7 +4,7 @@ binaries, with nothing to install on the host (no Python, no numpy).
 Each FMU's binary is the FMI 2.0 layer written once for all three
 (native/fmi2.c), the instance (native/instance.c, instance_state.c: what
 fmi.Component and the slaves do in Python), the kernels every FMU runs
-(kernels.c, arm.c, setup.c, fast.c, noise.c, validate.c), and the
+(kernels.c, arm.c, setup.c, fast.c, noise.c, validate.c, fjr_math.c), and the
 component's own tables generated here from its declaration: its variables
 (:func:`fjr_fmu.fmu.description.c_source`), the variables its compiled step
 reads and writes (kernels.h's ``_in_t``, ``_out_t``, by name), the inputs
@@ -29,16 +29,17 @@ from xml.etree import ElementTree as ET
 
 from .. import native
 from ..native import layout
-from .build import BuildError, ZIP_DATE, build_one, source_hash
+from .build import BuildError, build_one, source_hash, write_archive
 from .components import LOOP
 from .description import c_source, rows
 from .snapshot import guid
 
 NATIVE = Path(native.__file__).parent
 # the FMI layer, the instance and the parameter checks, on top of the kernels
-# every FMU runs (native.SOURCES, but the co-simulation master's loop)
+# every FMU runs (native.SOURCES, but the co-simulation master's loop and
+# its crash guard, which is POSIX)
 SOURCES = ("fmi2.c", "instance.c", "instance_state.c", "validate.c") + tuple(
-    p.name for p in native.SOURCES if p.name != "master.c")
+    p.name for p in native.SOURCES if p.name not in ("master.c", "guard.c"))
 FLAGS = ["-shared", "-O2", "-ffp-contract=off", "-std=c99", "-Wall", "-Werror"]
 # platform -> (compiler, its Debian package, binary suffix, flags, libraries)
 PLATFORMS = {
@@ -146,14 +147,7 @@ def build_one_standalone(declaration, dest: Path, platforms: list[str], descript
         entries[f"binaries/{platform}/{declaration.identifier}{suffix}"] = \
             compile_binary(declaration, platform)
     target = dest / f"{declaration.identifier}.fmu"
-    part = target.with_suffix(".fmu.part")
-    with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as zout:
-        for name in sorted(entries):
-            info = zipfile.ZipInfo(name, ZIP_DATE)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.external_attr = 0o644 << 16
-            zout.writestr(info, entries[name])
-    part.replace(target)
+    write_archive(entries, target)
     return target
 
 
