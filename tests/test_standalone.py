@@ -481,12 +481,7 @@ def test_a_state_serialised_by_one_instance_continues_in_a_fresh_one(unzipped, n
     b.free()
 
 
-@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.xfail(
-    n == "FjrEstimator", strict=True, reason="found by this test (issue 25): C's "
-    "fjr_state_restore clears start_valid, so exitInitializationMode builds the estimator "
-    "afresh (filters at zero, the counter of the restored state kept) where Python continues "
-    "the restored model: q_hat ~ 1e-22 against the start pose; without that line the "
-    "flavours agree (tools/mutate_c.py's mutant of it)"))for n in NAMES])
+@pytest.mark.parametrize("name", NAMES)
 def test_a_state_restored_in_initialisation_mode_then_started_is_treated_alike(unzipped, name):
     # a host restores a state of a stepped run while the instance is being
     # initialised again (after fmi2Reset): what exitInitializationMode then
