@@ -97,17 +97,15 @@ static int ok(fjr_instance_t *s)
 
 /* --- parameters into the kernels' structs (layout.pack, by name) ------------ */
 
+/* each field by name, as layout.pack fills it (a reordered struct moves nothing) */
 static void robot_of(const fjr_instance_t *s, fjr_robot_t *r)
 {
-    static const char *const names[] = {"l1", "l2", "d1", "d2", "d3", "bl1", "bl2", "bm1", "bm2",
-                                        "k1", "k2", "Im1", "Im2"};
-    double *slot = &r->l1;
-    char name[32];
-    size_t i;
-    for (i = 0; i < sizeof names / sizeof *names; i++) {
-        snprintf(name, sizeof name, "robot.%s", names[i]);
-        slot[i] = value(s, name);
-    }
+    r->l1 = value(s, "robot.l1"), r->l2 = value(s, "robot.l2");
+    r->d1 = value(s, "robot.d1"), r->d2 = value(s, "robot.d2"), r->d3 = value(s, "robot.d3");
+    r->bl1 = value(s, "robot.bl1"), r->bl2 = value(s, "robot.bl2");
+    r->bm1 = value(s, "robot.bm1"), r->bm2 = value(s, "robot.bm2");
+    r->k1 = value(s, "robot.k1"), r->k2 = value(s, "robot.k2");
+    r->Im1 = value(s, "robot.Im1"), r->Im2 = value(s, "robot.Im2");
 }
 
 /* parameters.Robot.with_payload: Payload.inertia_increments added */
@@ -142,14 +140,15 @@ static void task_of(const fjr_instance_t *s, fjr_task_t *t)
 }
 
 static const char *const GAINS[6] = {"gains.kp", "gains.kf", "gains.phi_p", "gains.phi_f",
-                                     "gains.Kd_p", "gains.Kd_f"};       /* fjr_gains_t's order */
+                                     "gains.Kd_p", "gains.Kd_f"};
 
 /* the gains by the value references found once (they are read every step) */
 static void gains_of(const fjr_instance_t *s, fjr_gains_t *g)
 {
-    double *slot = &g->kp;
+    double v[6];
     int i;
-    for (i = 0; i < 6; i++) slot[i] = s->gain_vr[i] < 0 ? NAN : s->values[s->gain_vr[i]];
+    for (i = 0; i < 6; i++) v[i] = s->gain_vr[i] < 0 ? NAN : s->values[s->gain_vr[i]];
+    g->kp = v[0], g->kf = v[1], g->phi_p = v[2], g->phi_f = v[3], g->Kd_p = v[4], g->Kd_f = v[5];
 }
 
 /* The rest state at A of (robot, wall, task): Setup's checks first, as
