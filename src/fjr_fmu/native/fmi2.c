@@ -208,7 +208,12 @@ FMI2_Export fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2B
     return c ? status(fjr_do_step(S(c), t, h)) : fmi2Error;
 }
 
-FMI2_Export fmi2Status fmi2CancelStep(fmi2Component c) { return c ? fmi2Error : fmi2Error; }
+/* Steps are never asynchronous here: there is nothing to cancel. */
+FMI2_Export fmi2Status fmi2CancelStep(fmi2Component c)
+{
+    (void)c;
+    return fmi2Error;
+}
 
 static fmi2Status refuse(fmi2Component c, const char *what)
 {
