@@ -2,7 +2,7 @@
 binaries, with nothing to install on the host (no Python, no numpy).
 
 Each FMU's binary is the FMI 2.0 layer written once for all three
-(native/fmi2.c), the instance (native/instance.c, instance_state.c: what
+(native/fmi2.c), the instance (native/instance.c, component.c, instance_state.c: what
 fmi.Component and the slaves do in Python), the kernels every FMU runs
 (kernels.c, arm.c, setup.c, fast.c, noise.c, validate.c, fjr_math.c), and the
 component's own tables generated here from its declaration: its variables
@@ -38,7 +38,7 @@ NATIVE = Path(native.__file__).parent
 # the FMI layer, the instance and the parameter checks, on top of the kernels
 # every FMU runs (native.SOURCES, but the co-simulation master's loop and
 # its crash guard, which is POSIX)
-SOURCES = ("fmi2.c", "instance.c", "instance_state.c", "validate.c") + tuple(
+SOURCES = ("fmi2.c", "instance.c", "component.c", "instance_state.c", "validate.c") + tuple(
     p.name for p in native.SOURCES if p.name not in ("master.c", "guard.c"))
 FLAGS = ["-shared", "-O2", "-ffp-contract=off", "-std=c99", "-Wall", "-Werror"]
 # platform -> (compiler, its Debian package, binary suffix, flags, libraries)

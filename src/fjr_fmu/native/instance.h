@@ -92,10 +92,23 @@ fjr_instance_t *fjr_instance_new(const fjr_description_t *d, const fjr_io_t *io,
 void fjr_instance_free(fjr_instance_t *s);
 void fjr_instance_reset(fjr_instance_t *s);
 
-/* Within the instance's sources (instance.c, instance_state.c) */
-int fjr_build(fjr_instance_t *s, const char *what);
+/* Within the instance's sources: instance.c (what every component shares) */
 int fjr_fail(fjr_instance_t *s, const char *what, const char *fmt, ...);
+int fjr_find(const fjr_description_t *d, const char *name);
+double fjr_value(const fjr_instance_t *s, const char *name);
+const char *fjr_text(const fjr_instance_t *s, const char *name);
+int fjr_choice(const fjr_instance_t *s, const char *name);
+const char *fjr_r(double x);                /* Python's repr, in a rotating buffer */
+/* component.c (the three components) */
+extern const char *const FJR_GAINS[6];
+int fjr_build(fjr_instance_t *s, const char *what);
 void fjr_arm_fast(fjr_instance_t *s);
+double fjr_in(const fjr_instance_t *s, int i);
+const char *fjr_stretched(fjr_instance_t *s);
+int fjr_outputs_held(fjr_instance_t *s);
+int fjr_outputs_at_start(fjr_instance_t *s);
+int fjr_new_gains(fjr_instance_t *s, const char *what);
+int fjr_sample(fjr_instance_t *s, double t, double h, const char *what);
 
 /* The FMI calls: 0 ok, 1 failed (logged as an error, the status variable 3) */
 int fjr_setup_experiment(fjr_instance_t *s, double start);
