@@ -141,9 +141,9 @@ def run_tests(tree: Path, tests: list[str], timeout: float) -> tuple[bool, str]:
     return r.returncode == 0, (failed or lines)[-1 if not failed else 0][:200]
 
 
-def scratch_tree() -> Path:
-    """A copy of the tracked files as they are in the work tree."""
-    tree = Path(tempfile.mkdtemp(prefix="fjr_mutate_c_"))
+def scratch_tree(prefix: str = "fjr_mutate_c_") -> Path:
+    """A copy of the tracked files as they are in the work tree (tools/mutate_py.py's too)."""
+    tree = Path(tempfile.mkdtemp(prefix=prefix))
     files = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, text=True,
                            check=True).stdout.split("\0")
     for name in filter(None, files):

@@ -21,9 +21,10 @@ import re
 import shutil
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
+
+from mutate_c import scratch_tree            # tools/, the script's folder
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -39,17 +40,6 @@ LAYERS = {
               ["tests/test_bad_ssp.py", "tests/test_bad_systems.py", "tests/test_bad_types.py",
                "tests/test_cosim.py"]),
 }
-
-
-def _scratch() -> Path:
-    tree = Path(tempfile.mkdtemp(prefix="fjr_mutate_py_"))
-    files = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, text=True,
-                           check=True).stdout.split("\0")
-    for name in filter(None, files):
-        if (ROOT / name).is_file():
-            (tree / name).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(ROOT / name, tree / name)
-    return tree
 
 
 def _toml_list(items) -> str:
@@ -76,7 +66,7 @@ def results(tree: Path, env) -> dict[str, str]:
 
 def run_layer(layer: str, only: list[str], keep: bool) -> tuple[int, int, list[str]]:
     files, tests = LAYERS[layer]
-    tree = _scratch()
+    tree = scratch_tree("fjr_mutate_py_")
     configure(tree, only or files, tests)
     env = dict(os.environ, FJR_KERNELS="python")
     start = time.monotonic()
