@@ -1,4 +1,5 @@
-"""The error of a failed run."""
+"""The errors of the master: a failed run, a system file that cannot be
+used, a name the user gave that the system does not take."""
 
 
 class MasterError(RuntimeError):
@@ -13,6 +14,10 @@ class UsageError(ValueError):
     """A name or text the user gave that the system does not take (an
     unknown variable, parameter set, a --set without '='): exit code 2 in
     every command, as argparse's own usage mistakes."""
+
+
+class SSPError(ValueError):
+    """A system file that cannot be used; the message says where and why."""
 
 
 def did_you_mean(name: str, known) -> str:

@@ -31,7 +31,7 @@ import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 
-from .errors import UsageError, did_you_mean
+from .errors import SSPError, UsageError, did_you_mean
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -42,10 +42,6 @@ NS = {
 SSD_NAME = "SystemStructure.ssd"
 EXTRACT_LIMIT = 500e6     # bytes an archive may unpack to (--max-extract-mb)
 MAX_DEPTH = 64            # folders an archive member or a source may be nested in
-
-
-class SSPError(ValueError):
-    """A system file that cannot be used; the message says where and why."""
 
 
 class UnknownName(SSPError, UsageError):

@@ -6,8 +6,7 @@ from __future__ import annotations
 import math
 import re
 
-from .errors import MasterError, UsageError
-from .ssp_read import SSPError
+from .errors import MasterError, SSPError, UsageError
 
 FMI2_INTEGER = (-2 ** 31, 2 ** 31 - 1)     # fmi2Integer is a C int
 # The texts of a Real and an Integer in an SSV file and in FMI 2.0's XML:
