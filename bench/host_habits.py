@@ -38,7 +38,7 @@ from fmpy.fmi2 import FMU2Slave
 
 from fjr_fmu.app.system import build_system, parameter_values
 from fjr_fmu.cosim.execution import Execution
-from fjr_fmu.cosim.slave import callbacks_logging_to
+from fjr_fmu.cosim.fmu import callbacks_logging_to
 from fjr_fmu.cosim.ssp_read import load
 from fjr_fmu.fmu.components import LOOP
 from fjr_fmu.fmu.declaration import connections

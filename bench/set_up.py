@@ -160,7 +160,8 @@ def first_load(*args, **kw):
     return real_load(*args, **kw)
 
 from fjr_fmu.app import cli
-from fjr_fmu.cosim import execution, fmu_cache, results, slave, ssp_read
+from fjr_fmu.cosim import execution, results, ssp_read
+from fjr_fmu.cosim.fmu import cache as fmu_cache, load as slave
 real_load = ssp_read.load
 ssp_read.load = first_load
 timed(ssp_read, "load", "load")

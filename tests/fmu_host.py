@@ -5,7 +5,7 @@ import shutil
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from fjr_fmu.cosim.slave import callbacks_logging_to
+from fjr_fmu.cosim.fmu import callbacks_logging_to
 
 
 class Instance:

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from fjr_fmu.cosim import fmu_cache
+from fjr_fmu.cosim.fmu import cache as fmu_cache
 from systems import trivial_ssd
 from test_fmu_cache import RAMP, cache, run_process  # noqa: F401 (cache is a fixture)
 

@@ -147,7 +147,7 @@ def _apart(system, tmp_path, identifier="FjrPlant", logs=None, probe=None):
     from fmpy import read_model_description
     from fmpy.fmi2 import FMU2Slave, fmi2CoSimulation
 
-    from fjr_fmu.cosim.slave import callbacks_logging_to
+    from fjr_fmu.cosim.fmu import callbacks_logging_to
     fmu_path = tmp_path / "FjrPlant.fmu"
     with zipfile.ZipFile(system) as z:
         fmu_path.write_bytes(z.read("resources/FjrPlant.fmu"))

@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 
 from fjr_fmu.app.cli import main
-from fjr_fmu.cosim import fmu_cache
 from fjr_fmu.cosim.execution import Execution
+from fjr_fmu.cosim.fmu import cache as fmu_cache
 from fjr_fmu.cosim.ssp_read import load
 from refusals import refused
 from systems import trivial_ssd

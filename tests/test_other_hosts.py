@@ -20,7 +20,7 @@ from fmpy.fmi2 import FMU2Slave
 
 from fmu_host import Instance
 from fjr_fmu.model import arm as model
-from fjr_fmu.cosim.slave import callbacks_logging_to
+from fjr_fmu.cosim.fmu import callbacks_logging_to
 from fjr_fmu.model.parameters import Robot, Sampling, Task, Wall
 from fjr_fmu.model.scenarios import SCENARIOS
 from fjr_fmu.app.system import parameter_values

@@ -21,7 +21,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
-from fjr_fmu.cosim.slave import callbacks_logging_to
+from fjr_fmu.cosim.fmu import callbacks_logging_to
 from fjr_fmu.fmu import standalone
 from fjr_fmu.fmu.build import BuildError
 from fjr_fmu.fmu.components import LOOP

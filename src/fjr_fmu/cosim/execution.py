@@ -4,7 +4,7 @@ instances, the parameters, the integer step counter and the run.
 
 Roles, after libcosim: :mod:`fjr_fmu.cosim.ssp_read` turns the SSP into a
 plain configuration; :mod:`fjr_fmu.cosim.rules` checks its connections;
-:mod:`fjr_fmu.cosim.slave` loads each FMU; :mod:`fjr_fmu.cosim.transfer`
+:mod:`fjr_fmu.cosim.fmu` loads each FMU; :mod:`fjr_fmu.cosim.transfer`
 plans how values move; :mod:`fjr_fmu.cosim.algorithm` steps them
 (Gauss-Seidel or Jacobi); an observer records (:mod:`fjr_fmu.cosim.results`).
 
@@ -32,12 +32,12 @@ from typing import Callable
 
 import numpy as np
 
-from . import fmu_cache
 from .algorithm import ALGORITHMS, start_links
 from .compiled import PHASES, compiled_steps
 from .errors import MasterError, did_you_mean
+from .fmu import Slave, instantiate
+from .fmu import enabled as cache_enabled, untrusted as cache_untrusted
 from .rules import check_connections
-from .slave import Slave, instantiate
 from .ssp_read import EXTRACT_LIMIT, SSPError, SystemConfig, UnknownName
 from .transfer import Link, call_error, described, plan
 from .values import checked, step_count, typed
@@ -92,8 +92,8 @@ class Execution:
         try:
             if not config.components:
                 raise SSPError("the system has no components: nothing to run")
-            cache = fmu_cache.enabled() if cache is None else cache   # None: unless FJR_NO_CACHE
-            if cache and (why := fmu_cache.untrusted()):
+            cache = cache_enabled() if cache is None else cache   # None: unless FJR_NO_CACHE
+            if cache and (why := cache_untrusted()):
                 warn(f"the cache of unpacked FMUs is not used: {why}")
                 cache = False
             for name, comp in config.components.items():

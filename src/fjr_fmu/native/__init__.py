@@ -161,7 +161,7 @@ def compile_to(out: Path) -> None:
 
 def cache_root() -> Path:
     """Where fjr-cosim keeps what it makes once and reuses: the compiled
-    kernels here, unpacked FMUs (:mod:`fjr_fmu.cosim.fmu_cache`) under it."""
+    kernels here, unpacked FMUs (:mod:`fjr_fmu.cosim.fmu.cache`) under it."""
     return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "fjr-cosim"
 
 

@@ -10,9 +10,10 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from . import fmu_cache
-from .rules import feedthrough, start_dependencies
-from .ssp_read import EXTRACT_LIMIT, SSPError, extract, refuse_dtd
+from ..errors import SSPError
+from ..rules import feedthrough, start_dependencies
+from ..ssp_read import EXTRACT_LIMIT, extract, refuse_dtd
+from . import cache as fmu_cache
 
 
 @dataclass
@@ -29,7 +30,7 @@ class Slave:
     direct: set[str] | None = None                     # feedthrough(), once
     at_start: set[str] | None = None                   # start_inputs(), once
     by_vr: dict = field(default_factory=dict)         # (type, value reference) -> variable
-    cached: bool = False     # folder is a copy in fjr_fmu.cosim.fmu_cache, not a temporary one
+    cached: bool = False     # folder is a copy in fjr_fmu.cosim.fmu.cache, not a temporary one
 
     def last_error(self) -> str:
         errors = [m for s, m in self.logs if s >= 2]
@@ -75,7 +76,7 @@ def callbacks_logging_to(logs: list) -> object:
 
 def instantiate(name: str, path, limit: float = EXTRACT_LIMIT, cached: bool = True) -> Slave:
     """The FMU ``path`` unpacked (at most ``limit`` bytes; into a copy of
-    the cache, fjr_fmu.cosim.fmu_cache, or a temporary folder if not
+    the cache, fjr_fmu.cosim.fmu.cache, or a temporary folder if not
     ``cached``), read and instantiated as component ``name``."""
     if not path.is_file():
         raise SSPError(f"component {name!r}: FMU {path.name} is missing from the system")

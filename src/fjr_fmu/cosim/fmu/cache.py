@@ -58,8 +58,9 @@ import time
 import zipfile
 from pathlib import Path, PurePosixPath
 
-from ..native.trust import private_folder, why_untrusted
-from .ssp_read import SSPError, checked_members, extract
+from ...native.trust import private_folder, why_untrusted
+from ..errors import SSPError
+from ..ssp_read import checked_members, extract
 
 OFF = "FJR_NO_CACHE"         # set (to anything but "" or "0"): no cache
 KEEP = 8                     # archives kept
@@ -77,7 +78,7 @@ def enabled() -> bool:
 
 
 def root() -> Path:
-    from ..native import cache_root
+    from ...native import cache_root
     return cache_root() / "fmus"
 
 
