@@ -35,8 +35,9 @@ LAYERS = {
     "model": (["src/fjr_fmu/model/*"],
               ["tests/test_parameters.py", "tests/test_trajectory.py", "tests/test_model.py",
                "tests/test_plant.py", "tests/test_controller.py", "tests/test_estimator.py"]),
-    "cosim": (["src/fjr_fmu/cosim/ssp_read.py", "src/fjr_fmu/cosim/values.py",
-               "src/fjr_fmu/cosim/rules.py", "src/fjr_fmu/cosim/validate.py"],
+    "cosim": (["src/fjr_fmu/cosim/ssp_read.py", "src/fjr_fmu/cosim/fmu/unpack.py",
+               "src/fjr_fmu/cosim/values.py", "src/fjr_fmu/cosim/rules.py",
+               "src/fjr_fmu/cosim/validate.py"],
               ["tests/test_bad_ssp.py", "tests/test_bad_systems.py", "tests/test_bad_types.py",
                "tests/test_cosim.py"]),
 }

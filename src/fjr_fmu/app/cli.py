@@ -104,7 +104,7 @@ def _parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
 
 
 def _extract_limit_option(command) -> None:
-    from ..cosim.ssp_read import EXTRACT_LIMIT
+    from ..cosim.fmu import EXTRACT_LIMIT
     command.add_argument("--max-extract-mb", type=float, default=EXTRACT_LIMIT / 1e6, metavar="MB",
                          help="most an archive (.ssp, .fmu) may unpack to, "
                               f"declared and actual (default: {EXTRACT_LIMIT / 1e6:g})")

@@ -35,10 +35,10 @@ import numpy as np
 from .algorithm import ALGORITHMS, start_links
 from .compiled import PHASES, compiled_steps
 from .errors import MasterError, did_you_mean
-from .fmu import Slave, instantiate
+from .fmu import EXTRACT_LIMIT, Slave, instantiate
 from .fmu import enabled as cache_enabled, untrusted as cache_untrusted
 from .rules import check_connections
-from .ssp_read import EXTRACT_LIMIT, SSPError, SystemConfig, UnknownName
+from .ssp_read import SSPError, SystemConfig, UnknownName
 from .transfer import Link, call_error, described, plan
 from .values import checked, step_count, typed
 

@@ -11,7 +11,8 @@ def problems(path: str | Path, limit: float | None = None, parameter_set: str | 
              warn: Callable[[str], None] = lambda message: None) -> list[str]:
     """The problems of an FMU, or of a system's variant ``parameter_set``
     (None: of every variant)."""
-    from .ssp_read import EXTRACT_LIMIT, SSPError, input_kind
+    from .fmu import EXTRACT_LIMIT
+    from .ssp_read import SSPError, input_kind
     path = Path(path)
     try:
         input_kind(path)
@@ -29,7 +30,8 @@ def _too_large(path: Path, limit: float) -> str | None:
     """Why an FMU is not read (fmpy reads it whole), or None."""
     import zipfile
 
-    from .ssp_read import SSPError, checked_members
+    from .errors import SSPError
+    from .fmu import checked_members
     try:
         with zipfile.ZipFile(path) as z:
             checked_members(path, z, limit)
@@ -44,7 +46,7 @@ def fmu_problems(path: Path, limit: float) -> list[str]:
     """fmpy's validation of an FMU whose declared size is within ``limit``."""
     from fmpy.validation import validate_fmu
 
-    from .ssp_read import model_description_problem
+    from .fmu import model_description_problem
     refused = _too_large(path, limit) or model_description_problem(path, limit)
     if refused:
         return [refused]
@@ -116,8 +118,8 @@ def _fmu_facts(fmu: Path, limit: float) -> tuple[list[str], tuple | None]:
     feedthrough) or None where its description cannot be read)."""
     from fmpy import read_model_description
 
+    from .fmu import model_description_problem
     from .rules import feedthrough
-    from .ssp_read import model_description_problem
     found = fmu_problems(fmu, limit)
     if _too_large(fmu, limit) or model_description_problem(fmu, limit):
         return found, None

@@ -1,14 +1,16 @@
 """An FMU of a system, from its archive to its instance, in one place: the
-cache of unpacked FMUs (:mod:`.cache`) and the loading of an FMU's folder
-into an instance (:mod:`.load`).
+safe unpacking of an archive (:mod:`.unpack`; ssp_read unpacks an .ssp
+with it too), the cache of unpacked FMUs (:mod:`.cache`) and the loading
+of an FMU's folder into an instance (:mod:`.load`).
 
 Not :mod:`fjr_fmu.fmu`, which builds this project's FMUs: this package
-loads any FMU for the master.
+loads any FMU, in the master.
 
 The rest of the code comes in here, never through the modules: the names
-below. Each is imported from its module when first used, so that reading
-the command line's options does not load the cache's neighbours
-(fjr_fmu.native and numpy).
+below. Each is imported from its module when first used, so that what
+needs only the unpacking (ssp_read; the command line's parser, for
+EXTRACT_LIMIT) does not import the cache, which imports fjr_fmu.native
+and with it numpy.
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ from importlib import import_module
 
 # name -> the module of this package that defines it
 _HOMES = {
+    "EXTRACT_LIMIT": "unpack", "extract": "unpack", "checked_members": "unpack",
+    "check_depth": "unpack", "refuse_dtd": "unpack", "model_description_problem": "unpack",
     "Slave": "load", "instantiate": "load", "callbacks_logging_to": "load",
     "enabled": "cache", "untrusted": "cache",
 }

@@ -6,7 +6,7 @@ An entry is one FMU archive's content unpacked, in
 ``<cache root>/fmus/<sha256 of the archive>-<copy>/fmu``, the cache root
 being the compiled kernels' (``$XDG_CACHE_HOME/fjr-cosim``, default
 ``~/.cache/fjr-cosim``). It is unpacked into a temporary folder inside the
-cache by :func:`fjr_fmu.cosim.ssp_read.extract` (the size limit and the
+cache by :func:`fjr_fmu.cosim.fmu.unpack.extract` (the size limit and the
 member checks apply as without the cache), its marker written last, and
 renamed into place: a run never sees half an entry. Checking, repairing,
 unpacking and pruning happen under one lock of the cache (flock), so two
@@ -60,7 +60,7 @@ from pathlib import Path, PurePosixPath
 
 from ...native.trust import private_folder, why_untrusted
 from ..errors import SSPError
-from ..ssp_read import checked_members, extract
+from .unpack import checked_members, extract
 
 OFF = "FJR_NO_CACHE"         # set (to anything but "" or "0"): no cache
 KEEP = 8                     # archives kept

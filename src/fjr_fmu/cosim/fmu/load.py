@@ -12,8 +12,8 @@ from pathlib import Path
 
 from ..errors import SSPError
 from ..rules import feedthrough, start_dependencies
-from ..ssp_read import EXTRACT_LIMIT, extract, refuse_dtd
 from . import cache as fmu_cache
+from .unpack import EXTRACT_LIMIT, extract, refuse_dtd
 
 
 @dataclass
