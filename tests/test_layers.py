@@ -61,8 +61,8 @@ def test_imports_only_point_down(path):
         assert _imported_layers(path) <= COSIM_MAY_USE, path
 
 
-@pytest.mark.parametrize("path", sorted((PACKAGE / "cosim").glob("*.py")),
-                         ids=lambda p: p.name)
+@pytest.mark.parametrize("path", sorted((PACKAGE / "cosim").rglob("*.py")),
+                         ids=lambda p: str(p.relative_to(PACKAGE / "cosim")))
 def test_the_cosim_layer_names_no_part_of_the_robot(path):
     # code, not docs: strings and names outside docstrings and comments
     tree = ast.parse(path.read_text())
@@ -99,3 +99,42 @@ def test_the_sweep_is_one_package_without_a_circle_through_the_cli():
                              "cli._parser(); print(sorted(m for m in sys.modules if 'sweep' in m))"],
                             capture_output=True, text=True, check=True).stdout
     assert loaded.strip() == "['fjr_fmu.app.sweep', 'fjr_fmu.app.sweep.options']"
+
+
+def test_loading_an_fmu_is_one_package_entered_through_its_init():
+    """Issue 23, item 2: cosim/fmu/ unpacks an archive, caches unpacked FMUs
+    and loads an FMU's folder; the rest of src/ comes in through its
+    __init__ only, whose names are its modules' own, and what needs only
+    the unpacking (ssp_read, the CLI's parser) does not import the cache."""
+    import importlib
+    import subprocess
+    import sys
+
+    from fjr_fmu.cosim import fmu
+    for name, module in fmu._HOMES.items():
+        assert getattr(fmu, name) is getattr(importlib.import_module(f"fjr_fmu.cosim.fmu.{module}"), name)
+    inside = PACKAGE / "cosim" / "fmu"
+    for path in _modules():
+        if inside in path.parents:
+            continue
+        here = list(path.relative_to(PACKAGE).parts[:-1])
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level:
+                base = here[:len(here) - node.level + 1] if node.level > 1 else here
+                target, names = base + (node.module or "").split("."), [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("fjr_fmu."):
+                target, names = node.module.split(".")[1:], [a.name for a in node.names]
+            elif isinstance(node, ast.Import):
+                target, names = None, [a.name for a in node.names]
+                assert not any(n.startswith("fjr_fmu.cosim.fmu.") for n in names), path
+                continue
+            else:
+                continue
+            if target[:2] == ["cosim", "fmu"]:
+                where = f"{path.relative_to(PACKAGE)} imports {'.'.join(target)}: {names}"
+                assert target == ["cosim", "fmu"] and set(names) <= set(fmu.__all__), where
+    loaded = subprocess.run([sys.executable, "-c", "import sys; from fjr_fmu.cosim import ssp_read; "
+                             "from fjr_fmu.app import cli; cli._parser(); "
+                             "print(sorted(m for m in sys.modules if 'cosim.fmu' in m))"],
+                            capture_output=True, text=True, check=True).stdout
+    assert loaded.strip() == "['fjr_fmu.cosim.fmu', 'fjr_fmu.cosim.fmu.unpack']"
