@@ -195,8 +195,8 @@ def config_from_ssp(ssp: Path, folder: Path, platform: str = "linux64",
 
     from fjr_fmu.cosim.algorithm import gauss_seidel_order, start_links
     from fjr_fmu.cosim.execution import DEFAULT_STEP
-    from fjr_fmu.cosim.rules import check_connections
     from fjr_fmu.cosim.fmu import EXTRACT_LIMIT, extract
+    from fjr_fmu.cosim.rules import check_connections
     from fjr_fmu.cosim.ssp_read import SSPError, load
     from fjr_fmu.cosim.transfer import Link
 
