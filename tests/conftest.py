@@ -1,5 +1,6 @@
 """Fixtures shared by the tests: the kernels switch, built systems, hosts, scratch folders."""
 
+import fcntl
 import os
 import shutil
 import subprocess
@@ -14,8 +15,13 @@ from fjr_fmu.app.system import build_system
 
 # The tests' cache of unpacked FMUs (and of the compiled kernels) is a
 # folder of the session's, removed at its end: no test touches the user's
-# cache, and the runs that spawn a process pass it on.
-_CACHE = os.environ["XDG_CACHE_HOME"] = tempfile.mkdtemp(prefix="fjr_test_cache_")
+# cache, and the runs that spawn a process pass it on. pytest-xdist's
+# workers inherit the session's folder (its cache is made for runs at once):
+# the kernels compile once, not once per worker.
+_SHARED = "FJR_TEST_SESSION_CACHE"
+_WORKER = "PYTEST_XDIST_WORKER" in os.environ and _SHARED in os.environ
+_CACHE = os.environ[_SHARED] if _WORKER else tempfile.mkdtemp(prefix="fjr_test_cache_")
+os.environ["XDG_CACHE_HOME"] = os.environ[_SHARED] = _CACHE
 
 
 @pytest.fixture
@@ -74,15 +80,38 @@ def kernel_trig(monkeypatch):
 
 
 @pytest.fixture(scope="session")
-def system(tmp_path_factory):
-    """system.ssp as fjr-cosim build writes it."""
-    return build_system(tmp_path_factory.mktemp("system"))
+def session_folder(request, tmp_path_factory) -> Path:
+    """A folder the session's pytest-xdist workers share: above their own."""
+    root = tmp_path_factory.getbasetemp()
+    return root.parent if hasattr(request.config, "workerinput") else root
+
+
+def once_per_session(root: Path, name: str, make) -> Path:
+    """``make(folder)``'s path, made once per test session however many
+    pytest-xdist workers ask: the first under a lock, the others wait and
+    take it. What it makes is the tests' to read, never to change."""
+    folder, lock, done = (root / f"shared-{name}{end}" for end in ("", ".lock", ".made"))
+    with open(lock, "w") as held:
+        fcntl.flock(held, fcntl.LOCK_EX)
+        if not done.is_file():
+            shutil.rmtree(folder, ignore_errors=True)
+            folder.mkdir()
+            done.write_text(str(Path(make(folder)).relative_to(folder)))
+        return folder / done.read_text()
 
 
 @pytest.fixture(scope="session")
-def standalone_system(tmp_path_factory):
-    """system.ssp of the standalone C FMUs (fjr-cosim build --standalone)."""
-    return build_system(tmp_path_factory.mktemp("standalone"), standalone=True)
+def system(session_folder):
+    """system.ssp as fjr-cosim build writes it (its FMUs beside it)."""
+    return once_per_session(session_folder, "system", build_system)
+
+
+@pytest.fixture(scope="session")
+def standalone_system(session_folder):
+    """system.ssp of the standalone C FMUs (fjr-cosim build --standalone),
+    its FMUs beside it."""
+    return once_per_session(session_folder, "standalone",
+                            lambda folder: build_system(folder, standalone=True))
 
 
 @pytest.fixture(scope="session")
@@ -166,7 +195,8 @@ _EXIT_STATUS = {}
 @pytest.hookimpl(trylast=True)
 def pytest_sessionfinish(session, exitstatus):
     _EXIT_STATUS["code"] = int(exitstatus)
-    shutil.rmtree(_CACHE, ignore_errors=True)
+    if not _WORKER:                             # the workers' is the session's
+        shutil.rmtree(_CACHE, ignore_errors=True)
 
 
 @pytest.hookimpl(trylast=True)

@@ -2,6 +2,7 @@
 and a co-simulation run of a system as the tests make it."""
 
 import shutil
+import tempfile
 from pathlib import Path
 
 from fjr_fmu.fmu.components import DIAGNOSTICS
@@ -64,10 +65,14 @@ def trivial_ssd(folder: Path, fmus, connections, bindings="", experiment=True, t
 
 def cosim(ssp, scenario=None, tmp=None, **kw):
     """(columns, rows) of a run of ``ssp`` (its variant ``scenario``)
-    recording the robot's signals."""
+    recording the robot's signals; its CSV in ``tmp``, else in a
+    temporary folder of its own (never beside a system the session shares)."""
+    if tmp is None:
+        with tempfile.TemporaryDirectory(prefix="fjr_cosim_") as own:
+            return cosim(ssp, scenario, own, **kw)
     config = load(ssp, variant=scenario)
     execution = Execution(config, scenario, record=tuple(DIAGNOSTICS), **kw)
-    observer = CSVObserver(Path(tmp or ssp.parent) / f"{scenario}-{kw.get('algorithm', 'gs')}.csv",
+    observer = CSVObserver(Path(tmp) / f"{scenario}-{kw.get('algorithm', 'gs')}.csv",
                            execution.columns())
     try:
         execution.run(observer)

@@ -243,21 +243,6 @@ def test_the_robots_pythonfmu_fmus_give_fjr_cosim_runs_csv_to_the_bit(
     assert_same_columns_to_the_bit(host, master)
 
 
-@pytest.fixture(scope="session")
-def standalone_system(tmp_path_factory):
-    """system.ssp of the standalone C FMUs (`fjr-cosim build --standalone`,
-    the lead's work in progress): the test skips until the command exists."""
-    dest = tmp_path_factory.mktemp("standalone")
-    done = subprocess.run([sys.executable, "-m", "fjr_fmu", "build", "--standalone", str(dest)],
-                          capture_output=True, text=True, timeout=ch.TIMEOUT)
-    if done.returncode == 2 and "--standalone" in done.stderr:
-        pytest.skip("fjr-cosim build --standalone does not exist yet")
-    assert done.returncode == 0, done.stderr[-3000:]
-    found = sorted(dest.rglob("standalone/system.ssp")) or sorted(dest.rglob("system.ssp"))
-    assert found, f"no system.ssp under {dest}: {sorted(p.name for p in dest.rglob('*'))}"
-    return found[0]
-
-
 def test_the_standalone_robot_runs_with_no_python_and_gives_linux64s_csv_under_wine(
         standalone_system, linux_host, win_host, wine_env, tmp_path):
     native = ch.run_system(linux_host, standalone_system, tmp_path / "l", stop_time=0.2)  # env -i

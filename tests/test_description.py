@@ -30,7 +30,7 @@ from fmpy.fmi1 import FMICallException
 
 from fmu_host import Instance
 from fjr_fmu import native
-from fjr_fmu.fmu.build import build_one, slave_classes
+from fjr_fmu.fmu.build import slave_classes
 from fjr_fmu.fmu.components import LOOP
 from fjr_fmu.fmu.declaration import Declaration
 from fjr_fmu.fmu.description import c_source, rows
@@ -181,9 +181,9 @@ def checks(tmp_path_factory) -> dict[str, Checks]:
 
 
 @pytest.fixture(scope="module")
-def fmus(tmp_path_factory) -> dict[str, Path]:
-    out = tmp_path_factory.mktemp("fmus")
-    return {d.name: build_one(d.identifier, out) for d in LOOP}
+def fmus(system) -> dict[str, Path]:
+    """The session's pythonfmu FMUs (beside its system.ssp), by component."""
+    return {d.name: system.parent / f"{d.identifier}.fmu" for d in LOOP}
 
 
 SLAVES = {}

@@ -37,7 +37,7 @@ def python_steps(system, monkeypatch):
 
 
 def _run(ssp, scenario, stop):
-    return cosim(ssp, scenario, tmp=ssp.parent, stop_time=stop)[1]
+    return cosim(ssp, scenario, stop_time=stop)[1]
 
 
 def test_after_the_first_step_the_shim_takes_the_steps(system, python_steps):

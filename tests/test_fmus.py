@@ -42,10 +42,14 @@ class Built(dict):
     flavour: str
 
 
+SYSTEMS = {"pythonfmu": "system", "standalone": "standalone_system"}
+
+
 @pytest.fixture(scope="session", params=list(BUILDERS))
-def fmus(request, tmp_path_factory):
-    out = tmp_path_factory.mktemp(request.param)
-    built = Built({p.stem: p for p in BUILDERS[request.param](out)})
+def fmus(request):
+    """The FMUs of the session's build of a flavour (beside its system.ssp)."""
+    ssp = request.getfixturevalue(SYSTEMS[request.param])
+    built = Built({name: ssp.parent / f"{name}.fmu" for name in NAMES})
     built.flavour = request.param
     return built
 

@@ -222,9 +222,9 @@ def test_the_plant_fmus_compiled_step_draws_the_next_block_as_numpy_does(system,
     # put in for its adapter, Python draws it with numpy.
     from fjr_fmu.fmu.build import source_hash
     from systems import cosim
-    fast = cosim(system, "exp2", tmp=system.parent, stop_time=1.1)[1]
+    fast = cosim(system, "exp2", stop_time=1.1)[1]
     package = f"fjr_fmu_{source_hash()}"
     monkeypatch.setattr(sys.modules[f"{package}.fmu.fmi"].Component, "_arm", lambda self: None)
     monkeypatch.setattr(sys.modules[f"{package}.native.compiled"], "draw",
                         lambda lib, s: type(s).draw.reference(s))
-    np.testing.assert_array_equal(cosim(system, "exp2", tmp=system.parent, stop_time=1.1)[1], fast)
+    np.testing.assert_array_equal(cosim(system, "exp2", stop_time=1.1)[1], fast)
