@@ -3,6 +3,8 @@ time): one line naming the parameter, the value and the allowed range; no
 results file, nothing left behind (issue 7, "Parameters"). The parameter
 module's own checks are in test_parameters.py."""
 
+import csv
+
 import pytest
 
 import bounds
@@ -20,8 +22,8 @@ def refused(system, tmp_path, capsys, *options) -> str:
 
 
 @pytest.mark.parametrize("setting, fragment", [
-    ("plant.robot.k1=-1", "plant: initialisation failed: robot.k1 = -1.0 is outside the allowed "
-                          "range (0, inf): stiffness of joint 1"),
+    ("plant.robot.k1=-1", "plant: robot.k1 = -1.0 is outside the allowed range (0, inf): "
+                          "stiffness of joint 1 (at initialisation, t = 0 s)"),
     ("plant.robot.Im1=0", "robot.Im1 = 0.0 is outside the allowed range (0, inf)"),
     ("plant.wall.x_w=0.9", "wall.x_w = 0.9 is outside the allowed range"),
     ("plant.noise.sigma_q=-0.05", "noise.sigma_q = -0.05 is outside the allowed range [0, inf)"),
@@ -32,6 +34,28 @@ def refused(system, tmp_path, capsys, *options) -> str:
 def test_an_impossible_parameter_is_named_with_value_and_range(system, tmp_path, scratch, capsys,
                                                                setting, fragment):
     assert fragment in refused(system, tmp_path, capsys, "--set", setting)
+
+
+KP_REFUSED = ("controller: gains.kp = -1.0 is outside the allowed range (0, 1e+76]: position "
+              "sliding-surface gain (at initialisation, t = 0 s)")
+
+
+def test_an_out_of_range_gain_is_one_line_in_run_and_in_a_sweeps_row(system, tmp_path, scratch,
+                                                                     capsys):
+    # a new user's first hour: one line, not the message wrapped three times
+    # (component, phase and status each twice): the component once, the
+    # FMU's own words, where and when once, no fmi2 status (the FMU said why)
+    err = refused(system, tmp_path, capsys, "--set", "controller.gains.kp=-1")
+    assert err == f"fjr-cosim run: error: {KP_REFUSED}\n"
+    out = tmp_path / "sweep.csv"           # a draw of normal(-1, 0) is -1.0: a failed row
+    assert main(["sweep", str(system), "--stop-time", "0.01", "-o", str(out), "--workers", "1",
+                 "--vary", "controller.gains.kp=normal(-1,0)", "--samples", "1"]) == 0
+    with open(out, newline="") as f:
+        (row,) = csv.DictReader(f)
+    assert row["status"] == KP_REFUSED
+    for line in (err, row["status"]):
+        assert line.count("controller") == 1 and "gains.kp" in line, line
+        assert "failed" not in line, line     # no "initialisation failed", no "failed with status"
 
 
 def test_the_inertia_must_stay_positive_definite(system, tmp_path, scratch, capsys):
@@ -94,7 +118,7 @@ def test_a_sampler_refuses_a_step_size_it_was_not_designed_for(system, tmp_path,
     assert main(["run", str(system), "-o", str(out), "--stop-time", "0.01",
                  "--step-size", "0.0025"]) == 1
     err = capsys.readouterr().err
-    assert "doStep failed at t = 0 s" in err and "sampling.h = 0.001 s" in err
+    assert "sampling.h = 0.001 s" in err and err.endswith(" (at doStep, t = 0 s)\n"), err
     assert out.read_text().splitlines()[-1].startswith("# incomplete:")    # the row at t = 0 kept
 
 
@@ -107,7 +131,7 @@ def test_each_bound_accepted_where_closed_and_the_next_value_refused_by_run_set(
         if case.value == 2 ** 31:      # past the top of an Integer: no fmi2Integer holds it
             assert f"cannot set '{setting.split('=')[0]}' to {case.value}: outside fmi2Integer" in err
         else:
-            assert f"initialisation failed: {case.parameter} = " in err, err
+            assert f": {case.parameter} = " in err and "(at initialisation, t = 0 s)" in err, err
             assert "is outside the allowed range" in err, err
         return
     out = tmp_path / "results.csv"
@@ -116,5 +140,5 @@ def test_each_bound_accepted_where_closed_and_the_next_value_refused_by_run_set(
     # accepted at initialisation; a bound may still make no sense with the
     # rest of the run (sampling.h = 1 s against a 1 ms step, kp = 1e76 whose
     # torques overflow the plant): then the first doStep says so, not the set-up
-    assert "initialisation failed" not in err and "allowed range" not in err, err
-    assert code == 0 or "doStep failed at t = 0 s" in err, err
+    assert "at initialisation" not in err and "allowed range" not in err, err
+    assert code == 0 or "(at doStep, t = 0 s)" in err, err

@@ -91,8 +91,9 @@ def test_a_non_finite_set_is_refused_naming_the_parameter(system, tmp_path, scra
     component, _, rest = item.partition(".")
     name, _, value = rest.partition("=")
     err = refused(capsys, ["run", str(system), "--stop-time", "0.01", "--set", item],
-                  f"{component}: setting {name} failed at t = 0 s", tmp_path)
-    assert f"{name} = {float(value)}: not a finite number" in err     # as the FMU prints it
+                  f"{component}: {name} = {float(value)}: not a finite number "   # as the FMU
+                  f"(at setting {name}, t = 0 s)", tmp_path)                       # prints it
+    assert err.count(component) == 1, err
 
 
 def test_a_non_finite_ssv_value_is_refused_naming_the_parameter(unpacked, tmp_path, scratch, capsys):
@@ -105,8 +106,8 @@ def test_a_non_finite_ssv_value_is_refused_naming_the_parameter(unpacked, tmp_pa
     assert new != text
     ssv.write_text(new)
     refused(capsys, ["run", str(folder), "--stop-time", "0.01", "--parameter-set", "exp2"],
-            "plant: setting robot.k1 failed at t = 0 s: plant: setting variables failed: "
-            "robot.k1 = inf: not a finite number", tmp_path)
+            "fjr-cosim run: error: plant: robot.k1 = inf: not a finite number "
+            "(at setting robot.k1, t = 0 s)", tmp_path)
 
 
 def test_a_gain_whose_powers_overflow_is_refused_naming_it(system, tmp_path, scratch, capsys):
@@ -143,5 +144,6 @@ def test_a_nan_start_value_settles_and_is_reported_not_looped_on(trivial_fmus, t
     # 50 rounds"); the NaN output is what to report.
     folder = trivial_ssd(tmp_path / "sys", trivial_fmus, [("gain", "y", "integrator", "u", "")])
     err = refused(capsys, ["run", str(folder), "--step-size", "0.01", "--set", "gain.k=NaN"],
-                  "gain: y = nan at t = 0 s is not finite", tmp_path)
+                  "gain: y = nan is not finite: the system diverged (at reading outputs, t = 0 s)",
+                  tmp_path)
     assert "settle" not in err

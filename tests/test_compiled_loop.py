@@ -170,17 +170,16 @@ def test_an_fmu_written_in_c_among_python_ones(c_fmu, trivial_fmus, tmp_path, al
 
 @pytest.mark.parametrize("faults, rows, message", [
     # x_n = 1.5 - 0.5 0.98^n passes 1.2 first at n = 26: the step from t = 0.25 s fails
-    ({"x_max": 1.2}, 26, "doStep failed at t = 0.25 s: x would pass x_max (fmi2DoStep"),
+    ({"x_max": 1.2}, 26, "x would pass x_max (at doStep, t = 0.25 s)"),
     # u = 2 y = 3 above 2: refused at the first feed after initialisation
-    ({"u_max": 2}, 1, "setting inputs failed at t = 0 s: u exceeds u_max (fmi2SetReal"),
+    ({"u_max": 2}, 1, "u exceeds u_max (at setting inputs, t = 0 s)"),
     # the recorded Integer n unreadable from n = 10: the read at t = 0.1 s fails
-    ({"n_unreadable": 10}, 10, "reading outputs failed at t = 0.1 s: n is unreadable "
-                               "(fmi2GetInteger"),
+    ({"n_unreadable": 10}, 10, "n is unreadable (at reading outputs, t = 0.1 s)"),
 ], ids=["doStep", "feed", "integer read"])
 def test_a_c_fmus_error_is_the_same_error_at_the_same_step(c_fmu, trivial_fmus, tmp_path,
                                                           faults, rows, message):
     folder = mixed_system(tmp_path / "sys", c_fmu, trivial_fmus, faults)
     (kept, error), (expected, expected_error) = both(folder, parameter_set="p", step_size=0.01,
                                                      record=("decay.n",))
-    assert error == expected_error and error.startswith(f"decay: {message}"), error
+    assert error == expected_error and error == f"decay: {message}", error
     assert len(kept) == rows and np.array_equal(kept, expected)

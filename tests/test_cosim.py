@@ -331,8 +331,8 @@ def test_each_component_logs_to_its_own_list(system):
         execution.initialise()
         plant = execution.slaves[execution.index["plant"]]
         plant.fmu.setReal([plant.variables["tau[1]"].valueReference], [float("nan")])
-        with pytest.raises(MasterError, match=r"plant: doStep failed at t = 0 s: plant: step at "
-                                              r"t = 0.0 s failed: input tau\[1\] is not finite"):
+        with pytest.raises(MasterError, match=r"^plant: input tau\[1\] is not finite \(nan\) "
+                                              r"\(at doStep, t = 0 s\)$"):
             execution._call(plant, "doStep", 0.0, plant.fmu.doStep, 0.0, 1e-3)
         others = [s for s in execution.slaves if s is not plant]
         assert all(not any("tau[1]" in m for _, m in s.logs) for s in others)

@@ -53,19 +53,20 @@ def assert_incomplete_after(out: Path, rows: int, t_last: float) -> str:
 
 @pytest.mark.parametrize("values, rows, where, why", [
     # fmi2Error: x = 4 t exceeds x_max = 2.02 in the step from 0.50 s
-    ({"x_max": 2.02}, 51, "doStep failed at t = 0.5 s", "exceeds x_max = 2.02"),
+    ({"x_max": 2.02}, 51, "(at doStep, t = 0.5 s)", "exceeds x_max = 2.02"),
     # an exception inside do_step (pythonfmu reports fmi2Fatal) in the step from 0.25 s
-    ({"x_raise": 1.01}, 26, "doStep failed at t = 0.25 s", "ran past x_raise"),
+    ({"x_raise": 1.01}, 26, "(at doStep, t = 0.25 s)", "ran past x_raise"),
     # fmi2GetReal fails: x passes x_unreadable in the step from 0.25 s, read at 0.26 s
-    ({"x_unreadable": 1.01}, 26, "reading outputs failed at t = 0.26 s", "sensor unreadable"),
+    ({"x_unreadable": 1.01}, 26, "(at reading outputs, t = 0.26 s)", "sensor unreadable"),
 ])
 def test_an_fmu_fault_stops_the_run_and_keeps_the_results(trivial_fmus, tmp_path, scratch, capsys,
                                                          values, rows, where, why):
     code, out = run_trivial(tmp_path, trivial_fmus, values)
     assert code == 1
     marker = assert_incomplete_after(out, rows, (rows - 1) * 0.01)
-    assert marker.startswith(f"# incomplete: integrator: {where}") and why in marker
-    assert f"integrator: {where}" in capsys.readouterr().err
+    assert marker.startswith("# incomplete: integrator: ") and marker.endswith(where), marker
+    assert why in marker and "failed with status" not in marker, marker
+    assert f"error: {marker.removeprefix('# incomplete: ')}\n" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("loop", ["compiled", "python"])
@@ -119,7 +120,8 @@ def test_a_non_finite_output_is_caught_at_the_first_step_that_makes_it(trivial_f
         x, k = x + u * 0.01, k + 1
     assert 100 < k < 300
     marker = assert_incomplete_after(out, k, (k - 1) * 0.01)
-    assert f"integrator: x = inf at t = {k * 0.01:.9g} s is not finite: the system diverged" in marker
+    assert marker.endswith(f"integrator: x = inf is not finite: the system diverged "
+                           f"(at reading outputs, t = {k * 0.01:.9g} s)"), marker
 
 
 def _first_diverging_step(kp: float) -> tuple[int, str]:
@@ -149,8 +151,9 @@ def test_a_diverging_loop_is_reported_at_its_first_bad_step(system, tmp_path, sc
     assert code == 1
     marker = assert_incomplete_after(out, k + 1, k * 1e-3)
     # the FMU names the parameter as its variable: integration.omega_max
-    assert f"plant: doStep failed at t = {k * 1e-3:.9g} s" in marker
-    assert message.replace("Integration.omega_max", "integration.omega_max") in marker
+    assert marker == (f"# incomplete: plant: PlantError: "
+                      f"{message.replace('Integration.omega_max', 'integration.omega_max')} "
+                      f"(at doStep, t = {k * 1e-3:.9g} s)")
 
 
 def test_a_results_file_under_its_final_name_is_always_complete(unpacked, tmp_path):

@@ -96,8 +96,10 @@ def test_fmi2pending_is_named_not_an_illegal_return_code(tmp_path, loop, monkeyp
     finally:
         execution.close()
         config.close()
-    assert "doStep failed at t = 0.03 s" in str(e.value), e.value
-    assert "status 5 (fmi2Pending" in str(e.value) and "illegal" not in str(e.value), e.value
+    assert str(e.value).startswith("decay: fmi2DoStep returned fmi2Pending (the FMU would finish "
+                                   "the step asynchronously"), e.value
+    assert str(e.value).endswith(" and logged nothing (at doStep, t = 0.03 s)"), e.value
+    assert "illegal" not in str(e.value), e.value
 
 
 def wait_for_the_run(child: subprocess.Popen, out: Path, seconds: float = 30) -> None:

@@ -26,6 +26,7 @@ plans how values move; :mod:`fjr_fmu.cosim.algorithm` steps them
 from __future__ import annotations
 
 import math
+import re
 import time
 from dataclasses import dataclass
 from typing import Callable
@@ -205,7 +206,8 @@ class Execution:
         bad = [f"{slave.by_vr['Real', vr].name} = {v}" for vr, v in zip(port.read_vrs, port.view)
                if not math.isfinite(v)]
         raise MasterError(f"{slave.name}: {', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''} "
-                          f"at t = {t:.9g} s is not finite: the system diverged", slave.name, t)
+                          f"is not finite: the system diverged {_where('reading outputs', t)}",
+                          slave.name, t)
 
     def feed(self, i: int, t: float) -> None:
         """Set slave i's inputs for the step from t."""
@@ -237,12 +239,12 @@ class Execution:
             self._failed(slave, what, t, e)
 
     def _failed(self, slave: Slave, what: str, t: float, e: Exception):
-        """Raise the MasterError for an FMU call that failed with ``e``."""
+        """Raise the MasterError for an FMU call that failed with ``e``: one
+        line, "<component>: <why> (at <what>, t = <t> s)"."""
         if isinstance(e, MasterError):
             raise e
-        slave.fatal = slave.fatal or getattr(e, "status", None) == 4
-        raise MasterError(f"{slave.name}: {what} failed at t = {t:.9g} s: {slave.last_error()} "
-                          f"({described(e)})", slave.name, t) from None
+        raise MasterError(f"{slave.name}: {_why(slave, e)} {_where(what, t)}", slave.name,
+                          t) from None
 
     def _get(self, slave_index: int, vrs, kind="Real"):
         fmu = self.slaves[slave_index].fmu
@@ -306,11 +308,12 @@ class Execution:
         failures = []
         for slave in self.slaves:
             try:
-                self._call(slave, "exitInitializationMode", t, slave.fmu.exitInitializationMode)
-            except MasterError as e:
-                failures.append(e)
+                slave.fmu.exitInitializationMode()
+            except Exception as e:
+                failures.append((slave.name, _why(slave, e)))
         if failures:
-            raise MasterError("; ".join(map(str, failures)), failures[0].component, t)
+            raise MasterError("; ".join(f"{name}: {why}" for name, why in failures)
+                              + f" {_where('initialisation', t)}", failures[0][0], t)
         for i in range(len(self.slaves)):
             self.read(i, t)
 
@@ -444,6 +447,36 @@ class Execution:
                 continue
             slave.give_back_folder(reusable=True)
         self.slaves = []
+
+
+# What the fjr FMUs' logged errors begin with after "<instance>: " (fmi.Component._guard,
+# native/instance.c fjr_fail: "<instance>: <what> failed: <message>") where the
+# master's own words (see _where) say the same: the phase, and a step's time
+_SAID_BY_THE_MASTER = re.compile(r"(initialisation|setting variables|reading variables"
+                                 r"|step at t = \S+ s) failed: ")
+
+
+def _why(slave: Slave, e: Exception) -> str:
+    """Why an FMU call failed with ``e``: what the FMU logged last (without
+    its instance name and the phase the master names), the status it
+    returned only where it logged nothing (or the status is no failure an
+    FMU explains: fmi2Pending, no fmi2Status); an error of another kind (a
+    call fmpy refused) in its own words. After fmi2Fatal ``slave.fatal``."""
+    from fmpy.fmi1 import FMICallException
+    if not isinstance(e, FMICallException):
+        return described(e) or type(e).__name__
+    slave.fatal = slave.fatal or e.status == 4
+    logged = slave.last_error().removeprefix(f"{slave.name}: ") if slave.logs else ""
+    if said := _SAID_BY_THE_MASTER.match(logged):
+        logged = logged[said.end():]
+    if logged and e.status in (2, 3, 4):          # fmi2Discard, fmi2Error, fmi2Fatal
+        return logged
+    return described(e) + (f"; it logged: {logged}" if logged else " and logged nothing")
+
+
+def _where(what: str, t: float) -> str:
+    """The phase and time of a failure, as every failure's line ends."""
+    return f"(at {what}, t = {t:.9g} s)"
 
 
 def _position():

@@ -117,21 +117,21 @@ def _check(name: str, status: int) -> None:
         raise call_error(name, status)
 
 
-STATUS_NAMES = ("ok", "warning", "discard", "error", "fatal")    # fmpy's words for 0 - 4
+STATUS_NAMES = ("fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal")
 
 
 def status_text(name: str, status: int) -> str:
-    """What FMI function ``name`` returning ``status`` means, fmpy's words
-    for fmi2OK ... fmi2Fatal; fmpy calls fmi2Pending (5) an "illegal return
-    code" (its check is ``status in range(5)``)."""
+    """FMI function ``name`` returning ``status``, in words: "fmi2DoStep
+    returned fmi2Error". fmpy calls fmi2Pending (5) an "illegal return
+    code" (its check is ``status in range(5)``): here it is named."""
     if 0 <= status < len(STATUS_NAMES):
         label = STATUS_NAMES[status]
     elif status == 5:
-        label = ("fmi2Pending: the FMU would finish the step asynchronously, which FMI 2.0 "
-                 "allows only after the master asked for it; fjr-cosim never does")
+        label = ("fmi2Pending (the FMU would finish the step asynchronously, which FMI 2.0 "
+                 "allows only after the master asked for it; fjr-cosim never does)")
     else:
-        label = "not an fmi2Status"
-    return f"{name} failed with status {status} ({label})."
+        label = f"{status}, not an fmi2Status"
+    return f"{name} returned {label}"
 
 
 def call_error(name: str, status: int) -> Exception:
