@@ -322,6 +322,26 @@ def test_run_with_plot_draws_the_figures(system, tmp_path, capsys):
     assert len(list((tmp_path / "again").glob("*.png"))) == 6
 
 
+@pytest.mark.parametrize("logs, status, why", [
+    ([], 3, "fmi2DoStep returned fmi2Error and logged nothing"),
+    ([(3, "plant: step at t = 0.25 s failed: x too big")], 3, "x too big"),
+    ([(3, "plant: initialisation failed: k = -1")], 2, "k = -1"),
+    ([(4, "plant: restoring an FMU state failed: damaged")], 4,    # the master does not say that
+     "restoring an FMU state failed: damaged"),
+    ([(0, "plant: busy")], 5, "fmi2DoStep returned fmi2Pending (the FMU would finish the step "
+                              "asynchronously, which FMI 2.0 allows only after the master asked "
+                              "for it; fjr-cosim never does); it logged: busy"),
+    ([], 7, "fmi2DoStep returned 7 (not an fmi2Status) and logged nothing"),
+])
+def test_an_fmu_failure_is_its_logged_words_or_else_its_status(logs, status, why):
+    from fjr_fmu.cosim.execution import _why
+    from fjr_fmu.cosim.slave import Slave
+    from fjr_fmu.cosim.transfer import call_error
+    slave = Slave("plant", None, None, "", {}, logs=logs)
+    assert _why(slave, call_error("fmi2DoStep", status)) == why
+    assert slave.fatal == (status == 4)
+
+
 def test_each_component_logs_to_its_own_list(system):
     # fmpy shares one callback struct among instances by default: messages
     # would land with whichever instance set its logger last.

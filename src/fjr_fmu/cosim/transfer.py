@@ -130,7 +130,7 @@ def status_text(name: str, status: int) -> str:
         label = ("fmi2Pending (the FMU would finish the step asynchronously, which FMI 2.0 "
                  "allows only after the master asked for it; fjr-cosim never does)")
     else:
-        label = f"{status}, not an fmi2Status"
+        label = f"{status} (not an fmi2Status)"
     return f"{name} returned {label}"
 
 
