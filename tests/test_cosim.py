@@ -1,5 +1,6 @@
 """system.ssp, the master and fjr-cosim run."""
 
+import json
 import os
 import re
 import subprocess
@@ -320,6 +321,39 @@ def test_run_with_plot_draws_the_figures(system, tmp_path, capsys):
     assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in figures.glob("*.png"))
     assert main(["plot", str(tmp_path / "r.csv"), "-o", str(tmp_path / "again")]) == 0
     assert len(list((tmp_path / "again").glob("*.png"))) == 6
+
+
+def _titles(monkeypatch, argv) -> list[str]:
+    """``fjr-cosim argv`` (exit 0) and the titles of the figures it saves,
+    read from the figures themselves."""
+    from matplotlib.figure import Figure
+    titles, savefig = [], Figure.savefig
+
+    def saving(fig, *args, **kwargs):
+        titles.append(fig.get_suptitle())
+        return savefig(fig, *args, **kwargs)
+    with monkeypatch.context() as m:
+        m.setattr(Figure, "savefig", saving)
+        assert main(argv) == 0
+    return titles
+
+
+def test_plot_titles_a_runs_figures_with_its_scenario_as_run_plot_does(system, tmp_path,
+                                                                       monkeypatch):
+    pytest.importorskip("matplotlib")
+    out = tmp_path / "r.csv"
+    drawn = _titles(monkeypatch, ["run", str(system), "--parameter-set", "exp1", "--stop-time",
+                                  "0.05", "-o", str(out), "--plot", str(tmp_path / "a")])
+    assert len(drawn) == 6 and all(t.endswith(": exp1") for t in drawn), drawn
+    # the CSV stays a plain table; what the run was is beside it
+    header = out.read_text().splitlines()[0]
+    assert header.startswith("time,") and "exp1" not in header
+    record = json.loads((tmp_path / "r.csv.json").read_text())
+    assert (record["variant"], record["parameter set"], record["stop time"]) == ("exp1", "exp1", 0.05)
+    assert _titles(monkeypatch, ["plot", str(out), "-o", str(tmp_path / "b")]) == drawn
+    (tmp_path / "r.csv.json").unlink()               # a CSV without its record: today's titles
+    bare = _titles(monkeypatch, ["plot", str(out), "-o", str(tmp_path / "c")])
+    assert bare == [t.removesuffix(": exp1") for t in drawn]
 
 
 @pytest.mark.parametrize("logs, status, why", [

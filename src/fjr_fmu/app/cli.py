@@ -233,9 +233,9 @@ def _needs(module: str, extra: str, what: str) -> None:
 
 def _plot(args) -> int:
     _needs("matplotlib", "plot", "plotting")
-    from .plot import plot_results
+    from .plot import plot_run_csv
     from .sweep import is_sweep_csv, plot_sweep_csv
-    draw = plot_sweep_csv if is_sweep_csv(args.results) else plot_results
+    draw = plot_sweep_csv if is_sweep_csv(args.results) else plot_run_csv
     for path in draw(args.results, args.outdir):
         print(f"figure: {path}")
     return 0
@@ -256,6 +256,7 @@ def _run(args) -> int:
     from ..cosim.ssp_read import load
     from ..cosim.values import parse_overrides
     from .api import recorded_signals
+    from .sidecar import keep_run_record, run_record
     from .summary import RobotSummary
 
     overrides = parse_overrides(args.set)
@@ -273,17 +274,19 @@ def _run(args) -> int:
             _warn_if_the_task_is_cut(config, args.parameter_set, overrides)
         execution = Execution(config, args.parameter_set, args.step_size, args.stop_time,
                               args.algorithm, recorded_signals(config, args.record),
-                              warn=lambda m: print(f"fjr-cosim run: warning: {m}", file=sys.stderr),
+                              warn=_run_warning,
                               time_base=args.time_base, overrides=overrides,
                               extract_limit=args.max_extract_mb * 1e6,
                               cache=False if args.no_cache else None)
         if stop():                 # stopped during set-up: no results file is touched
             raise KeyboardInterrupt
+        record = run_record(args.ssp, args.parameter_set or config.default_variant, execution,
+                            overrides)
         observer = observer_for(args.output, execution.columns())
         summary = RobotSummary(execution.columns())
         failure = None
         try:
-            with stop.watching(execution, _keeper(execution, observer)):
+            with stop.watching(execution, _keeper(execution, observer, record)):
                 execution.run(Fanout(observer, summary),
                               _progress() if sys.stderr.isatty() else None, stop)
         except (Exception, KeyboardInterrupt) as e:     # any failure: the file says incomplete
@@ -292,6 +295,7 @@ def _run(args) -> int:
             reason = None if failure is None else (
                 "interrupted" if isinstance(failure, KeyboardInterrupt) else str(failure))
             path = observer.close(reason)
+            keep_run_record(path, record, _run_warning)
         if sys.stderr.isatty():
             print(file=sys.stderr)
         if path is not None:
@@ -303,7 +307,7 @@ def _run(args) -> int:
             raise failure
         if args.plot:
             from .plot import plot_results
-            for figure in plot_results(path, args.plot, args.parameter_set or config.default_variant):
+            for figure in plot_results(path, args.plot, record["variant"]):
                 print(f"figure: {figure}")
         return 0
     finally:
@@ -314,13 +318,20 @@ def _run(args) -> int:
         stop.restore()
 
 
-def _keeper(execution, observer):
+def _run_warning(message: str) -> None:
+    print(f"fjr-cosim run: warning: {message}", file=sys.stderr, flush=True)
+
+
+def _keeper(execution, observer, record: dict):
     """What keeps the rows of a run that the process ends in the middle of
     (fjr_fmu.app.guard): those not yet handed over, then the file closed
-    as incomplete, saying why."""
+    as incomplete, saying why, and the run's record beside it."""
+    from .sidecar import keep_run_record
+
     def keep(why: str) -> None:
         observer.rows(execution.rows_so_far())
         path = observer.close(why)
+        keep_run_record(path, record, _run_warning)
         if path is not None:
             print(f"fjr-cosim run: the rows so far are in {path} ({observer.count} rows, "
                   f"incomplete)", file=sys.stderr, flush=True)

@@ -29,6 +29,15 @@ import numpy as np
 from ..fmu.components import SAMPLERS
 from ..cosim.results import Aligned, load_csv
 
+
+def plot_run_csv(csv: str | Path, outdir: str | Path) -> list[Path]:
+    """``fjr-cosim plot`` of a run's CSV: the figures ``run --plot`` draws,
+    titled with the scenario its record beside it (``<csv>.json``) names;
+    without a record, titled without one."""
+    from .sidecar import scenario_of
+    return plot_results(csv, outdir, scenario_of(Path(csv)))
+
+
 def plot_results(csv: str | Path, outdir: str | Path, scenario: str = "") -> list[Path]:
     """The figures of a run's CSV into ``outdir``; their titles name ``scenario`` if given."""
     import matplotlib

@@ -9,10 +9,9 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 from pathlib import Path
 
+from ..sidecar import sidecar, write  # noqa: F401 (record.sidecar, record.write: command's)
 from .run import Settings
 from .spec import SpecError
 
@@ -23,10 +22,6 @@ LABELS = {"system sha256": "the system (its sha256)", "parameter set": "--parame
           "algorithm": "--algorithm", "recorded": "the recorded signals", "columns": "the columns"}
 
 
-def sidecar(output: Path) -> Path:
-    return output.with_name(output.name + ".json")
-
-
 def record_of(system: bytes, settings: Settings, stop: float, step: float,
               columns: list[str]) -> dict:
     """The record of a sweep: ``stop`` and ``step`` as the run resolves
@@ -35,22 +30,6 @@ def record_of(system: bytes, settings: Settings, stop: float, step: float,
             "parameter set": settings.parameter_set, "set": dict(settings.fixed),
             "stop time": stop, "step size": step, "algorithm": settings.algorithm,
             "recorded": list(settings.record), "columns": columns}
-
-
-def write(output: Path, record: dict) -> None:
-    """The record beside ``output``, whole or not at all (a temporary file renamed)."""
-    path = sidecar(output)
-    fd, temp = tempfile.mkstemp(prefix=f"{path.name}.", suffix=".part", dir=path.parent)
-    try:
-        with open(fd, "w") as f:
-            json.dump(record, f, indent=1)
-            f.write("\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(temp, path)
-    except BaseException:
-        Path(temp).unlink(missing_ok=True)
-        raise
 
 
 def differences(output: Path, record: dict) -> list[str]:

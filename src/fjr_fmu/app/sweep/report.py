@@ -54,11 +54,10 @@ def unit_of(name: str) -> str:
 
 def title_of(path: Path) -> str:
     """The scenario a sweep ran, from its record (``<output>.json``), or ''."""
-    import json
-    from .record import sidecar
-    try:
-        record = json.loads(sidecar(Path(path)).read_text())
-    except (OSError, ValueError):
+    from ..sidecar import read
+    from .record import FORMAT
+    record = read(path, FORMAT)
+    if record is None:
         return ""
     fixed = ", ".join(f"{k}={v}" for k, v in (record.get("set") or {}).items())
     return (f"sweep of {record.get('parameter set') or 'the default variant'}"
