@@ -319,8 +319,38 @@ def test_run_with_plot_draws_the_figures(system, tmp_path, capsys):
     assert names == sorted(["trajectories.png", "errors.png", "joint_angles.png", "joint_rates.png",
                             "motors.png", "torques.png"])
     assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in figures.glob("*.png"))
+    capsys.readouterr()
     assert main(["plot", str(tmp_path / "r.csv"), "-o", str(tmp_path / "again")]) == 0
     assert len(list((tmp_path / "again").glob("*.png"))) == 6
+    said = capsys.readouterr()                               # one line per figure
+    assert sorted(said.out.splitlines()) == [f"figure: {tmp_path / 'again' / n}" for n in names]
+    assert said.err == ""
+
+
+def test_build_says_one_line_per_fmu_as_it_is_written(tmp_path, capsys, monkeypatch):
+    from fjr_fmu.fmu import build, standalone
+    dest = tmp_path / "build"
+    assert main(["build", str(dest)]) == 0
+    said = capsys.readouterr()
+    assert said.out.splitlines() == [str(dest / f"{n}.fmu") for n in build.SLAVES] + \
+        [str(dest / "system.ssp")]
+    assert said.err == ""
+    # the standalone build: the same, and a platform left out a warning on
+    # stderr (its compilers and binaries left out: a build takes 30 s)
+    left_out = "win64: no x86_64-w64-mingw32-gcc (Debian package gcc-mingw-w64-x86-64): left out"
+    monkeypatch.setattr(standalone, "compilers", lambda: {"linux64": "cc"})
+    monkeypatch.setattr(standalone, "missing_platforms", lambda: [left_out])
+
+    def build_one(d, dest, platforms, tmp):
+        (dest / f"{d.identifier}.fmu").write_bytes(b"")
+        return dest / f"{d.identifier}.fmu"
+    monkeypatch.setattr(standalone, "build_one_standalone", build_one)
+    dest = tmp_path / "standalone"
+    assert main(["build", "--standalone", str(dest)]) == 0
+    said = capsys.readouterr()
+    assert said.out.splitlines() == [str(dest / f"{d.identifier}.fmu") for d in standalone.LOOP] + \
+        [str(dest / "system.ssp")]
+    assert said.err == f"fjr-cosim build: warning: {left_out}\n"
 
 
 def _titles(monkeypatch, argv) -> list[str]:

@@ -195,15 +195,20 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _build(args) -> int:
+    """One line per FMU, its path as it is written (a build takes seconds
+    each), then system.ssp's; a platform left out on stderr."""
     from .system import build_system
-    def progress(line):
-        print(line, file=sys.stderr, flush=True)
+
+    def written(path):
+        print(path, flush=True)
+
+    def notice(line):
+        print(f"fjr-cosim build: warning: {line}", file=sys.stderr, flush=True)
     if args.standalone:
-        ssp = build_system(args.standalone, standalone=True, progress=progress)
+        ssp = build_system(args.standalone, standalone=True, progress=written, notice=notice)
     else:
-        ssp = build_system(args.dest, progress=progress)
-    for path in sorted(ssp.parent.glob("*.fmu")) + [ssp]:
-        print(path)
+        ssp = build_system(args.dest, progress=written)
+    print(ssp)
     return 0
 
 

@@ -87,12 +87,14 @@ def ssd(sc: Scenario) -> bytes:
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
 
-def build_system(dest: str | Path = "build", standalone: bool = False, progress=None) -> Path:
+def build_system(dest: str | Path = "build", standalone: bool = False, progress=None,
+                 notice=None) -> Path:
     """The three FMUs and system.ssp (with every scenario) into ``dest``:
-    the pythonfmu flavour, or the standalone C FMUs."""
+    the pythonfmu flavour, or the standalone C FMUs (``notice(line)`` for
+    each platform left out); ``progress(path)`` after each FMU is written."""
     if standalone:
-        from ..fmu.standalone import build_all_standalone as build_all
-        fmus = {p.stem: p for p in build_all(dest, progress=progress)}
+        from ..fmu.standalone import build_all_standalone
+        fmus = {p.stem: p for p in build_all_standalone(dest, progress=progress, notice=notice)}
     else:
         from ..fmu.build import build_all
         fmus = {p.stem: p for p in build_all(dest, progress=progress)}

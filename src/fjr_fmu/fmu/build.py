@@ -56,7 +56,7 @@ def source_hash() -> str:
 
 def build_all(dest: str | Path = "build", progress=None) -> list[Path]:
     """Build FjrPlant.fmu, FjrEstimator.fmu, FjrController.fmu into ``dest``;
-    ``progress(line)`` before each (a build takes seconds each)."""
+    ``progress(path)`` after each is written (a build takes seconds each)."""
     if not SLAVES_DIR.is_dir():
         raise BuildError(f"slave scripts not found in {SLAVES_DIR}: build from a source "
                          f"checkout (pip install -e .)")
@@ -64,9 +64,9 @@ def build_all(dest: str | Path = "build", progress=None) -> list[Path]:
     dest.mkdir(parents=True, exist_ok=True)
     built = []
     for identifier in SLAVES:
-        if progress:
-            progress(f"building {dest / identifier}.fmu")
         built.append(build_one(identifier, dest))
+        if progress:
+            progress(built[-1])
     return built
 
 

@@ -151,21 +151,23 @@ def build_one_standalone(declaration, dest: Path, platforms: list[str], descript
     return target
 
 
-def build_all_standalone(dest: str | Path = "build/standalone", progress=None) -> list[Path]:
+def build_all_standalone(dest: str | Path = "build/standalone", progress=None,
+                         notice=None) -> list[Path]:
     """FjrPlant.fmu, FjrEstimator.fmu, FjrController.fmu as standalone FMUs in
-    ``dest``, for every platform whose compiler is here."""
+    ``dest``, for every platform whose compiler is here: ``notice(line)``
+    for each platform left out, ``progress(path)`` after each FMU is written."""
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
     platforms = list(compilers())
     if "linux64" not in platforms:
         raise BuildError(f"no C compiler ({PLATFORMS['linux64'][0]}) found: apt-get install gcc")
     for line in missing_platforms():
-        if progress:
-            progress(line)
+        if notice:
+            notice(line)
     built = []
     with tempfile.TemporaryDirectory(prefix="fjr_descriptions_") as tmp:
         for d in LOOP:
             built.append(build_one_standalone(d, dest, platforms, Path(tmp)))
             if progress:
-                progress(f"{built[-1]} ({', '.join(platforms)})")
+                progress(built[-1])
     return built
