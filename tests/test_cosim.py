@@ -1,5 +1,6 @@
 """system.ssp, the master and fjr-cosim run."""
 
+import json
 import os
 import re
 import subprocess
@@ -318,8 +319,91 @@ def test_run_with_plot_draws_the_figures(system, tmp_path, capsys):
     assert names == sorted(["trajectories.png", "errors.png", "joint_angles.png", "joint_rates.png",
                             "motors.png", "torques.png"])
     assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in figures.glob("*.png"))
+    capsys.readouterr()
     assert main(["plot", str(tmp_path / "r.csv"), "-o", str(tmp_path / "again")]) == 0
     assert len(list((tmp_path / "again").glob("*.png"))) == 6
+    said = capsys.readouterr()                               # one line per figure
+    assert sorted(said.out.splitlines()) == [f"figure: {tmp_path / 'again' / n}" for n in names]
+    assert said.err == ""
+
+
+def test_build_says_one_line_per_fmu_as_it_is_written(tmp_path, capsys, monkeypatch):
+    from fjr_fmu.fmu import build, standalone
+    dest = tmp_path / "build"
+    assert main(["build", str(dest)]) == 0
+    said = capsys.readouterr()
+    assert said.out.splitlines() == [str(dest / f"{n}.fmu") for n in build.SLAVES] + \
+        [str(dest / "system.ssp")]
+    assert said.err == ""
+    # the standalone build: the same, and a platform left out a warning on
+    # stderr (its compilers and binaries left out: a build takes 30 s)
+    left_out = "win64: no x86_64-w64-mingw32-gcc (Debian package gcc-mingw-w64-x86-64): left out"
+    monkeypatch.setattr(standalone, "compilers", lambda: {"linux64": "cc"})
+    monkeypatch.setattr(standalone, "missing_platforms", lambda: [left_out])
+
+    def build_one(d, dest, platforms, tmp):
+        (dest / f"{d.identifier}.fmu").write_bytes(b"")
+        return dest / f"{d.identifier}.fmu"
+    monkeypatch.setattr(standalone, "build_one_standalone", build_one)
+    dest = tmp_path / "standalone"
+    assert main(["build", "--standalone", str(dest)]) == 0
+    said = capsys.readouterr()
+    assert said.out.splitlines() == [str(dest / f"{d.identifier}.fmu") for d in standalone.LOOP] + \
+        [str(dest / "system.ssp")]
+    assert said.err == f"fjr-cosim build: warning: {left_out}\n"
+
+
+def _titles(monkeypatch, argv) -> list[str]:
+    """``fjr-cosim argv`` (exit 0) and the titles of the figures it saves,
+    read from the figures themselves."""
+    from matplotlib.figure import Figure
+    titles, savefig = [], Figure.savefig
+
+    def saving(fig, *args, **kwargs):
+        titles.append(fig.get_suptitle())
+        return savefig(fig, *args, **kwargs)
+    with monkeypatch.context() as m:
+        m.setattr(Figure, "savefig", saving)
+        assert main(argv) == 0
+    return titles
+
+
+def test_plot_titles_a_runs_figures_with_its_scenario_as_run_plot_does(system, tmp_path,
+                                                                       monkeypatch):
+    pytest.importorskip("matplotlib")
+    out = tmp_path / "r.csv"
+    drawn = _titles(monkeypatch, ["run", str(system), "--parameter-set", "exp1", "--stop-time",
+                                  "0.05", "-o", str(out), "--plot", str(tmp_path / "a")])
+    assert len(drawn) == 6 and all(t.endswith(": exp1") for t in drawn), drawn
+    # the CSV stays a plain table; what the run was is beside it
+    header = out.read_text().splitlines()[0]
+    assert header.startswith("time,") and "exp1" not in header
+    record = json.loads((tmp_path / "r.csv.json").read_text())
+    assert (record["variant"], record["parameter set"], record["stop time"]) == ("exp1", "exp1", 0.05)
+    assert _titles(monkeypatch, ["plot", str(out), "-o", str(tmp_path / "b")]) == drawn
+    (tmp_path / "r.csv.json").unlink()               # a CSV without its record: today's titles
+    bare = _titles(monkeypatch, ["plot", str(out), "-o", str(tmp_path / "c")])
+    assert bare == [t.removesuffix(": exp1") for t in drawn]
+
+
+@pytest.mark.parametrize("logs, status, why", [
+    ([], 3, "fmi2DoStep returned fmi2Error and logged nothing"),
+    ([(3, "plant: step at t = 0.25 s failed: x too big")], 3, "x too big"),
+    ([(3, "plant: initialisation failed: k = -1")], 2, "k = -1"),
+    ([(4, "plant: restoring an FMU state failed: damaged")], 4,    # the master does not say that
+     "restoring an FMU state failed: damaged"),
+    ([(0, "plant: busy")], 5, "fmi2DoStep returned fmi2Pending (the FMU would finish the step "
+                              "asynchronously, which FMI 2.0 allows only after the master asked "
+                              "for it; fjr-cosim never does); it logged: busy"),
+    ([], 7, "fmi2DoStep returned 7 (not an fmi2Status) and logged nothing"),
+])
+def test_an_fmu_failure_is_its_logged_words_or_else_its_status(logs, status, why):
+    from fjr_fmu.cosim.execution import _why
+    from fjr_fmu.cosim.slave import Slave
+    from fjr_fmu.cosim.transfer import call_error
+    slave = Slave("plant", None, None, "", {}, logs=logs)
+    assert _why(slave, call_error("fmi2DoStep", status)) == why
+    assert slave.fatal == (status == 4)
 
 
 def test_each_component_logs_to_its_own_list(system):
@@ -331,8 +415,8 @@ def test_each_component_logs_to_its_own_list(system):
         execution.initialise()
         plant = execution.slaves[execution.index["plant"]]
         plant.fmu.setReal([plant.variables["tau[1]"].valueReference], [float("nan")])
-        with pytest.raises(MasterError, match=r"plant: doStep failed at t = 0 s: plant: step at "
-                                              r"t = 0.0 s failed: input tau\[1\] is not finite"):
+        with pytest.raises(MasterError, match=r"^plant: input tau\[1\] is not finite \(nan\) "
+                                              r"\(at doStep, t = 0 s\)$"):
             execution._call(plant, "doStep", 0.0, plant.fmu.doStep, 0.0, 1e-3)
         others = [s for s in execution.slaves if s is not plant]
         assert all(not any("tau[1]" in m for _, m in s.logs) for s in others)
