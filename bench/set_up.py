@@ -60,7 +60,8 @@ from pathlib import Path
 from fmpy import read_model_description
 
 from fjr_fmu.cosim import execution as master
-from fjr_fmu.cosim.ssp_read import NS, load
+from fjr_fmu.cosim.ssp_read import load
+from fjr_fmu.cosim.ssp_xml import NS
 
 HERE = Path(__file__).resolve().parent
 

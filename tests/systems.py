@@ -7,7 +7,8 @@ from pathlib import Path
 from fjr_fmu.fmu.components import DIAGNOSTICS
 from fjr_fmu.cosim.execution import Execution
 from fjr_fmu.cosim.results import CSVObserver
-from fjr_fmu.cosim.ssp_read import NS, load
+from fjr_fmu.cosim.ssp_read import load
+from fjr_fmu.cosim.ssp_xml import NS
 
 # component -> (model identifier, [(connector, kind, type)])
 _GAIN = [("u", "input", "Real"), ("y", "output", "Real"), ("n", "output", "Integer"),

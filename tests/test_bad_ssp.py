@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 
 from fjr_fmu.app.cli import main
-from fjr_fmu.cosim.ssp_read import SSD_NAME, SSPError, load
+from fjr_fmu.cosim.ssp_read import SSPError, load
+from fjr_fmu.cosim.ssp_xml import SSD_NAME
 from systems import parameter_set, trivial_ssd
 
 

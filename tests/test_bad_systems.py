@@ -13,7 +13,8 @@ import pytest
 
 from fjr_fmu.app.cli import main
 from fjr_fmu.cosim.results import load_csv
-from fjr_fmu.cosim.ssp_read import SSD_NAME, load
+from fjr_fmu.cosim.ssp_read import load
+from fjr_fmu.cosim.ssp_xml import SSD_NAME
 from refusals import one_line, refused
 from systems import trivial_ssd
 

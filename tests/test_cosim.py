@@ -20,7 +20,8 @@ from fjr_fmu.cosim.execution import Execution, MasterError
 from fjr_fmu.cosim.transfer import Link
 from fjr_fmu.cosim.results import CSVObserver, load_csv
 from fjr_fmu.model.scenarios import DEFAULT, SCENARIOS
-from fjr_fmu.cosim.ssp_read import NS, load, parse
+from fjr_fmu.cosim.ssp_read import load
+from fjr_fmu.cosim.ssp_xml import NS, parse
 from systems import cosim, trivial_ssd
 
 H = 1e-3

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from fjr_fmu.cosim.ssp_read import NS
+from fjr_fmu.cosim.ssp_xml import NS
 
 HERE = Path(__file__).parent
 SRC = HERE.parent / "src"

@@ -12,7 +12,8 @@ import pytest
 
 from fjr_fmu.app.cli import main
 from fjr_fmu.cosim.execution import Execution
-from fjr_fmu.cosim.ssp_read import SSD_NAME, SSPError, load
+from fjr_fmu.cosim.ssp_read import SSPError, load
+from fjr_fmu.cosim.ssp_xml import SSD_NAME
 from fjr_fmu.model.scenarios import DEFAULT, SCENARIOS
 
 OTHERS = [n for n in SCENARIOS if n != DEFAULT]

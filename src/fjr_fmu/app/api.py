@@ -81,7 +81,7 @@ def set_texts(values: dict | None) -> list[str]:
 def recorded_signals(config, record=()) -> tuple[str, ...]:
     """What a run records on top of every connected output: the robot's
     diagnostics the system has, then ``record`` (as ``run --record``)."""
-    from ..cosim.ssp_read import fmu_variable_names
+    from ..cosim.ssp_archive import fmu_variable_names
     from ..fmu.components import DIAGNOSTICS
 
     known = {f"{c}.{v}" for c, comp in config.components.items() for v in comp.connectors}

@@ -26,7 +26,7 @@ from xml.etree import ElementTree as ET
 from ..fmu.components import LOOP
 from ..fmu.declaration import connections
 from ..model.scenarios import DEFAULT, SCENARIOS, Scenario
-from ..cosim.ssp_read import NS, SSD_NAME
+from ..cosim.ssp_xml import NS, SSD_NAME
 
 for _prefix, _uri in NS.items():
     ET.register_namespace(_prefix, _uri)

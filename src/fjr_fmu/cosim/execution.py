@@ -38,7 +38,8 @@ from .errors import MasterError, did_you_mean
 from .fmu import EXTRACT_LIMIT, Slave, instantiate
 from .fmu import enabled as cache_enabled, untrusted as cache_untrusted
 from .rules import check_connections
-from .ssp_read import SSPError, SystemConfig, UnknownName
+from .ssp_config import SystemConfig, UnknownName
+from .ssp_read import SSPError
 from .transfer import Link, call_error, described, plan
 from .values import checked, step_count, typed
 

@@ -12,7 +12,8 @@ def problems(path: str | Path, limit: float | None = None, parameter_set: str | 
     """The problems of an FMU, or of a system's variant ``parameter_set``
     (None: of every variant)."""
     from .fmu import EXTRACT_LIMIT
-    from .ssp_read import SSPError, input_kind
+    from .ssp_archive import input_kind
+    from .ssp_read import SSPError
     path = Path(path)
     try:
         input_kind(path)
