@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from fjr_fmu.cosim.errors import MasterError
-from fjr_fmu.cosim.execution import ROWS_PER_BLOCK, Execution
+from fjr_fmu.cosim.execution import Execution
 from fjr_fmu.cosim.ssp_read import load
 from fjr_fmu.cosim.ssp_xml import NS
+from fjr_fmu.cosim.stepping import ROWS_PER_BLOCK
 from fjr_fmu.fmu.components import DIAGNOSTICS
 from systems import parameter_set, trivial_ssd
 

@@ -16,30 +16,32 @@ plans how values move; :mod:`fjr_fmu.cosim.algorithm` steps them
   InitialUnknowns, :func:`~fjr_fmu.cosim.algorithm.start_links`): in a
   loop like the robot's, one round carries them and a second finds no
   change, and each FMU computes its start outputs once.
-- Time t_k = t0 + k h from the integer k, never by addition. With
-  ``time_base="nanoseconds"`` it is computed as libcosim does: integer
-  nanoseconds converted to seconds, t_k = (t0_ns + k h_ns) / 1e9, and each
-  doStep gets h_k = t_k+1 - t_k (equal to h within a few ulps). Jacobi on
-  that time base reproduces libcosim's runs of the same SSP.
+
+:class:`Execution` is in three modules: here the set-up (instances,
+connections, parameters, what is recorded, the transfer plan), the
+initialisation, the FMU calls and the error of a failed one (component,
+call, time), ``reset`` and ``close``; :mod:`fjr_fmu.cosim.initial_values`
+the values the initialisation sets and passes;
+:mod:`fjr_fmu.cosim.stepping` the stepping loop (t_k = t0 + k h, the
+compiled loop or the Python one, the recorded blocks).
 """
 
 from __future__ import annotations
 
 import math
-import time
-from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
 from .algorithm import ALGORITHMS, start_links
 from .compiled import PHASES, compiled_steps
-from .errors import MasterError, did_you_mean
+from .errors import MasterError, SSPError, did_you_mean
 from .fmu import EXTRACT_LIMIT, Slave, instantiate
 from .fmu import enabled as cache_enabled, untrusted as cache_untrusted
+from .initial_values import InitialValues
 from .rules import check_connections
 from .ssp_config import SystemConfig, UnknownName
-from .ssp_read import SSPError
+from .stepping import Position, Stepping
 from .transfer import Link, call_error, described, plan
 from .values import checked, step_count, typed
 
@@ -47,20 +49,9 @@ TIME_BASES = ("float", "nanoseconds")
 LOOPS = ("compiled", "python")
 DEFAULT_STEP = 1e-3
 SETTLE_ROUNDS = 50
-ROWS_PER_BLOCK = 500      # rows recorded between two hand-overs to the observer
-CALL_SECONDS = 0.02       # the loop comes back to Python about this often (signals, progress)
 
 
-@dataclass
-class Position:
-    """Where a run is: communication steps done, rows in the recording block."""
-
-    k: int
-    rows: int
-    current: int = -1    # the slave whose call runs now (master.h's fjr_stop_t.current)
-
-
-class Execution:
+class Execution(InitialValues, Stepping):
     """One run of a system: build with the configuration, then :meth:`run`."""
 
     def __init__(self, config: SystemConfig, parameter_set: str | None = None,
@@ -187,17 +178,7 @@ class Execution:
         """The order the slaves step in."""
         return self.coupling.order
 
-    def read(self, i: int, t: float) -> None:
-        """Read slave i's values at communication point t into the buffer."""
-        port, self.at.current = self.ports[i], i
-        try:
-            port.read()
-            if self.other_reads[i] is not None:
-                self.other_reads[i].read()
-        except Exception as e:
-            self._failed(self.slaves[i], "reading outputs", t, e)
-        if not port.finite():
-            self._not_finite(i, t)
+    # --- the FMU calls, and the error of one that failed --------------------------
 
     def _not_finite(self, i: int, t: float) -> None:
         """A NaN or infinity from an FMU that did not report it: the run
@@ -207,26 +188,6 @@ class Execution:
                if not math.isfinite(v)]
         raise MasterError(f"{slave.name}: {', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''} "
                           f"at t = {t:.9g} s is not finite: the system diverged", slave.name, t)
-
-    def feed(self, i: int, t: float) -> None:
-        """Set slave i's inputs for the step from t."""
-        self.at.current = i
-        try:
-            self.ports[i].feed()
-            for link in self.other_links[i]:
-                self._set(link, self._get(link.source, [link.source_vr], link.type)[0])
-        except Exception as e:
-            self._failed(self.slaves[i], "setting inputs", t, e)
-
-    # --- the run ------------------------------------------------------------------
-
-    def time(self, k: int) -> float:
-        if self.time_base == "nanoseconds":
-            return (round(self.t0 * 1e9) + k * round(self.h * 1e9)) / 1e9
-        return self.t0 + k * self.h
-
-    def columns(self) -> list[str]:
-        return ["time"] + [f"{s.name}.{v}" for s, names in zip(self.slaves, self.recorded) for v in names]
 
     def _call(self, slave: Slave, what: str, t: float, fn, *args):
         """``fn(*args)``, its failure a MasterError. The per-step calls
@@ -251,44 +212,10 @@ class Execution:
             return [v.decode(errors="replace") for v in fmu.getString(vrs)]
         return {"Real": fmu.getReal, "Integer": fmu.getInteger, "Boolean": fmu.getBoolean}[kind](vrs)
 
-    def _transfer(self, links: list[Link], t: float) -> bool:
-        """Pass values along ``links``, one get per source and type and one
-        get and set per target (an FMU in initialisation mode may compute
-        its outputs anew at every read); whether any target changed (a NaN
-        that stays NaN is no change: the FMU's own checks report it)."""
-        changed = False
-        for (source, kind), group in _grouped(links, lambda k: (k.source, k.type)):
-            got = self._get(source, [k.source_vr for k in group], kind)
-            if kind == "Real":
-                got = [k.factor * v + k.offset for k, v in zip(group, got)]
-            sent = dict(zip(map(id, group), got))
-            for target, into in _grouped(group, lambda k: k.target):
-                values = [sent[id(k)] for k in into]
-                old = self._get(target, [k.target_vr for k in into], kind)
-                changed = changed or any(
-                    a != b and not (kind == "Real" and math.isnan(a) and math.isnan(b))
-                    for a, b in zip(old, values))
-                self._setter(target, kind)([k.target_vr for k in into], values)
-        return changed
-
     def _setter(self, i: int, kind: str):
         fmu = self.slaves[i].fmu
         return {"Real": fmu.setReal, "Integer": fmu.setInteger, "Boolean": fmu.setBoolean,
                 "String": fmu.setString}[kind]
-
-    def _set_parameters(self, slave: Slave, values: dict, t: float) -> None:
-        """The parameter set's values, one call per type; where one fails,
-        one by one, so the error names the parameter."""
-        i = self.index[slave.name]
-        for kind, names in _grouped(values, lambda name: slave.variables[name].type):
-            vrs = [slave.variables[n].valueReference for n in names]
-            try:
-                self._setter(i, kind)(vrs, [values[n][1] for n in names])
-            except Exception:
-                for name, vr in zip(names, vrs):
-                    self._call(slave, f"setting {name}", t, self._setter(i, kind), [vr],
-                               [values[name][1]])
-                raise
 
     def initialise(self) -> None:
         t = self.t0
@@ -314,92 +241,6 @@ class Execution:
             raise MasterError("; ".join(map(str, failures)), failures[0].component, t)
         for i in range(len(self.slaves)):
             self.read(i, t)
-
-    def step(self, k: int) -> None:
-        """One communication step from t_k."""
-        t, t1 = self.time(k), self.time(k + 1)
-        self.coupling.step(self, t, t1, self.h if self.time_base == "float" else t1 - t)
-
-    def _record(self, row: np.ndarray, k: int) -> None:
-        """time, then the recorded variables, at communication point k."""
-        row[0] = self.time(k)
-        np.take(self.values, self.record_index, out=row[1:])
-
-    def _set(self, link: Link, value) -> None:
-        """The target of ``link`` set from the source's ``value``."""
-        if link.type == "Real":
-            value = link.factor * value + link.offset
-        self._setter(link.target, link.type)([link.target_vr], [value])
-
-    def do_step(self, i: int, t: float, h: float) -> None:
-        self.at.current = i
-        try:
-            self.ports[i].do_step(t, h)
-        except Exception as e:
-            self._failed(self.slaves[i], "doStep", t, e)
-
-    def run(self, observer, progress: Callable[[int, int], None] | None = None,
-            stop_requested: Callable[[], bool] = lambda: False) -> None:
-        """Initialise, then step to the stop time. The communication points
-        go to ``observer.rows`` as blocks (arrays of rows, ROWS_PER_BLOCK
-        at most, reused: an observer copies what it keeps); on failure the
-        rows so far are handed over before the error goes on.
-        ``stop_requested`` and ``progress`` are called between runs of steps,
-        at the end of a block or every CALL_SECONDS or so, whichever comes
-        first (never inside an FMU call, where an exception would reach the
-        FMU's own Python code): when it says yes, the run ends with
-        KeyboardInterrupt."""
-        self.initialise()
-        block = np.empty((ROWS_PER_BLOCK, 1 + len(self.record_index)))
-        self._record(block[0], 0)
-        # where the run is: in the compiled loop's own fjr_stop_t, which it
-        # updates as it goes (nothing to copy back, that a signal could cut)
-        at = self.at             # the compiled loop's own, or _position()
-        at.k, at.rows, at.current = 0, 1, -1
-        self.block = block       # for rows_so_far
-        steps = 1                # per call of _steps: grown to last about CALL_SECONDS
-        try:
-            while at.k < self.steps:
-                if stop_requested():
-                    raise KeyboardInterrupt
-                if at.rows == ROWS_PER_BLOCK:
-                    observer.rows(block)
-                    at.rows = 0
-                k, began = at.k, time.perf_counter()
-                self._steps(at, block, min(self.steps, at.k + steps))
-                took = time.perf_counter() - began
-                steps = max(1, min(2 * steps, round(CALL_SECONDS * (at.k - k) / max(took, 1e-9))))
-                if progress:
-                    progress(at.k, self.steps)
-        except KeyboardInterrupt:
-            if at.k == 0:          # stopped before the first step: no rows, no results file
-                at.rows = 0
-            raise
-        finally:
-            observer.rows(block[:at.rows])
-
-    def _steps(self, at, block: np.ndarray, k_end: int) -> None:
-        """Steps from ``at`` until k_end or a full block, each communication
-        point recorded into ``block``: compiled, else here."""
-        if self.compiled is not None:
-            if not self.compiled.steps(k_end, block):
-                self._compiled_failed()
-            return
-        while at.k < k_end and at.rows < len(block):
-            self.step(at.k)
-            at.current = -1
-            at.k += 1
-            self._record(block[at.rows], at.k)
-            at.rows += 1
-
-    def rows_so_far(self) -> np.ndarray:
-        """The rows of a running :meth:`run` not yet handed to its observer."""
-        return self.block[:self.at.rows]
-
-    def stepping_names(self) -> list[str]:
-        """The components by the index the run's position (``at.current``) uses."""
-        order = self.compiled.order if self.compiled is not None else range(len(self.slaves))
-        return [self.slaves[i].name for i in order]
 
     def _compiled_failed(self):
         """The MasterError the Python loop raises for the call the compiled
@@ -452,11 +293,3 @@ def _position():
     library is (fjr_fmu.app.guard reads it from C), else a Position."""
     from ..native import kernels, layout
     return layout.struct("fjr_stop_t")() if kernels() is not None else Position(0, 0)
-
-
-def _grouped(items, key) -> list[tuple[object, list]]:
-    """``items`` grouped by ``key``, groups and items in their first order."""
-    groups: dict = {}
-    for item in items:
-        groups.setdefault(key(item), []).append(item)
-    return list(groups.items())
