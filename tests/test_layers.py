@@ -83,17 +83,18 @@ def test_the_sweep_is_one_package_without_a_circle_through_the_cli():
     import subprocess
     import sys
     sweep = PACKAGE / "app" / "sweep"
+    CLI = {"cli", "cli_parser"}                  # the CLI: its commands, its parser
     assert (sweep / "__init__.py").is_file()
     assert not list((PACKAGE / "app").glob("sweep_*.py")) and not (PACKAGE / "app" / "sweep.py").exists()
     for path in sweep.glob("*.py"):
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom):
-                assert "cli" not in (node.module or "").split(".") and \
-                    all(a.name != "cli" for a in node.names), f"{path.name} imports the CLI"
+                assert not CLI & set((node.module or "").split(".")) and \
+                    all(a.name not in CLI for a in node.names), f"{path.name} imports the CLI"
         assert len(path.read_text().splitlines()) <= 350, f"{path.name} has over 350 lines"
     # the way in: the CLI reaches the package through its __init__ only,
     # and building the parser loads the options, not the engine
-    cli = (PACKAGE / "app" / "cli.py").read_text()
+    cli = "".join((PACKAGE / "app" / f"{name}.py").read_text() for name in sorted(CLI))
     assert re.findall(r"from \.sweep(\.\w+)? import", cli) == ["", "", ""]
     loaded = subprocess.run([sys.executable, "-c", "import sys; from fjr_fmu.app import cli; "
                              "cli._parser(); print(sorted(m for m in sys.modules if 'sweep' in m))"],
