@@ -23,7 +23,7 @@ from fjr_fmu.model.closedloop import simulate
 from fjr_fmu.model.controller import Controller
 from fjr_fmu.model.estimator import make_estimator
 from fjr_fmu.fmu.components import BY_NAME, LOOP
-from fjr_fmu.fmu.fmi import ComponentError, check_own_code
+from fjr_fmu.fmu.lifecycle import ComponentError, check_own_code
 from fjr_fmu.model.scenarios import SCENARIOS
 from fjr_fmu.app.system import parameter_values
 from fjr_fmu.model.sensors import Measurement
