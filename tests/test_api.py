@@ -8,6 +8,7 @@ from fjr_fmu.app.cli import main
 from fjr_fmu.cosim.results import load_csv
 
 
+@pytest.mark.slow
 def test_run_equals_the_cli_csv_to_the_bit(system, tmp_path):
     out = tmp_path / "r.csv"
     settings = ["--parameter-set", "exp1", "--stop-time", "0.5", "--set", "plant.payload.m=0.5"]

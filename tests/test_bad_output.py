@@ -187,6 +187,7 @@ def test_a_stop_before_the_first_step_leaves_an_existing_file_untouched(
 
 # --- concurrent runs ----------------------------------------------------------------
 
+@pytest.mark.slow
 def test_concurrent_runs_to_one_path_leave_one_whole_result(trivial_fmus, tmp_path):
     # 8 runs at once, each with its own gain k = 1 .. 8, so x = 3 k t tells
     # the runs apart: the final file must be one run's, whole, every round;

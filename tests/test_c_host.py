@@ -112,6 +112,7 @@ def test_two_decays_natively_with_no_environment_are_euler_to_the_bit(
     assert euler("jacobi")[-1][2] != euler("gauss-seidel")[-1][2]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
 def test_win64_under_wine_writes_the_linux64_csv_bit_for_bit(
         linux_host, win_host, wine_env, decay_win64, tmp_path, algorithm):
@@ -230,6 +231,7 @@ def test_a_string_connection_is_refused_by_the_helper(trivial_fmus, tmp_path):
 
 # --- the robot ------------------------------------------------------------------------
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
 def test_the_robots_pythonfmu_fmus_give_fjr_cosim_runs_csv_to_the_bit(
         system, linux_host, tmp_path, algorithm):
@@ -243,6 +245,7 @@ def test_the_robots_pythonfmu_fmus_give_fjr_cosim_runs_csv_to_the_bit(
     assert_same_columns_to_the_bit(host, master)
 
 
+@pytest.mark.slow
 def test_the_standalone_robot_runs_with_no_python_and_gives_linux64s_csv_under_wine(
         standalone_system, linux_host, win_host, wine_env, tmp_path):
     native = ch.run_system(linux_host, standalone_system, tmp_path / "l", stop_time=0.2)  # env -i

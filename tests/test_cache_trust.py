@@ -18,6 +18,9 @@ from fjr_fmu.cosim.fmu import cache as fmu_cache
 from systems import trivial_ssd
 from test_fmu_cache import RAMP, cache, run_process  # noqa: F401 (cache is a fixture)
 
+# every test here is an integration run (processes, a whole system): not in the quick loop
+pytestmark = pytest.mark.slow
+
 ARGS = ("--step-size", "0.01", "--stop-time", "0.05")
 
 

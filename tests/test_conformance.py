@@ -13,6 +13,9 @@ from fjr_fmu.app.cli import main
 from fjr_fmu.fmu.components import LOOP
 from fjr_fmu.model.scenarios import SCENARIOS
 
+# every test here is an integration run (processes, a whole system): not in the quick loop
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def built_fmus(system, tmp_path_factory):

@@ -298,6 +298,7 @@ def test_run_writes_results_and_a_summary(system, tmp_path, capsys):
     assert content["plant_y"].size == 11
 
 
+@pytest.mark.slow
 def test_validate_passes_our_files_and_counts_problems(system, trivial_fmus, tmp_path, capsys):
     assert main(["validate", str(system)]) == 0
     fmu = tmp_path / "FjrPlant.fmu"
@@ -312,6 +313,7 @@ def test_validate_passes_our_files_and_counts_problems(system, trivial_fmus, tmp
     assert "connection to integrator.nope: component 'integrator' declares no connector 'nope'" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_run_with_plot_draws_the_figures(system, tmp_path, capsys):
     figures = tmp_path / "figures"
     assert main(["run", str(system), "--stop-time", "0.1", "-o", str(tmp_path / "r.csv"),
@@ -537,6 +539,7 @@ def test_the_run_summary_equals_the_in_process_figures(system, name, tmp_path, c
         assert printed[key] == f"{value:.6g}", key
 
 
+@pytest.mark.slow
 def test_a_run_that_would_cut_the_task_says_so(system, tmp_path, capsys):
     # each variant stops at the end of its task (exp2-rest at 3.5 s); a
     # --set that lengthens the task does not move the stop time
@@ -553,6 +556,7 @@ def test_a_run_that_would_cut_the_task_says_so(system, tmp_path, capsys):
     assert "warning" not in capsys.readouterr().err
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", [["fjr-cosim"], [sys.executable, "-m", "fjr_fmu"]],
                          ids=["console script", "python -m"])
 def test_the_command_ends_a_run_at_once_with_its_output_whole(system, tmp_path, command):

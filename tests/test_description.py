@@ -159,6 +159,7 @@ class Checks:
             ctypes.byref(self.d), vrs, values, len(settings), msg, 4096), msg)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("x86_64-w64-mingw32-gcc") is None, reason="no mingw-w64 here")
 def test_the_c_compiles_for_win64(tmp_path):
     for d in LOOP:
@@ -498,6 +499,7 @@ def _doubles(n: int) -> list[float]:
                2 ** 53 + 0.0, 1.7976931348623157e308, 2.2250738585072014e-308])
 
 
+@pytest.mark.slow
 def test_repr_of_a_float_is_pythons_for_every_kind_of_double(lib):
     out = ctypes.create_string_buffer(64)
     wrong = []

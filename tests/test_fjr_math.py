@@ -97,6 +97,7 @@ def angles(rng):
                            near_multiples_of_pio2(2000, rng)])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("f, function, name", [(SIN, libmp.mpf_sin, "sin"),
                                                (COS, libmp.mpf_cos, "cos")])
 def test_sin_and_cos_are_within_one_ulp(probe, f, function, name):
@@ -122,6 +123,7 @@ def test_sin_keeps_the_sign_of_zero_and_cos_of_zero_is_one(probe):
     assert probe(COS, [0.0, -0.0]).tolist() == [1.0, 1.0]
 
 
+@pytest.mark.slow
 def test_acos_is_within_one_ulp(probe):
     rng = np.random.default_rng(7)
     near_one = 1.0 - 2.0 ** rng.uniform(-53, -1, N // 5)
@@ -136,6 +138,7 @@ def test_acos_is_within_one_ulp(probe):
     assert probe(ACOS, [1.0, -1.0]).tolist() == [0.0, math.pi]
 
 
+@pytest.mark.slow
 def test_atan2_is_within_one_ulp(probe):
     rng = np.random.default_rng(11)
     y = rng.standard_normal(N) * 10.0 ** rng.uniform(-6, 6, N)      # all quadrants,
@@ -187,6 +190,7 @@ def test_the_constants_header_is_what_its_generator_writes():
     assert done.stdout == (NATIVE / "fjr_math_constants.h").read_text()
 
 
+@pytest.mark.slow
 def test_linux64_and_win64_compute_the_same_bits(tmp_path):
     """probe.c as a program, built by gcc and by mingw-w64 (run under wine):
     the hash of our results over 300000 arguments per function must agree;

@@ -55,6 +55,7 @@ def run_process(system, out: Path, env: dict, *extra) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+@pytest.mark.slow
 def test_a_second_run_unpacks_nothing(trivial_fmus, tmp_path, cache):
     folder = trivial_ssd(tmp_path / "sys", trivial_fmus, RAMP)
     env = {"XDG_CACHE_HOME": str(tmp_path / "cache")}
@@ -81,6 +82,7 @@ def test_a_second_execution_in_one_process_unpacks_nothing(trivial_fmus, tmp_pat
     assert counts == [2, 0]
 
 
+@pytest.mark.slow
 def test_two_runs_started_at_once_on_a_cold_cache_both_succeed(system, tmp_path, cache):
     env = {"XDG_CACHE_HOME": str(tmp_path / "cache")}
     procs = [run_process(system, tmp_path / f"r{i}.csv", env, "--stop-time", "0.2") for i in (1, 2)]
@@ -134,6 +136,7 @@ def test_a_cache_that_cannot_be_written_is_one_line_and_no_cache_still_runs(
                  "-o", str(tmp_path / "r.csv")]) == 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("opt_out", ["flag", "environment"])
 def test_the_opt_out_unpacks_into_temporary_folders_and_gives_the_same_results(
         system, tmp_path, cache, scratch, monkeypatch, opt_out):

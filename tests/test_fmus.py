@@ -158,6 +158,7 @@ def test_reals_carry_units_defined_in_unit_definitions(fmus, name):
     assert units[signal] == unit
 
 
+@pytest.mark.slow
 def test_builds_are_reproducible(fmus, tmp_path):
     again = {p.stem: p for p in BUILDERS[fmus.flavour](tmp_path)}
     for name in NAMES:
@@ -532,6 +533,7 @@ def test_plant_fmu_in_the_in_process_loop_equals_the_in_process_loop(fmus):
 
 # --- other hosts ------------------------------------------------------------------
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", NAMES)
 def test_a_c_host_runs_each_fmu_and_matches_fmpy(fmus, name, c_host, tmp_path):
     # Without the shim this fails with "undefined symbol: _Py_NoneStruct".

@@ -134,6 +134,7 @@ def kept_rows(out: Path, why: str) -> None:
 HANG = "for (;;) pause()"
 
 
+@pytest.mark.slow
 def test_a_second_ctrl_c_ends_a_run_whose_step_never_returns(tmp_path):
     child, out = start_run(tmp_path, HANG)
     wait_for_the_run(child, out)
@@ -147,6 +148,7 @@ def test_a_second_ctrl_c_ends_a_run_whose_step_never_returns(tmp_path):
     kept_rows(out, "a second Ctrl-C")
 
 
+@pytest.mark.slow
 def test_sigterm_ends_a_run_whose_step_never_returns_after_the_grace(tmp_path):
     from fjr_fmu.app.guard import GRACE
     child, out = start_run(tmp_path, HANG)
@@ -158,6 +160,7 @@ def test_sigterm_ends_a_run_whose_step_never_returns_after_the_grace(tmp_path):
     kept_rows(out, "SIGTERM")
 
 
+@pytest.mark.slow
 def test_an_fmu_that_exits_in_a_step_fails_the_run_and_replaces_no_file_silently(tmp_path):
     (tmp_path / "results.csv").write_text("time,decay.x\n0,1\n")       # an earlier run's
     child, out = start_run(tmp_path, "exit(0)")

@@ -217,6 +217,7 @@ def test_the_switch_is_read_at_every_call(python_only, monkeypatch):
     assert calls == [lib]
 
 
+@pytest.mark.slow
 def test_the_closed_loop_is_the_same_either_way(python_only):
     # exp2 (LQE, noise, payload) over the whole task: the rounding-level
     # differences of the Kalman step, the controller's sample and the end
@@ -261,6 +262,7 @@ def test_the_fmus_carry_the_kernels_and_run_them(system, tmp_path):
     assert sys.modules[f"{package}.native"].kernels() is not None
 
 
+@pytest.mark.slow
 def test_compiled_on_first_use_into_the_cache(tmp_path, monkeypatch):
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     monkeypatch.setattr(native, "_loaded", {})
@@ -281,6 +283,7 @@ def test_without_a_compiler_the_python_runs(tmp_path, monkeypatch):
     assert loop.k == 20 and np.isfinite(loop.state.Y).all()
 
 
+@pytest.mark.slow
 def test_a_kernel_that_does_not_compile_fails_loudly_with_the_compilers_message(tmp_path,
                                                                                monkeypatch):
     # a failed compile is not "no compiler here": the tests and the FMU

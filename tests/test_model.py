@@ -46,6 +46,7 @@ def test_D_dot_minus_2C_is_skew(robot):
                                    model.C(robot, np.stack([q, qd]))[0], atol=1e-13)
 
 
+@pytest.mark.slow
 def test_forward_dynamics_agree_with_the_lagrangian_on_100_random_states():
     # Same equations by independent routes: agreement to rounding (1e-10).
     fwd = lagrangian.forward_dynamics()
@@ -63,6 +64,7 @@ def test_forward_dynamics_agree_with_the_lagrangian_on_100_random_states():
         np.testing.assert_allclose(free.rhs(Y, tau, False)[4:], expected_free, rtol=1e-10, atol=1e-10)
 
 
+@pytest.mark.slow
 def test_inverse_dynamics_agree_with_the_lagrangian_on_100_random_jets():
     inv = lagrangian.inverse_dynamics()
     for _ in range(100):

@@ -90,6 +90,7 @@ def test_energy_is_conserved_without_damping_and_torque(wall):
     assert np.abs(E - E[0]).max() <= 1e-8 * E[0]
 
 
+@pytest.mark.slow
 def test_energy_balance_in_contact_without_damping():
     # The task's torques, held per step: the input work over a step is
     # exactly tau_k . (qm(t_k+1) - qm(t_k)); the wall does none.
@@ -103,6 +104,7 @@ def test_energy_balance_in_contact_without_damping():
     assert change == pytest.approx(work, rel=1e-8, abs=1e-10)
 
 
+@pytest.mark.slow
 def test_energy_decreases_at_the_dissipated_power():
     # dE/dt = qm'.tau - q'.Bl q' - qm'.Bm qm'. The torque still changes
     # every 1 ms, but the state is sampled every 0.25 ms so that Simpson's
@@ -254,6 +256,7 @@ def test_pull_away_then_push_back_lifts_off_and_recontacts():
 
 # --- round trips ----------------------------------------------------------------
 
+@pytest.mark.slow
 @pytest.mark.parametrize("wall", ["none", "rigid"])
 def test_inverse_dynamics_round_trip(wall):
     # Torques from a smooth q(t), F(t) (the task), fed open loop as a
@@ -277,6 +280,7 @@ def test_inverse_dynamics_round_trip(wall):
 
 # --- compliant wall and failures --------------------------------------------------
 
+@pytest.mark.slow
 def test_compliant_wall_reproduces_the_rigid_one_closely():
     # k_w = 1e5 N/m: the wall yields f / k_w <= 12 N / 1e5 N/m = 0.12 mm, so
     # the same torques give end-effector paths within a few times that.

@@ -125,6 +125,7 @@ def test_a_missing_cross_compiler_leaves_win64_out_with_a_line_naming_its_packag
         "win64: no no-such-mingw-gcc (Debian package gcc-mingw-w64-x86-64): left out"]
 
 
+@pytest.mark.slow
 def test_a_kernel_that_does_not_compile_fails_the_build_with_the_compilers_message(tmp_path,
                                                                                   monkeypatch):
     broken = tmp_path / "native"
@@ -155,6 +156,7 @@ def test_every_scenario_gives_the_pythonfmu_csv_byte_for_byte(system, standalone
     assert _run(standalone_system, tmp_path / "c.csv", *args) == python
 
 
+@pytest.mark.slow
 def test_contact_events_and_a_tunable_gain_give_the_same_csv(system, standalone_system, tmp_path):
     # a compliant wall: contact lost and regained, events inside the step;
     # a gain other than the parameter set's

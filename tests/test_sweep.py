@@ -28,6 +28,9 @@ from fjr_fmu.app.sweep.engine import CHUNK_SECONDS, Chunks, _rows_of
 from fjr_fmu.app.sweep.run import STATUS, WALL, ContactWatch
 from fjr_fmu.app.sweep.spec import Vary, parse_vary, points
 
+# every test here is an integration run (processes, a whole system): not in the quick loop
+pytestmark = pytest.mark.slow
+
 STOP = "0.3"
 SEEDS_X_PAYLOADS = ["--vary", "plant.noise.seed=1:4", "--vary", "plant.payload.m=0,0.98"]
 NAMES = ("plant.noise.seed", "plant.payload.m")

@@ -7,6 +7,9 @@ from fjr_fmu.app.cli import main
 from fjr_fmu.app.sweep.report import Sweep, axis_label, varied_names
 from fjr_fmu.app.sweep.rows import read_rows
 
+# every test here is an integration run (processes, a whole system): not in the quick loop
+pytestmark = pytest.mark.slow
+
 pytest.importorskip("distributed")
 pytest.importorskip("matplotlib")
 
