@@ -1,14 +1,14 @@
 """Each component's C description (fmu/description.py generates it,
 native/description.h declares it) against the modelDescription.xml of the
-pythonfmu FMU, and the C parameter checks (native/validate.c) against the
+pythonfmu FMU, and the C parameter checks (native/validate*.c) against the
 messages the Python FMU logs.
 
 The Python references: the slave classes of fmus/ run in this process
 (``exit_initialization_mode``, the code the FMU runs), and for a sample
 the built FMUs themselves through fmpy, their logger captured. The C is
 compiled with the system cc into a shared library per component (its own
-table) and called through ctypes; a probe file includes validate.c to
-reach its Python arithmetic (hypot, x ** 2) directly.
+table) and called through ctypes; a probe file includes validate_classes.c
+to reach its Python arithmetic (hypot, x ** 2) directly.
 """
 
 from __future__ import annotations
@@ -77,13 +77,15 @@ def _strings(p) -> list[str]:
     return out
 
 
-PROBE = '#include "validate.c"\n' \
+# the parameter checks' C files (standalone.SOURCES compiles them into each FMU)
+VALIDATE = ("validate.c", "validate_text.c", "validate_classes.c")
+PROBE = '#include "validate_classes.c"\n' \
         "double probe_hypot(double x, double y) { return py_hypot(x, y); }\n" \
         "double probe_squared(double x) { return squared(x); }\n"
 
 
 def compile_component(declaration: Declaration, folder: Path) -> ctypes.CDLL:
-    """validate.c with the declaration's generated table, as native.compile_to
+    """The VALIDATE files with the declaration's generated table, as native.compile_to
     compiles the kernels (its flags), in strict C99."""
     cc = os.environ.get("CC", "cc")
     if shutil.which(cc) is None:
@@ -91,8 +93,10 @@ def compile_component(declaration: Declaration, folder: Path) -> ctypes.CDLL:
     (folder / "description.c").write_text(c_source(declaration))
     (folder / "probe.c").write_text(PROBE)
     out = folder / f"{declaration.name}.so"
+    others = [str(NATIVE / n) for n in VALIDATE if n != "validate_classes.c"]   # the probe's
     subprocess.run([cc, *native.CFLAGS, "-std=c99", "-pedantic", f"-I{NATIVE}",
-                    str(folder / "probe.c"), str(folder / "description.c"), "-o", str(out), "-lm"],
+                    str(folder / "probe.c"), *others, str(folder / "description.c"), "-o",
+                    str(out), "-lm"],
                    check=True, capture_output=True, text=True)
     lib = ctypes.CDLL(str(out))
     for name in ("fjr_repr", "fjr_format_g"):
@@ -167,9 +171,10 @@ def test_the_c_compiles_for_win64(tmp_path):
                         "-ffp-contract=off", "-Wall", "-Werror", f"-I{NATIVE}",
                         str(tmp_path / f"{d.name}.c"), "-o", str(tmp_path / f"{d.name}.o")],
                        check=True)
-    subprocess.run(["x86_64-w64-mingw32-gcc", "-c", "-std=c99", "-pedantic", "-O2",
-                    "-ffp-contract=off", "-Wall", "-Werror", str(NATIVE / "validate.c"), "-o",
-                    str(tmp_path / "validate.o")], check=True)
+    for name in VALIDATE:
+        subprocess.run(["x86_64-w64-mingw32-gcc", "-c", "-std=c99", "-pedantic", "-O2",
+                        "-ffp-contract=off", "-Wall", "-Werror", str(NATIVE / name), "-o",
+                        str(tmp_path / (name[:-2] + ".o"))], check=True)
 
 
 @pytest.fixture(scope="module")
@@ -533,7 +538,7 @@ def test_hypot_is_pythons_math_hypot(lib):
 
 def test_a_square_is_the_product_the_python_spells(lib):
     # parameters.py squares as x * x (x ** 2 is the platform's pow, whose last
-    # bit differs between C libraries): so does validate.c, overflow and all
+    # bit differs between C libraries): so does validate_classes.c, overflow and all
     rng = random.Random(11)
     xs = [rng.uniform(0.5, 2) * 10 ** rng.uniform(-3, 3) for _ in range(100_000)]
     xs += [x for x in _doubles(20_000) if math.isfinite(x)] + [1e-160, 1e-170, 1e154, 1.4e154]
