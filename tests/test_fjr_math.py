@@ -223,7 +223,7 @@ PLATFORM_MATHS = {name + suffix for suffix in ("", "f", "l") for name in (
     "sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh", "asinh",
     "acosh", "atanh", "exp", "exp2", "expm1", "log", "log10", "log2", "log1p", "pow", "cbrt",
     "hypot", "erf", "erfc", "tgamma", "lgamma", "sincos")}
-KERNELS = ("kernels.c", "plant.c", "arm.c", "setup.c", "fast.c")
+KERNELS = ("kernels.c", "plant.c", "plant_advance.c", "arm.c", "setup.c", "fast.c")
 
 
 @pytest.mark.skipif(shutil.which("nm") is None, reason="needs nm: apt-get install binutils")

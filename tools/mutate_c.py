@@ -38,7 +38,8 @@ class Mutant(NamedTuple):
 
 # the tests that cover each layer (-m "not slow": each mutant a single run)
 LAYERS = {
-    "C kernels": (("plant.c", "kernels.c", "arm.c", "setup.c", "noise.c", "fast.c"),
+    "C kernels": (("plant.c", "plant_advance.c", "kernels.c", "arm.c", "setup.c", "noise.c",
+                   "fast.c"),
                   ["tests/test_plant_advance.py", "tests/test_kernels.py", "tests/test_setup.py",
                    "tests/test_noise.py", "tests/test_fast.py", "tests/test_compiled_loop.py",
                    "tests/test_fmu_edges.py"]),
@@ -57,14 +58,14 @@ MUTANTS = [
            "t->Jn[1] * t->Dh1[1] + t->pen_dd0 + 2 * a", "t->Jn[1] * t->Dh1[1] + 2 * a"),
     Mutant("plant.c", "a wrong index (RK4's last stage)",
            "+ 2.0 * (k2[i] + k3[i]) + k4[i])", "+ 2.0 * (k2[i] + k3[i]) + k1[i])"),
-    Mutant("plant.c", "an off-by-one (divergence check skips the last speed)",
+    Mutant("plant_advance.c", "an off-by-one (divergence check skips the last speed)",
            "for (i = 4; i < 8; i++)\n        if (fabs(Y[i]) > omega_max)",
            "for (i = 4; i < 7; i++)\n        if (fabs(Y[i]) > omega_max)"),
-    Mutant("plant.c", "a check removed (an impact is always taken as staying in contact)",
+    Mutant("plant_advance.c", "a check removed (an impact is always taken as staying in contact)",
            "*contact = fjr_plant_force(p, Y, 1) >= 0.0;", "*contact = 1;"),
-    Mutant("plant.c", "a value not corrected (impact keeps q2')",
+    Mutant("plant_advance.c", "a value not corrected (impact keeps q2')",
            "    Y[5] = Y[5] - t.DJn[1] * Jn_qd / Jn_DJn;\n", ""),
-    Mutant("plant.c", "a value not stored (the contact mode after the step)",
+    Mutant("plant_advance.c", "a value not stored (the contact mode after the step)",
            "    *contact = (double)c;\n", ""),
     Mutant("setup.c", "a dropped term (preload of motor 2)",
            "Y[3] = q2 + Jn[1] * f0 / r->k2;", "Y[3] = q2;"),

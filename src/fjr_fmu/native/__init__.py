@@ -59,8 +59,8 @@ import numpy as np
 from . import layout
 
 SOURCES = tuple(Path(__file__).with_name(n)
-                for n in ("kernels.c", "plant.c", "arm.c", "setup.c", "fast.c", "master.c",
-                          "noise.c", "fjr_math.c", "guard.c"))
+                for n in ("kernels.c", "plant.c", "plant_advance.c", "arm.c", "setup.c", "fast.c",
+                          "master.c", "noise.c", "fjr_math.c", "guard.c"))
 SOURCE = SOURCES[0]
 SHIPPED = Path(__file__).with_name("fjr_kernels.so")     # where the FMU build puts it
 CFLAGS = ["-shared", "-fPIC", "-O2", "-ffp-contract=off", "-Wall", "-Werror"]
