@@ -99,7 +99,7 @@ double fjr_value(const fjr_instance_t *s, const char *name);
 const char *fjr_text(const fjr_instance_t *s, const char *name);
 int fjr_choice(const fjr_instance_t *s, const char *name);
 const char *fjr_r(double x);                /* Python's repr, in a rotating buffer */
-/* component.c (the three components) */
+/* component.c, component_step.c (the three components) */
 extern const char *const FJR_GAINS[6];
 int fjr_build(fjr_instance_t *s, const char *what);
 void fjr_arm_fast(fjr_instance_t *s);
