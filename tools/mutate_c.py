@@ -43,8 +43,9 @@ LAYERS = {
                   ["tests/test_plant_advance.py", "tests/test_kernels.py", "tests/test_setup.py",
                    "tests/test_noise.py", "tests/test_fast.py", "tests/test_compiled_loop.py",
                    "tests/test_fmu_edges.py"]),
-    "C FMI layer": (("fmi2.c", "instance.c", "instance_state.c", "component.c",
-                     "component_step.c", "validate.c", "validate_text.c", "validate_classes.c"),
+    "C FMI layer": (("fmi2.c", "instance.c", "instance_variables.c", "instance_state.c",
+                     "component.c", "component_step.c", "validate.c", "validate_text.c",
+                     "validate_classes.c"),
                     ["tests/test_fmu_edges.py", "tests/test_standalone.py"]),
 }
 

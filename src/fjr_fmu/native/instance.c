@@ -2,10 +2,12 @@
  * call, so the standalone FMUs answer as the pythonfmu FMUs do, bit for bit
  * and message for message. Every number comes from the same kernels
  * (kernels.c, plant.c, arm.c, setup.c, fast.c), each component's part from
- * component.c (the slaves of fmus/); what is here is the bookkeeping every
- * component shares: the variables, the checks of each FMI call, when the
- * model is built and the start outputs computed, the first-step hold, the
- * n samples of a step, and the errors.
+ * component.c and component_step.c (the slaves of fmus/); what is here is
+ * the bookkeeping every component shares: the checks of each FMI call,
+ * when the model is built and the start outputs computed, the first-step
+ * hold, the n samples of a step, and the errors. The variables (by name,
+ * read and set) are instance_variables.c's; instance_internal.h is what
+ * the two share.
  */
 #include <math.h>
 #include <stdarg.h>
@@ -14,44 +16,10 @@
 #include <string.h>
 
 #include "instance.h"
+#include "instance_internal.h"
 #include "noise.h"
 
 int fjr_fast_step(fjr_fast_t *f, double t, double h);
-
-enum { OK = 0, FAILED = 1 };
-
-/* --- variables ------------------------------------------------------------- */
-
-int fjr_find(const fjr_description_t *d, const char *name)
-{
-    int vr;
-    for (vr = 0; vr < d->n_vars; vr++)
-        if (!strcmp(d->vars[vr].name, name)) return vr;
-    return -1;
-}
-
-/* the value of parameter or input `name` (a name the description lacks is
-   a build error that the tests catch: NaN fails every check) */
-double fjr_value(const fjr_instance_t *s, const char *name)
-{
-    int vr = fjr_find(s->d, name);
-    return vr < 0 ? NAN : s->values[vr];
-}
-
-const char *fjr_text(const fjr_instance_t *s, const char *name)
-{
-    int vr = fjr_find(s->d, name);
-    return vr < 0 || !s->strings[vr] ? "" : s->strings[vr];
-}
-
-int fjr_choice(const fjr_instance_t *s, const char *name)
-{
-    int vr = fjr_find(s->d, name), i;
-    const char *const *c = vr < 0 ? NULL : s->d->vars[vr].choices;
-    for (i = 0; c && c[i]; i++)
-        if (!strcmp(c[i], fjr_text(s, name))) return i;
-    return -1;
-}
 
 /* --- messages ---------------------------------------------------------------- */
 
@@ -90,7 +58,7 @@ int fjr_fail(fjr_instance_t *s, const char *what, const char *fmt, ...)
     return FAILED;
 }
 
-static int ok(fjr_instance_t *s)
+int ok(fjr_instance_t *s)
 {
     s->values[s->d->status_vr] = 0;
     return OK;
@@ -136,7 +104,7 @@ static void remember_start(fjr_instance_t *s)
 /* The model, built again only when a parameter changed since it was; the
    start outputs, computed again only then or when an input they use
    changed. */
-static int initialise(fjr_instance_t *s)
+int initialise(fjr_instance_t *s)
 {
     int fresh = s->core.kind < 0 || !s->start_valid || parameters_changed(s);
     if (!fresh && !start_inputs_changed(s)) return OK;
@@ -252,95 +220,6 @@ int fjr_do_step(fjr_instance_t *s, double t, double h)
 {
     s->step_t = t;
     return step(s, t, h, STEP) ? FAILED : ok(s);
-}
-
-/* --- reading and setting variables ---------------------------------------------- */
-
-static int known(fjr_instance_t *s, int type, const unsigned *vr, size_t n, const char *what)
-{
-    static const char *const names[] = {"Real", "Integer", "Boolean", "String"};
-    size_t i;
-    for (i = 0; i < n; i++)
-        if (vr[i] >= (unsigned)s->d->n_vars || s->d->vars[vr[i]].type != type) {
-            snprintf(s->message, sizeof s->message, "%s: %s failed: no %s variable has the value "
-                     "reference %u", s->name, what, names[type], vr[i]);
-            if (s->log) s->log(s, 3, s->message);
-            return 0;
-        }
-    return 1;
-}
-
-int fjr_get(fjr_instance_t *s, int type, const unsigned *vr, size_t n, double *out)
-{
-    size_t i;
-    if (!known(s, type, vr, n, "reading variables")) return FAILED;
-    if (s->initialising)
-        for (i = 0; i < n; i++)
-            if (s->d->vars[vr[i]].causality == FJR_C_OUTPUT) {
-                void (*log)(fjr_instance_t *, int, const char *) = s->log;
-                double status = s->values[s->d->status_vr];
-                s->log = NULL;              /* reported by exitInitializationMode */
-                initialise(s);
-                s->log = log;
-                s->values[s->d->status_vr] = status;
-                break;
-            }
-    for (i = 0; i < n; i++) out[i] = s->values[vr[i]];
-    return OK;
-}
-
-int fjr_get_string(fjr_instance_t *s, const unsigned *vr, size_t n, const char **out)
-{
-    size_t i;
-    if (!known(s, FJR_T_STRING, vr, n, "reading variables")) return FAILED;
-    for (i = 0; i < n; i++) out[i] = s->strings[vr[i]] ? s->strings[vr[i]] : "";
-    return OK;
-}
-
-/* Component._check_settable: a fixed parameter may not change once
-   initialised. */
-static int settable(fjr_instance_t *s, const unsigned *vr, size_t n)
-{
-    char fixed[1024] = "";
-    size_t i;
-    int bad = 0;
-    if (s->core.kind < 0 || s->initialising) return 1;
-    for (i = 0; i < n; i++) {
-        const fjr_variable_t *v = &s->d->vars[vr[i]];
-        if (v->causality != FJR_C_PARAMETER || v->tunable) continue;
-        if (bad++) strncat(fixed, ", ", sizeof fixed - strlen(fixed) - 1);
-        strncat(fixed, v->name, sizeof fixed - strlen(fixed) - 1);
-    }
-    if (!bad) return 1;
-    fjr_fail(s, "setting variables", "%s cannot change after initialisation: fixed parameters "
-         "(tunable: %s)", fixed, !strcmp(s->d->name, "controller") ? "gains.*" : "none");
-    return 0;
-}
-
-int fjr_set(fjr_instance_t *s, int type, const unsigned *vr, size_t n, const double *in_)
-{
-    size_t i;
-    if (!known(s, type, vr, n, "setting variables") || !settable(s, vr, n)) return FAILED;
-    if (type == FJR_T_REAL)
-        for (i = 0; i < n; i++)
-            if (s->d->vars[vr[i]].causality == FJR_C_PARAMETER && !isfinite(in_[i]))
-                return fjr_fail(s, "setting variables", "%s = %s: not a finite number",
-                            s->d->vars[vr[i]].name, fjr_r(in_[i]));
-    for (i = 0; i < n; i++) s->values[vr[i]] = in_[i];
-    return ok(s);
-}
-
-int fjr_set_string(fjr_instance_t *s, const unsigned *vr, size_t n, const char *const *in_)
-{
-    size_t i;
-    if (!known(s, FJR_T_STRING, vr, n, "setting variables") || !settable(s, vr, n)) return FAILED;
-    for (i = 0; i < n; i++) {
-        char *copy = strdup(in_[i] ? in_[i] : "");
-        if (!copy) return fjr_fail(s, "setting variables", "out of memory");
-        free(s->strings[vr[i]]);
-        s->strings[vr[i]] = copy;
-    }
-    return ok(s);
 }
 
 /* --- instances --------------------------------------------------------------------- */

@@ -1,9 +1,10 @@
 /* One instance of a standalone FMU, whichever of the three components it
  * is: what fmi.Component and the slaves in fmus/ do in Python, in C
- * (instance.c), over the component's description (description.h, generated
- * from the declarations) and the same kernels the pythonfmu FMUs run
- * (kernels.c, arm.c, setup.c, fast.c). fmi2.c puts the FMI 2.0 functions in
- * front of it, once for all three.
+ * (instance.c, instance_variables.c, component.c, component_step.c,
+ * instance_state.c), over the component's description (description.h,
+ * generated from the declarations) and the same kernels the pythonfmu FMUs
+ * run (kernels.c, arm.c, setup.c, fast.c). fmi2.c puts the FMI 2.0
+ * functions in front of it, once for all three.
  */
 #ifndef FJR_INSTANCE_H
 #define FJR_INSTANCE_H
@@ -92,7 +93,11 @@ fjr_instance_t *fjr_instance_new(const fjr_description_t *d, const fjr_io_t *io,
 void fjr_instance_free(fjr_instance_t *s);
 void fjr_instance_reset(fjr_instance_t *s);
 
-/* Within the instance's sources: instance.c (what every component shares) */
+/* What the instance's functions return (the calls below and those of its sources) */
+enum { OK = 0, FAILED = 1 };
+
+/* Within the instance's sources: instance.c and instance_variables.c (what
+   every component shares) */
 int fjr_fail(fjr_instance_t *s, const char *what, const char *fmt, ...);
 int fjr_find(const fjr_description_t *d, const char *name);
 double fjr_value(const fjr_instance_t *s, const char *name);
