@@ -71,7 +71,7 @@ static void gains_of(const fjr_instance_t *s, fjr_gains_t *g)
 /* The rest state at A of (robot, wall, task): Setup's checks first, as
    Setup(...) makes them in Python. */
 int rest(fjr_instance_t *s, const char *what, const fjr_robot_t *r, int payload,
-                double Y[8], double *contact)
+         double Y[8], double *contact)
 {
     char msg[1024];
     fjr_wall_t w;

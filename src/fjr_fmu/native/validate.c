@@ -57,7 +57,7 @@ int find_field(const fjr_description_t *d, int group, const char *field)
 
 /* str of a Range (validated.Range.__str__, _number) */
 void range_into(double lo, double hi, int lo_open, int hi_open, int lo_int, int hi_int,
-                       text_t *t)
+                text_t *t)
 {
     add(t, lo_open || lo == -INFINITY ? "(" : "[");
     (lo_int ? int_into : g_into)(lo, t);
