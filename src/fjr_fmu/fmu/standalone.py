@@ -38,8 +38,9 @@ NATIVE = Path(native.__file__).parent
 # the FMI layer, the instance and the parameter checks, on top of the kernels
 # every FMU runs (native.SOURCES, but the co-simulation master's loop and
 # its crash guard, which is POSIX)
-SOURCES = ("fmi2.c", "instance.c", "instance_variables.c", "component.c", "component_step.c",
-           "instance_state.c", "validate.c", "validate_text.c", "validate_classes.c") + tuple(
+SOURCES = ("fmi2.c", "fmi2_states.c", "instance.c", "instance_variables.c", "component.c",
+           "component_step.c", "instance_state.c", "validate.c", "validate_text.c",
+           "validate_classes.c") + tuple(
     p.name for p in native.SOURCES if p.name not in ("master.c", "guard.c"))
 FLAGS = ["-shared", "-O2", "-ffp-contract=off", "-std=c99", "-Wall", "-Werror"]
 # platform -> (compiler, its Debian package, binary suffix, flags, libraries)

@@ -10,31 +10,22 @@
  * format string); FMU states are handles the instance keeps, so a freed
  * state or another instance's is refused without being touched; a
  * deserialised state is checked before its handle is handed out.
+ *
+ * The FMU states' functions are fmi2_states.c's; fmi2_host.h is what the
+ * two share.
  */
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
-#include "fmi2Functions.h"
-#include "instance.h"
+#include "fmi2_host.h"
 
 extern const fjr_description_t fjr_description;
 extern const fjr_io_t fjr_io;
 extern const char fjr_guid[];
 
-typedef struct state_node { fjr_saved_t *saved; struct state_node *next; } state_node_t;
-
-typedef struct {
-    fjr_instance_t *s;
-    fmi2CallbackFunctions cb;
-    int logging;
-    state_node_t *states;           /* the FMU states handed out, not yet freed */
-} host_t;
-
-#define S(c) (((host_t *)(c))->s)
-
-static void emit(const fmi2CallbackFunctions *cb, const char *name, int logging, fmi2Status status,
-                 const char *text)
+void emit(const fmi2CallbackFunctions *cb, const char *name, int logging, fmi2Status status,
+          const char *text)
 {
     char out[2 * FJR_MESSAGE + 8];
     size_t k = 0;
@@ -54,7 +45,7 @@ static void log_instance(fjr_instance_t *s, int status, const char *message)
     emit(&h->cb, s->name, h->logging, (fmi2Status)status, message);
 }
 
-static fmi2Status status(int failed) { return failed ? fmi2Error : fmi2OK; }
+fmi2Status status(int failed) { return failed ? fmi2Error : fmi2OK; }
 
 FMI2_Export const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 FMI2_Export const char *fmi2GetVersion(void) { return fmi2Version; }
@@ -89,16 +80,6 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2St
         return NULL;
     }
     return h;
-}
-
-static void free_states(host_t *h)
-{
-    while (h->states) {
-        state_node_t *next = h->states->next;
-        fjr_state_free(h->states->saved);
-        free(h->states);
-        h->states = next;
-    }
 }
 
 FMI2_Export void fmi2FreeInstance(fmi2Component c)
@@ -275,114 +256,4 @@ FMI2_Export fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2V
 {
     (void)u, (void)nu, (void)z, (void)nz, (void)du, (void)dz;
     return refuse(c, "fmi2GetDirectionalDerivative");
-}
-
-/* --- FMU states ------------------------------------------------------------------------ */
-
-static state_node_t *handed(host_t *h, fmi2FMUstate state)
-{
-    state_node_t *node;
-    for (node = h->states; node; node = node->next)
-        if (node->saved == state) return node;
-    return NULL;
-}
-
-static fmi2Status hand_out(host_t *h, fjr_saved_t *saved, fmi2FMUstate *state)
-{
-    state_node_t *node;
-    if (!saved) return fmi2Error;
-    node = malloc(sizeof *node);
-    if (!node) {
-        fjr_state_free(saved);
-        return fmi2Error;
-    }
-    node->saved = saved, node->next = h->states, h->states = node;
-    *state = saved;
-    return fmi2OK;
-}
-
-/* The shim's words for a handle that is not one of this instance's: it is
-   compared, never read. */
-static fmi2Status unknown_state(fmi2Component c, const char *call, fmi2FMUstate state)
-{
-    host_t *h = c;
-    char text[512];
-    snprintf(text, sizeof text, "%s: %s: %p is not a live FMU state of this instance (freed, "
-             "of another instance or FMU, or never made)", h->s->name, call, state);
-    emit(&h->cb, h->s->name, h->logging, fmi2Error, text);
-    return fmi2Error;
-}
-
-FMI2_Export fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
-{
-    host_t *h = c;
-    state_node_t *node;
-    if (!c || !state) return fmi2Error;
-    if (*state) {                                   /* FMI 2.0: overwrite a state of ours */
-        node = handed(h, *state);
-        if (!node) return unknown_state(c, "fmi2GetFMUstate", *state);
-        fjr_state_save(h->s, node->saved);
-        return fmi2OK;
-    }
-    return hand_out(h, fjr_state_save(h->s, NULL), state);
-}
-
-FMI2_Export fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
-{
-    state_node_t *node;
-    if (!c) return fmi2Error;
-    node = handed(c, state);
-    if (!node) return unknown_state(c, "fmi2SetFMUstate", state);
-    return status(fjr_state_restore(S(c), node->saved));
-}
-
-FMI2_Export fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
-{
-    host_t *h = c;
-    state_node_t **at;
-    if (!c || !state) return fmi2Error;
-    if (!*state) return fmi2OK;
-    for (at = &h->states; *at; at = &(*at)->next)
-        if ((*at)->saved == *state) {
-            state_node_t *node = *at;
-            *at = node->next;
-            fjr_state_free(node->saved);
-            free(node);
-            *state = NULL;
-            return fmi2OK;
-        }
-    return unknown_state(c, "fmi2FreeFMUstate", *state);
-}
-
-FMI2_Export fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size)
-{
-    state_node_t *node;
-    if (!c || !size) return fmi2Error;
-    node = handed(c, state);
-    if (!node) return unknown_state(c, "fmi2SerializedFMUstateSize", state);
-    *size = fjr_state_size(node->saved);
-    return fmi2OK;
-}
-
-FMI2_Export fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[],
-                                             size_t size)
-{
-    state_node_t *node;
-    if (!c || !bytes) return fmi2Error;
-    node = handed(c, state);
-    if (!node) return unknown_state(c, "fmi2SerializeFMUstate", state);
-    if (size < fjr_state_size(node->saved)) {
-        fjr_fail(S(c), "serialising an FMU state", "%zu bytes are too few: it takes %zu", size,
-                 fjr_state_size(node->saved));
-        return fmi2Error;
-    }
-    fjr_state_bytes(node->saved, (unsigned char *)bytes, size);
-    return fmi2OK;
-}
-
-FMI2_Export fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size,
-                                               fmi2FMUstate *state)
-{
-    if (!c || !state || (size && !bytes)) return fmi2Error;
-    return hand_out(c, fjr_state_from_bytes(S(c), (const unsigned char *)bytes, size), state);
 }
