@@ -1,7 +1,8 @@
 /* What the shim's files share: fjr_shim.c (loading, instantiation, the
- * calls forwarded to pythonfmu and the fast path), python.c (the
- * interpreter and its C API), states.c (FMU state handles). Private to the
- * shim: nothing here is visible to the host (INTERNAL). */
+ * calls forwarded to pythonfmu and the fast path), host.c (the host's
+ * logger, the resource URI), python.c (the interpreter and its C API),
+ * states.c (FMU state handles). Private to the shim: nothing here is
+ * visible to the host (INTERNAL). */
 #ifndef FJR_SHIM_H
 #define FJR_SHIM_H
 
@@ -50,7 +51,11 @@ typedef struct {
 INTERNAL int load(void);
 INTERNAL void to_python(fmi2Component c);
 INTERNAL fmi2Status checked(fmi2Component c, fmi2Status s);
+/* host.c */
 INTERNAL void shim_log(instance_t *c, fmi2Status status, const char *fmt, ...);
+INTERNAL void filtered_logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
+                              fmi2String category, fmi2String message, ...);
+INTERNAL const char *resource_path(const char *uri, char *out, size_t n, const char **why);
 /* python.c */
 INTERNAL void load_libpython(void);
 INTERNAL fjr_fast_t *take_fast(void);
