@@ -96,7 +96,7 @@ MUTANTS = [
     Mutant("validate.c", "a bound tightened (a closed upper bound taken as open)",
            "var->hi_open ? x < var->hi : x <= var->hi", "var->hi_open ? x < var->hi : x < var->hi"),
     Mutant("instance.c", "a check removed (a stretched arm after t0)",
-           "        if (c->k != 0) return fjr_fail(s, what, \"%s\", stretched(s));\n", ""),
+           "        if (c->k != 0) return fjr_fail(s, what, \"%s\", fjr_stretched(s));\n", ""),
     Mutant("instance.c", "a check removed (a NaN input)",
            "if (isfinite(s->values[vr])) continue;", "continue;"),
     Mutant("instance.c", "a wrong count (one sample for a step of n sample times)",
