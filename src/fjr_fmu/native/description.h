@@ -7,8 +7,9 @@
  * The table itself is generated, one per component, from the Python
  * declarations (fjr_fmu.fmu.description.c_source: components.py,
  * declaration.py and the dataclasses of model/parameters.py); nothing here
- * lists a variable. validate.c checks parameter values against it with the
- * Python's own messages (model/validated.py, model/parameters.py).
+ * lists a variable. validate.c (with validate_text.c, validate_classes.c)
+ * checks parameter values against it with the Python's own messages
+ * (model/validated.py, model/parameters.py).
  */
 #ifndef FJR_DESCRIPTION_H
 #define FJR_DESCRIPTION_H
@@ -52,7 +53,7 @@ typedef struct {
 /* The component's own table (its generated source defines it). */
 extern const fjr_description_t fjr_description;
 
-/* --- validate.c ---------------------------------------------------------------
+/* --- validate.c; fjr_repr, fjr_fmu_names, fjr_format_g, fjr_repr_string: validate_text.c
  * `values[vr]` holds every Real, Integer (exactly, as a double) and Boolean,
  * `strings[vr]` every String (NULL reads as ""). Each check returns 0 if
  * the values pass, else 1 with `msg` (`size` bytes, always terminated,

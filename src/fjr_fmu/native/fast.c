@@ -5,7 +5,8 @@
  * and writes are kernels.h's _in_t and _out_t, mapped by name
  * (fjr_fmu.fmu.fast); its arrays are the _args_t.
  *
- * Compiled with kernels.c, plant.c, arm.c into one library (fjr_fmu.native).
+ * Compiled with kernels.c, plant.c, plant_advance.c, arm.c into one library
+ * (fjr_fmu.native).
  */
 #include <math.h>
 #include <string.h>

@@ -1,6 +1,7 @@
 /* The FMI 2.0 co-simulation functions of the standalone FMUs, written once
- * for all three components: each binary is this file, the instance
- * (instance.c, component.c, instance_state.c), the kernels, and its component's
+ * for all three components: each binary is this file (and fmi2_states.c),
+ * the instance (instance.c, instance_variables.c, component.c,
+ * component_step.c, instance_state.c), the kernels, and its component's
  * generated description (fjr_description, fjr_io, fjr_guid). Nothing here
  * knows a robot; everything a call does is the instance's.
  *

@@ -1,7 +1,7 @@
 /* The per-step kernels in C: the Kalman step of the integrator chains
- * (here); the plant's whole step, with its contact events, and its RK4
- * step, contact force and end effector (plant.c); the transform estimator
- * and the controller's sample (arm.c).
+ * (here); the plant's whole step, with its contact events
+ * (plant_advance.c), and its RK4 step, contact force and end effector
+ * (plant.c); the transform estimator and the controller's sample (arm.c).
  *
  * The Python is the reference: model/arm.py's jets (X, J, D, C, W,
  * inverse_dynamics, link_acceleration) and, on top of them, plant.py,

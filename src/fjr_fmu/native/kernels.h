@@ -85,7 +85,8 @@ typedef struct {
     fjr_sample_t *out;
 } fjr_controller_args_t;
 
-/* --- the kernels (plant.c, kernels.c, arm.c), as fast.c and fjr_fmu.native call them */
+/* --- the kernels (plant.c, plant_advance.c, kernels.c, arm.c), as fast.c and
+   fjr_fmu.native call them */
 
 double fjr_plant_force(const fjr_plant_t *p, const double *Y, int contact);
 void fjr_plant_end_effector(const fjr_plant_t *p, const double *Y, double *X);
