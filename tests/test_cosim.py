@@ -344,10 +344,11 @@ def test_build_says_one_line_per_fmu_as_it_is_written(tmp_path, capsys, monkeypa
     monkeypatch.setattr(standalone, "compilers", lambda: {"linux64": "cc"})
     monkeypatch.setattr(standalone, "missing_platforms", lambda: [left_out])
 
-    def build_one(d, dest, platforms, tmp):
-        (dest / f"{d.identifier}.fmu").write_bytes(b"")
+    def build_one(d, dest, platforms, tmp, binary):
+        (dest / f"{d.identifier}.fmu").write_bytes(binary(d, "linux64"))
         return dest / f"{d.identifier}.fmu"
     monkeypatch.setattr(standalone, "build_one_standalone", build_one)
+    monkeypatch.setattr(standalone, "compile_binary", lambda d, platform: b"")
     dest = tmp_path / "standalone"
     assert main(["build", "--standalone", str(dest)]) == 0
     said = capsys.readouterr()

@@ -24,6 +24,7 @@ import shutil
 import subprocess
 import tempfile
 import zipfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
@@ -140,14 +141,17 @@ def model_description(pythonfmu_xml: bytes, identifier: str) -> bytes:
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
 
-def build_one_standalone(declaration, dest: Path, platforms: list[str], descriptions: Path) -> Path:
+def build_one_standalone(declaration, dest: Path, platforms: list[str], descriptions: Path,
+                         binary=compile_binary) -> Path:
+    """``declaration``'s FMU in ``dest``; ``binary(declaration, platform)``
+    gives its binaries (compile_binary, or a compile already under way)."""
     with zipfile.ZipFile(build_one(declaration.identifier, descriptions)) as z:
         xml = z.read("modelDescription.xml")
     entries = {"modelDescription.xml": model_description(xml, declaration.identifier)}
     for platform in platforms:
         suffix = PLATFORMS[platform][2]
         entries[f"binaries/{platform}/{declaration.identifier}{suffix}"] = \
-            compile_binary(declaration, platform)
+            binary(declaration, platform)
     target = dest / f"{declaration.identifier}.fmu"
     write_archive(entries, target)
     return target
@@ -167,9 +171,18 @@ def build_all_standalone(dest: str | Path = "build/standalone", progress=None,
         if notice:
             notice(line)
     built = []
-    with tempfile.TemporaryDirectory(prefix="fjr_descriptions_") as tmp:
+    # the compilers run side by side, one process per binary (a build takes
+    # half the time on two cores); meanwhile, in this process, the pythonfmu
+    # builds that give the model descriptions, one after another
+    with tempfile.TemporaryDirectory(prefix="fjr_descriptions_") as tmp, \
+            ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+        compiling = {(d.identifier, p): pool.submit(compile_binary, d, p)
+                     for d in LOOP for p in platforms}
+
+        def binary(declaration, platform):
+            return compiling[declaration.identifier, platform].result()
         for d in LOOP:
-            built.append(build_one_standalone(d, dest, platforms, Path(tmp)))
+            built.append(build_one_standalone(d, dest, platforms, Path(tmp), binary))
             if progress:
                 progress(built[-1])
     return built
