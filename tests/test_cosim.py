@@ -403,7 +403,7 @@ def test_plot_titles_a_runs_figures_with_its_scenario_as_run_plot_does(system, t
 ])
 def test_an_fmu_failure_is_its_logged_words_or_else_its_status(logs, status, why):
     from fjr_fmu.cosim.execution import _why
-    from fjr_fmu.cosim.slave import Slave
+    from fjr_fmu.cosim.fmu import Slave
     from fjr_fmu.cosim.transfer import call_error
     slave = Slave("plant", None, None, "", {}, logs=logs)
     assert _why(slave, call_error("fmi2DoStep", status)) == why
