@@ -117,6 +117,7 @@ def test_run_into_a_closed_pipe_ends_quietly_with_its_results_whole(system, tmp_
     assert len(load_csv(out)[1]) == 51          # 0.05 s at the SSD's 1 ms, both ends
 
 
+@pytest.mark.slow
 def test_a_sweep_takes_an_upper_case_csv_suffix(system, tmp_path, scratch, capsys):
     """`run -o R.CSV` is a CSV; so is `sweep -o SW.CSV` (it was refused)."""
     out = tmp_path / "SW.CSV"

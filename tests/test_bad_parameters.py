@@ -40,6 +40,7 @@ KP_REFUSED = ("controller: gains.kp = -1.0 is outside the allowed range (0, 1e+7
               "sliding-surface gain (at initialisation, t = 0 s)")
 
 
+@pytest.mark.slow
 def test_an_out_of_range_gain_is_one_line_in_run_and_in_a_sweeps_row(system, tmp_path, scratch,
                                                                      capsys):
     # a new user's first hour: one line, not the message wrapped three times
@@ -122,6 +123,7 @@ def test_a_sampler_refuses_a_step_size_it_was_not_designed_for(system, tmp_path,
     assert out.read_text().splitlines()[-1].startswith("# incomplete:")    # the row at t = 0 kept
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", bounds.CASES, ids=str)
 def test_each_bound_accepted_where_closed_and_the_next_value_refused_by_run_set(
         system, tmp_path, scratch, capsys, case):

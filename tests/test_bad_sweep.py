@@ -116,6 +116,7 @@ def resume(system, out, *options) -> int:
     return main(["sweep", str(system), "-o", str(out), "--resume", *options])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("options, fragment", [
     (["--stop-time", "0.02", "--vary", "plant.noise.seed=1:2"], "--stop-time: 0.01 there, 0.02 here"),
     (FINISHED + ["--set", "plant.payload.m=0.5"], "--set: none there, plant.payload.m=0.5 here"),
@@ -220,6 +221,7 @@ class Silent:
             s.close()
 
 
+@pytest.mark.slow
 def test_a_scheduler_that_never_answers_times_out_and_leaves_no_file(system, tmp_path, scratch,
                                                                       capsys, monkeypatch):
     """Issue 23, items 8 and 3: dask's Client waited for the handshake for

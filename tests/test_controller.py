@@ -59,6 +59,7 @@ def test_switching_term_drives_S_towards_zero():
     assert S_f_rate == pytest.approx(-g.Kd_f * sat(out.S_f / g.phi_f), rel=1e-6)
 
 
+@pytest.mark.slow
 def test_default_switching_gains_are_the_eq52_bound_for_the_payload():
     # Gains' defaults are the bound for the paper's uncertainty (0.98 kg
     # block, controller nominal), reaching rates 5 m/s^4 and 30 N/s^2,

@@ -330,6 +330,7 @@ def test_run_with_plot_draws_the_figures(system, tmp_path, capsys):
     assert said.err == ""
 
 
+@pytest.mark.slow
 def test_build_says_one_line_per_fmu_as_it_is_written(tmp_path, capsys, monkeypatch):
     from fjr_fmu.fmu import build, standalone
     dest = tmp_path / "build"
@@ -372,6 +373,7 @@ def _titles(monkeypatch, argv) -> list[str]:
     return titles
 
 
+@pytest.mark.slow
 def test_plot_titles_a_runs_figures_with_its_scenario_as_run_plot_does(system, tmp_path,
                                                                        monkeypatch):
     pytest.importorskip("matplotlib")

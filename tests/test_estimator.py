@@ -52,6 +52,7 @@ def test_kalman_gain_converges_to_the_discrete_riccati_solution():
     assert not np.allclose(kf.gain[0], kf.gain[1], rtol=1e-3)
 
 
+@pytest.mark.slow
 def test_error_covariance_matches_the_predicted_one():
     # A well-conditioned chain so the noise can be sampled exactly. Errors
     # are correlated over ~1/(cross-over) samples; with 100k samples the

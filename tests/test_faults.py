@@ -138,6 +138,7 @@ def _first_diverging_step(kp: float) -> tuple[int, str]:
     raise AssertionError(f"kp = {kp} did not diverge")
 
 
+@pytest.mark.slow
 def test_a_diverging_loop_is_reported_at_its_first_bad_step(system, tmp_path, scratch, capsys):
     # kp = 100 instead of 25: the closed loop is unstable and a motor speed
     # passes Integration.omega_max (1000 rad/s; the task peaks at 1.4 rad/s)

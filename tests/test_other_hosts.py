@@ -87,6 +87,7 @@ class _ParameterSet:                          # what simulate_ssp reads of an ss
                            for name, value in values.items()]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("flavour", ["system", "standalone_system"])
 @pytest.mark.parametrize("scenario", ["exp1", "exp2"])
 def test_fmpy_simulate_ssp_runs_the_task(flavour, scenario, tmp_path, monkeypatch, request):
@@ -140,6 +141,7 @@ def _initialise_with_no_transfer(slaves, scenario, logs=None):
         fmu.exitInitializationMode()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["exp1", "exp2"])
 def test_a_plain_fmpy_jacobi_loop_runs_the_task(system, fmus, scenario, tmp_path):
     # instantiate, setupExperiment, the parameter set, enter and exit
