@@ -349,7 +349,8 @@ def test_build_says_one_line_per_fmu_as_it_is_written(tmp_path, capsys, monkeypa
         (dest / f"{d.identifier}.fmu").write_bytes(binary(d, "linux64"))
         return dest / f"{d.identifier}.fmu"
     monkeypatch.setattr(standalone, "build_one_standalone", build_one)
-    monkeypatch.setattr(standalone, "compile_binary", lambda d, platform: b"")
+    monkeypatch.setattr(standalone, "compile_objects", lambda platform, folder: [])
+    monkeypatch.setattr(standalone, "compile_binary", lambda d, platform, objects: b"")
     dest = tmp_path / "standalone"
     assert main(["build", "--standalone", str(dest)]) == 0
     said = capsys.readouterr()

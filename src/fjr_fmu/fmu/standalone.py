@@ -108,27 +108,48 @@ def missing_platforms() -> list[str]:
             for p, spec in PLATFORMS.items() if not shutil.which(spec[0])]
 
 
-def compile_binary(declaration, platform: str) -> bytes:
-    """The FMU binary of ``declaration`` for ``platform``; a compile error is a
-    BuildError with the compiler's message."""
+def _compiler(platform: str):
+    """(compiler, flags, suffix, libraries) of ``platform``; BuildError naming
+    the package where its compiler is missing."""
     from ..model.sensors import BLOCK
     cc, package, suffix, flags, libs = PLATFORMS[platform]
     if shutil.which(cc) is None:
         raise BuildError(f"no C compiler {cc} for {platform} (apt-get install {package})")
     import fmpy
     headers = Path(fmpy.__file__).parent / "c-code"
+    return cc, [*FLAGS, *flags, f"-I{headers}", f"-I{NATIVE}", f"-DFJR_NOISE_BLOCK={BLOCK}"], suffix, libs
+
+
+def _run(cmd: list[str], cwd: str, what: str) -> None:
+    done = subprocess.run(cmd, capture_output=True, text=True, cwd=cwd)
+    if done.returncode:
+        raise BuildError(f"compiling {what} failed:\n{done.stderr.strip()}")
+
+
+def compile_objects(platform: str, folder: Path) -> list[Path]:
+    """SOURCES compiled for ``platform`` into ``folder``, once for the three
+    FMUs (only their tables differ): the object files, in SOURCES' order."""
+    cc, flags, _, _ = _compiler(platform)
+    folder.mkdir(parents=True, exist_ok=True)
+    _run([cc, "-c", *flags, *(str(NATIVE / s) for s in SOURCES)], str(folder),
+         f"the standalone FMUs' C for {platform}")
+    return [folder / f"{Path(s).stem}.o" for s in SOURCES]
+
+
+def compile_binary(declaration, platform: str, objects: list[Path] | None = None) -> bytes:
+    """The FMU binary of ``declaration`` for ``platform``: SOURCES (or their
+    ``objects``, compile_objects) and its generated tables; a compile error
+    is a BuildError with the compiler's message."""
+    cc, flags, suffix, libs = _compiler(platform)
     with tempfile.TemporaryDirectory(prefix="fjr_standalone_") as tmp:
         generated = Path(tmp) / f"{declaration.identifier}_tables.c"
         generated.write_text(generated_source(declaration))
         out = Path(tmp) / f"{declaration.identifier}{suffix}"
         # the generated source by its name alone, from its folder: the same
         # sources give the same bytes (no temporary path in the binary)
-        cmd = [cc, *FLAGS, *flags, f"-I{headers}", f"-I{NATIVE}", f"-DFJR_NOISE_BLOCK={BLOCK}",
-               *(str(NATIVE / s) for s in SOURCES), generated.name, "-o", out.name, *libs]
-        done = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp)
-        if done.returncode:
-            raise BuildError(f"compiling the standalone {declaration.identifier} for {platform} "
-                             f"failed:\n{done.stderr.strip()}")
+        inputs = map(str, objects) if objects else (str(NATIVE / s) for s in SOURCES)
+        _run([cc, *flags, *inputs, generated.name, "-o", out.name, *libs], tmp,
+             f"the standalone {declaration.identifier} for {platform}")
         return out.read_bytes()
 
 
@@ -171,13 +192,14 @@ def build_all_standalone(dest: str | Path = "build/standalone", progress=None,
         if notice:
             notice(line)
     built = []
-    # the compilers run side by side, one process per binary (a build takes
-    # half the time on two cores); meanwhile, in this process, the pythonfmu
-    # builds that give the model descriptions, one after another
+    # the compilers run side by side in processes: the shared C once per
+    # platform, then each FMU's tables and link; meanwhile, in this process,
+    # the pythonfmu builds that give the model descriptions, one after another
     with tempfile.TemporaryDirectory(prefix="fjr_descriptions_") as tmp, \
             ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
-        compiling = {(d.identifier, p): pool.submit(compile_binary, d, p)
-                     for d in LOOP for p in platforms}
+        objects = {p: pool.submit(compile_objects, p, Path(tmp) / p) for p in platforms}
+        compiling = {(d.identifier, p): pool.submit(lambda d, p: compile_binary(
+                         d, p, objects[p].result()), d, p) for d in LOOP for p in platforms}
 
         def binary(declaration, platform):
             return compiling[declaration.identifier, platform].result()
