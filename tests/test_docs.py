@@ -126,17 +126,17 @@ def _run(kind: str, code: str, cwd: Path, env: dict, where: str) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("page", PAGES)
-def test_the_commands_run_as_written(page, copy):
-    """About 1.5 min for all pages here (2 cores, idle): the build (8 s),
-    a dozen runs, seven sweeps."""
+def test_the_commands_run_as_written_page_after_page(copy):
+    """In one test, so that the pages run in order in one copy whichever
+    worker takes it (the README's main job builds what the others use).
+    About 2 min here (2 cores): the build, a dozen runs, seven sweeps."""
     dest, env = copy
-    if page == "README.md":         # the main job, past its installs
-        line = main_job_line()
-        _run("sh", line[line.index("fjr-cosim build"):], dest, env, "README main job")
-        assert (dest / "figures" / "trajectories.png").is_file()
-    for n, (kind, code) in enumerate(blocks(_text(page)), 1):
-        _run(kind, code, dest, env, f"{page}, block {n}")
+    line = main_job_line()              # the main job, past its installs
+    _run("sh", line[line.index("fjr-cosim build"):], dest, env, "README main job")
+    assert (dest / "figures" / "trajectories.png").is_file()
+    for page in PAGES:
+        for n, (kind, code) in enumerate(blocks(_text(page)), 1):
+            _run(kind, code, dest, env, f"{page}, block {n}")
 
 
 def _slug(heading: str) -> str:
