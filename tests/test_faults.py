@@ -241,3 +241,25 @@ def test_a_results_write_that_fails_is_an_error_not_a_silent_gap(tmp_path, monke
             observer.rows(np.zeros((3, 2)))
     with pytest.raises(OSError):
         observer.close()
+
+
+@pytest.mark.parametrize("call", ["setReal", "getReal"])
+def test_a_failed_initial_value_transfer_names_the_component_that_failed(
+        tmp_path, trivial_fmus, monkeypatch, capsys, call):
+    # gain -> integrator: the transfer gets gain.y, then gets and sets
+    # integrator.u; the integrator's call fails (as fmpy reports an
+    # fmi2Error): the error names the integrator, not the first component
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi2 import FMU2Slave
+    real = getattr(FMU2Slave, call)
+
+    def failing(self, *args):
+        if self.instanceName == "integrator":
+            raise FMICallException(f"fmi2{call[0].upper()}{call[1:]}", 3)
+        return real(self, *args)
+    monkeypatch.setattr(FMU2Slave, call, failing)
+    code, out = run_trivial(tmp_path, trivial_fmus, {})
+    err = capsys.readouterr().err
+    assert code == 1 and not out.exists()
+    assert "error: integrator: " in err and "gain" not in err, err
+    assert "(at initial value transfer, t = 0 s)" in err, err

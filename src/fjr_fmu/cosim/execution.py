@@ -226,8 +226,7 @@ class Execution(InitialValues, Stepping):
             self._call(slave, "enterInitializationMode", t, slave.fmu.enterInitializationMode)
             self._call(slave, "setting parameters", t, self._set_parameters, slave, values, t)
         for _ in range(SETTLE_ROUNDS):
-            if not self._call(self.slaves[0], "initial value transfer", t, self._transfer,
-                              self.start_links, t):
+            if not self._transfer(self.start_links, t):
                 break
         else:
             raise MasterError(f"initial values did not settle in {SETTLE_ROUNDS} rounds")

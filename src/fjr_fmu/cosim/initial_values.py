@@ -27,18 +27,24 @@ class InitialValues:
         that stays NaN is no change: the FMU's own checks report it)."""
         changed = False
         for (source, kind), group in _grouped(links, lambda k: (k.source, k.type)):
-            got = self._get(source, [k.source_vr for k in group], kind)
+            got = self._moved(source, t, self._get, source, [k.source_vr for k in group], kind)
             if kind == "Real":
                 got = [k.factor * v + k.offset for k, v in zip(group, got)]
             sent = dict(zip(map(id, group), got))
             for target, into in _grouped(group, lambda k: k.target):
                 values = [sent[id(k)] for k in into]
-                old = self._get(target, [k.target_vr for k in into], kind)
+                vrs = [k.target_vr for k in into]
+                old = self._moved(target, t, self._get, target, vrs, kind)
                 changed = changed or any(
                     a != b and not (kind == "Real" and math.isnan(a) and math.isnan(b))
                     for a, b in zip(old, values))
-                self._setter(target, kind)([k.target_vr for k in into], values)
+                self._moved(target, t, self._setter(target, kind), vrs, values)
         return changed
+
+    def _moved(self, i: int, t: float, fn, *args):
+        """A get or set of the initial value transfer, its failure named
+        after the component ``i`` that failed."""
+        return self._call(self.slaves[i], "initial value transfer", t, fn, *args)
 
     def _set_parameters(self, slave: Slave, values: dict, t: float) -> None:
         """The parameter set's values, one call per type; where one fails,
