@@ -97,5 +97,5 @@ def _initialise_at_extremes(execution, fixed: dict[str, str], varies: list[Vary]
                 execution.reset({**fixed, name: text})
             execution.initialise()
         except Exception as e:
-            what = f"--vary {name}={text}" if name else "the fixed settings (--parameter-set, --set)"
-            raise SpecError(f"{what}: refused at initialisation: {one_line(str(e))}") from None
+            what = f"--vary {name}={text} is" if name else "the fixed settings (--parameter-set, --set) are"
+            raise SpecError(f"{what} refused: {one_line(str(e))}") from None
