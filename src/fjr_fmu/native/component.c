@@ -173,7 +173,7 @@ static int build_controller(fjr_instance_t *s, const char *what)
     return OK;
 }
 
-/* fmi.Component._built: every group checked in order, then the model. */
+/* lifecycle.Lifecycle._built: every group checked in order, then the model. */
 int fjr_build(fjr_instance_t *s, const char *what)
 {
     char msg[1024];

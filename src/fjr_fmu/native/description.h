@@ -63,7 +63,7 @@ extern const fjr_description_t fjr_description;
  */
 
 /* Every group in declaration order, as the FMU builds its parameter
- * dataclasses (fmi.Component._built -> group(g) -> Validated.__post_init__):
+ * dataclasses (lifecycle.Lifecycle._built -> group(g) -> Validated.__post_init__):
  * each field against its Range or choices, then the class's check()
  * (Robot.check); the first failure stops. */
 int fjr_check_groups(const fjr_description_t *d, const double *values,

@@ -1,7 +1,7 @@
 /* The FMUs' fast path, the compiled step (fast.h has its rules): one whole
  * FMU step, what the slaves in fmus/ do in Python, made of the kernels of
  * kernels.c, with the same checks of the communication point and the
- * inputs as fjr_fmu.fmu.fmi.Component._step. The FMU variables it reads
+ * inputs as fjr_fmu.fmu.lifecycle.Lifecycle._step. The FMU variables it reads
  * and writes are kernels.h's _in_t and _out_t, mapped by name
  * (fjr_fmu.fmu.fast); its arrays are the _args_t.
  *
@@ -193,7 +193,7 @@ static int controller_step(fjr_fast_t *f, double t, const fjr_controller_in_t *i
     return 0;
 }
 
-/* One communication step from t (fmi.Component._step): the same checks
+/* One communication step from t (lifecycle.Lifecycle._step): the same checks
  * of the communication point and the inputs, then the component's step.
  * The outputs are written only when the step is taken. */
 int fjr_fast_step(fjr_fast_t *f, double t, double h)

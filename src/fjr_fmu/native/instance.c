@@ -64,7 +64,7 @@ int ok(fjr_instance_t *s)
     return OK;
 }
 
-/* --- initialisation (fmi.Component._initialise) ------------------------------- */
+/* --- initialisation (lifecycle.Lifecycle._initialise) ------------------------------- */
 
 static int changed(const fjr_instance_t *s, int vr)
 {
@@ -135,7 +135,7 @@ int fjr_exit_initialisation(fjr_instance_t *s)
     return initialise(s) ? FAILED : ok(s);
 }
 
-/* --- a communication step (fmi.Component._step and the slaves' advance) ------- */
+/* --- a communication step (lifecycle.Lifecycle._step and the slaves' advance) ------- */
 
 static int advance(fjr_instance_t *s, double t, double h, const char *what)
 {

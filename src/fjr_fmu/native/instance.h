@@ -17,7 +17,7 @@
 #define FJR_NOISE_BLOCK 1000        /* sensors.BLOCK; the build passes it */
 #endif
 #define FJR_MESSAGE 2048
-#define FJR_MAX_SAMPLES 1e7          /* fmi.MAX_SAMPLES: a sampler's samples in one step */
+#define FJR_MAX_SAMPLES 1e7          /* lifecycle.MAX_SAMPLES: a sampler's samples in one step */
 
 /* The component's step variables (kernels.h's _in_t, _out_t) by value
    reference, and the inputs its start outputs use: generated with the

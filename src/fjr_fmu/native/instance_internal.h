@@ -9,7 +9,7 @@
 
 /* A call that succeeded: the status variable 0, OK. */
 FJR_INTERNAL int ok(fjr_instance_t *s);
-/* fmi.Component._initialise: the model and the start outputs, each made
+/* lifecycle.Lifecycle._initialise: the model and the start outputs, each made
    again only when what it comes from changed. */
 FJR_INTERNAL int initialise(fjr_instance_t *s);
 

@@ -4,7 +4,8 @@
  * model: model/validated.py (Validated.__post_init__, fail, Range.__str__,
  * _number), model/parameters.py (Robot.check, Robot.with_payload,
  * Robot.a2_consistent_range, Payload.inertia_increments, Setup.check) and
- * fmu/fmi.py (Component._built, _check_finite, _guard, _fmu_names).
+ * fmu/lifecycle.py (Lifecycle._built) and fmu/fmi.py (Component._check_finite,
+ * _guard, _fmu_names).
  * Every message is first written as the Python raises it ("Robot.l1 = ...")
  * and then renamed as _fmu_names does ("robot.l1 = ..."); numbers are
  * printed as Python prints them (repr, f"{x:g}", str of an int) and
