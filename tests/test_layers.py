@@ -139,3 +139,16 @@ def test_loading_an_fmu_is_one_package_entered_through_its_init():
                              "print(sorted(m for m in sys.modules if 'cosim.fmu' in m))"],
                             capture_output=True, text=True, check=True).stdout
     assert loaded.strip() == "['fjr_fmu.cosim.fmu', 'fjr_fmu.cosim.fmu.unpack']"
+
+
+# numpy's ziggurat tables, copied as numbers: data, not code to read
+TABLES = {PACKAGE / "native" / "noise_tables.h"}
+
+
+def test_every_source_file_is_short_enough_to_read():
+    """Small files with one job each: every .py, .c and .h of the package
+    under 350 lines (the project's rule), numpy's tables apart."""
+    long = {str(p.relative_to(PACKAGE)): n for p in sorted(PACKAGE.rglob("*.[pch]*"))
+            if p.suffix in (".py", ".c", ".h") and "__pycache__" not in p.parts
+            and p not in TABLES and (n := len(p.read_text().splitlines())) > 350}
+    assert not long, f"split these along a seam: {long}"
