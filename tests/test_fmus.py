@@ -613,3 +613,25 @@ def test_the_declarations_make_the_documented_closed_loop(system):
         assert list(config.components) == ["estimator", "controller", "plant"]
     finally:
         config.close()
+
+
+BUILD_AFTER_A_RUN = """
+import sys
+from pathlib import Path
+import fjr_fmu
+from fjr_fmu.fmu.build import build_one
+fjr_fmu.run(sys.argv[1], stop_time=0.002)       # a pythonfmu FMU in this process first
+fmu = build_one("FjrPlant", Path(sys.argv[2]))
+print(fmu)
+"""
+
+
+def test_a_build_after_a_run_in_the_same_process_gives_whole_fmus(system, tmp_path):
+    # a pythonfmu FMU run in-process puts its own copy of pythonfmu (which
+    # has no binaries) first on sys.path; a build after it (a notebook: run,
+    # then build) must still take pythonfmu's binaries
+    done = subprocess.run([sys.executable, "-c", BUILD_AFTER_A_RUN, str(system), str(tmp_path)],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    # the FMU a build in a fresh process wrote, byte for byte (builds are reproducible)
+    assert Path(done.stdout.strip()).read_bytes() == (system.parent / "FjrPlant.fmu").read_bytes()

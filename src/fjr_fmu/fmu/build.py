@@ -74,9 +74,27 @@ def build_all(dest: str | Path = "build", progress=None) -> list[Path]:
 
 
 
-def build_one(identifier: str, dest: Path) -> Path:
-    from pythonfmu.builder import FmuBuilder
+def _fmu_builder():
+    """pythonfmu's FmuBuilder, with the installed pythonfmu's binaries. A
+    pythonfmu FMU run in this process (fjr_fmu.run, then a build) puts the
+    copy of pythonfmu it carries first on sys.path, and that copy has no
+    binaries: its builder would write FMUs without any."""
+    from pythonfmu import builder
+    if not (builder.HERE / "resources" / "binaries").is_dir():
+        from importlib.metadata import PackageNotFoundError, distribution
+        try:
+            installed = Path(distribution("pythonfmu").locate_file("pythonfmu"))
+        except PackageNotFoundError:
+            installed = None
+        if installed is None or not (installed / "resources" / "binaries").is_dir():
+            raise BuildError(f"pythonfmu here ({builder.HERE}) has no binaries to build "
+                             f"FMUs with: pip install pythonfmu")
+        builder.HERE = installed
+    return builder.FmuBuilder
 
+
+def build_one(identifier: str, dest: Path) -> Path:
+    FmuBuilder = _fmu_builder()
     digest = source_hash()
     vendored = f"fjr_fmu_{digest}"
     with tempfile.TemporaryDirectory(prefix="fjr_build_") as tmp:
