@@ -31,10 +31,14 @@ ROOT = Path(__file__).resolve().parents[1]
 # layer -> (its files, the tests that cover it). The layers whose tests
 # build FMUs are left out: a pythonfmu FMU built from the mutated copy would
 # carry mutmut's trampolines into another interpreter state.
+# The model's maths is checked by its slow tests too (whole tasks, the
+# Lagrangian, energy balances): that layer runs them all (SLOW_TOO).
 LAYERS = {
     "model": (["src/fjr_fmu/model/*"],
               ["tests/test_parameters.py", "tests/test_trajectory.py", "tests/test_model.py",
-               "tests/test_plant.py", "tests/test_controller.py", "tests/test_estimator.py"]),
+               "tests/test_plant.py", "tests/test_controller.py", "tests/test_estimator.py",
+               "tests/test_closedloop.py", "tests/test_plant_advance.py", "tests/test_noise.py",
+               "tests/test_setup.py", "tests/test_kernels.py"]),
     "cosim": (["src/fjr_fmu/cosim/ssp_read.py", "src/fjr_fmu/cosim/ssp_config.py",
                "src/fjr_fmu/cosim/ssp_xml.py", "src/fjr_fmu/cosim/ssp_archive.py",
                "src/fjr_fmu/cosim/fmu/unpack.py",
@@ -45,18 +49,24 @@ LAYERS = {
 }
 
 
+SLOW_TOO = {"model"}
+
+
 def _toml_list(items) -> str:
     return "[" + ", ".join(f'"{i}"' for i in items) + "]"
 
 
-def configure(tree: Path, files: list[str], tests: list[str]) -> None:
-    """The layer's files and tests into the copy's [tool.mutmut]."""
+def configure(tree: Path, files: list[str], tests: list[str], slow_too: bool = False) -> None:
+    """The layer's files and tests into the copy's [tool.mutmut]; with
+    ``slow_too`` its slow tests as well (no -m "not slow")."""
     path = tree / "pyproject.toml"
     text = path.read_text()
     if "[tool.mutmut]" not in text:
         raise SystemExit("mutate_py: pyproject.toml has no [tool.mutmut] section")
     text = text.replace("[tool.mutmut]\n", f"[tool.mutmut]\nonly_mutate = {_toml_list(files)}\n"
                         f"pytest_add_cli_args_test_selection = {_toml_list(tests)}\n", 1)
+    if slow_too:
+        text = text.replace(', "-m", "not slow"]', "]", 1)
     path.write_text(text)
 
 
@@ -70,7 +80,7 @@ def results(tree: Path, env) -> dict[str, str]:
 def run_layer(layer: str, only: list[str], keep: bool) -> tuple[int, int, list[str]]:
     files, tests = LAYERS[layer]
     tree = scratch_tree("fjr_mutate_py_")
-    configure(tree, only or files, tests)
+    configure(tree, only or files, tests, layer in SLOW_TOO)
     env = dict(os.environ, FJR_KERNELS="python")
     start = time.monotonic()
     done = subprocess.run([sys.executable, "-m", "mutmut", "run"], cwd=tree, env=env,
