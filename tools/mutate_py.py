@@ -31,8 +31,8 @@ ROOT = Path(__file__).resolve().parents[1]
 # layer -> (its files, the tests that cover it). The layers whose tests
 # build FMUs are left out: a pythonfmu FMU built from the mutated copy would
 # carry mutmut's trampolines into another interpreter state.
-# The model's maths is checked by its slow tests too (whole tasks, the
-# Lagrangian, energy balances): that layer runs them all (SLOW_TOO).
+# The tests of a layer's maths, not only of its module names: the noise,
+# the plant's steps, the set-up, the kernels against their references.
 LAYERS = {
     "model": (["src/fjr_fmu/model/*"],
               ["tests/test_parameters.py", "tests/test_trajectory.py", "tests/test_model.py",
@@ -49,7 +49,6 @@ LAYERS = {
 }
 
 
-SLOW_TOO = {"model"}
 
 
 def _toml_list(items) -> str:
@@ -77,10 +76,11 @@ def results(tree: Path, env) -> dict[str, str]:
     return dict(re.findall(r"^\s*(\S+): (.+?)\s*$", out, re.M))
 
 
-def run_layer(layer: str, only: list[str], keep: bool) -> tuple[int, int, list[str]]:
+def run_layer(layer: str, only: list[str], keep: bool,
+              slow_too: bool = False) -> tuple[int, int, list[str]]:
     files, tests = LAYERS[layer]
     tree = scratch_tree("fjr_mutate_py_")
-    configure(tree, only or files, tests, layer in SLOW_TOO)
+    configure(tree, only or files, tests, slow_too)
     env = dict(os.environ, FJR_KERNELS="python")
     start = time.monotonic()
     done = subprocess.run([sys.executable, "-m", "mutmut", "run"], cwd=tree, env=env,
@@ -109,9 +109,12 @@ def main(argv=None) -> int:
     parser.add_argument("--only", action="append", default=[], metavar="GLOB",
                         help="only these files of the layer (a sample)")
     parser.add_argument("--keep", action="store_true", help="keep the scratch copy")
+    parser.add_argument("--slow-too", action="store_true",
+                        help="the layer's slow tests as well (the model's whole tasks in "
+                             "Python: hours)")
     args = parser.parse_args(argv)
     for layer in args.layer or list(LAYERS):
-        _, _, survivors = run_layer(layer, args.only, args.keep)
+        _, _, survivors = run_layer(layer, args.only, args.keep, args.slow_too)
         print("  survivors:" if survivors else "  survivors: none")
         for name in survivors:
             print(f"    {name}")
