@@ -110,8 +110,8 @@ def main(argv=None) -> int:
                         help="only these files of the layer (a sample)")
     parser.add_argument("--keep", action="store_true", help="keep the scratch copy")
     parser.add_argument("--slow-too", action="store_true",
-                        help="the layer's slow tests as well (the model's whole tasks in "
-                             "Python: hours)")
+                        help="the layer's slow tests as well (for the model, mutmut's "
+                             "stats phase alone ran over 8 min here)")
     args = parser.parse_args(argv)
     for layer in args.layer or list(LAYERS):
         _, _, survivors = run_layer(layer, args.only, args.keep, args.slow_too)
