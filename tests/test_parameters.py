@@ -23,7 +23,14 @@ def test_table_one_both_columns():
     assert (ideas.d1, ideas.d2, ideas.d3) == (2.110, 0.223, 0.085)
     assert (ideas.k1, ideas.k2, ideas.Im1, ideas.Im2) == (198.49, 51.11, 0.1226, 0.017)
     assert (ideas.l1, ideas.l2) == (sweep.l1, sweep.l2) == (0.400, 0.350)
-    assert Robot.named("ideas") == ideas
+    assert Robot.named("ideas") == ideas and Robot.named("sine_sweep") == sweep
+
+
+def test_a_column_not_in_table_one_is_refused_naming_both():
+    with pytest.raises(ParameterError) as refused:
+        Robot.named("measured")
+    assert str(refused.value) == ("Robot.column = 'measured' is outside the allowed range "
+                                  "('sine_sweep', 'ideas'): a column of Table I")
 
 
 def _joint_resonances_hz(robot):
