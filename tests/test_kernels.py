@@ -95,6 +95,18 @@ def test_the_kalman_step_is_the_python_reference(kf_args, y_shape, python_only):
     np.testing.assert_allclose(compiled.gain, reference.gain, rtol=1e-10, atol=1e-15)
 
 
+def transformed_both_ways(estimator, Y0, rng, python_only):
+    """A reading perturbed around the state ``Y0`` (f drawn about 2 N),
+    through ``estimator`` compiled, then the Python reference: (compiled,
+    reference, the reading)."""
+    Y = Y0 + rng.normal(0.0, 0.05, 8)
+    y = Measurement(Y[0:2], Y[4:6], Y[2:4], Y[6:8], float(rng.normal(2.0, 3.0)))
+    python_only(False)
+    compiled = estimator.update(y)
+    python_only()
+    return compiled, estimator.update(y), y
+
+
 @pytest.mark.parametrize("wall", ["rigid", "none"])
 def test_the_transform_estimator_is_the_python_reference(wall, python_only):
     # Perturbed readings around the task, pressing (f > 0, f' from the
@@ -106,12 +118,8 @@ def test_the_transform_estimator_is_the_python_reference(wall, python_only):
     estimator = Transform(Robot(), setup.wall)
     rng = np.random.default_rng(4)
     for k in range(200):
-        Y = initial_state(setup).Y + rng.normal(0.0, 0.05, 8)
-        y = Measurement(Y[0:2], Y[4:6], Y[2:4], Y[6:8], float(rng.normal(2.0, 3.0)))
-        python_only(False)
-        compiled = estimator.update(y)
-        python_only()
-        reference = estimator.update(y)
+        compiled, reference, y = transformed_both_ways(estimator, initial_state(setup).Y, rng,
+                                                       python_only)
         np.testing.assert_allclose(compiled.x, reference.x, rtol=1e-13, atol=1e-12)
         assert compiled.fd == pytest.approx(reference.fd, rel=1e-12, abs=1e-12)
         assert (compiled.fd == 0.0) == (wall == "none" or y.f <= 0)

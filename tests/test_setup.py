@@ -112,7 +112,7 @@ def test_the_held_outputs_are_the_reference(robot, wall, task):
 
 from fjr_fmu.model.controller import desired_jets          # noqa: E402
 from fjr_fmu.model.estimator import ChainKF, Transform     # noqa: E402
-from fjr_fmu.model.sensors import Measurement              # noqa: E402
+from test_kernels import transformed_both_ways             # noqa: E402
 
 
 @pytest.mark.parametrize("robot, wall, task", _setups(10, seed=21))
@@ -143,12 +143,7 @@ def test_the_transform_over_random_parameters_is_the_reference(robot, wall, task
     estimator = Transform(robot, wall)
     Y0, _ = rest_state(robot, wall, task)
     for k in range(40):
-        Y = Y0 + rng.normal(0.0, 0.05, 8)
-        y = Measurement(Y[0:2], Y[4:6], Y[2:4], Y[6:8], float(rng.normal(2.0, 3.0)))
-        python_only(False)
-        compiled = estimator.update(y)
-        python_only()
-        reference = estimator.update(y)
+        compiled, reference, _ = transformed_both_ways(estimator, Y0, rng, python_only)
         # as test_kernels: W's Leibniz sums in another order, q''' ~ 100 rad/s3
         np.testing.assert_allclose(compiled.x, reference.x, rtol=1e-12, atol=1e-11)
         assert compiled.fd == pytest.approx(reference.fd, rel=1e-11, abs=1e-11)
