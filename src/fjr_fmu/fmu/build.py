@@ -271,15 +271,11 @@ def compile_kernels() -> bytes:
     """kernels.c for linux64, which the FMU's package copy loads (native.py):
     compiled once for the same sources, flags and compiler (the three FMUs
     carry the same library)."""
-    key = hashlib.sha256()
-    for path in sorted({*native.SOURCE.parent.glob("*.[ch]"), *native.SOURCES}):
-        key.update(str(path).encode() + b"\0" + path.read_bytes() + b"\0")
-    key.update(" ".join([os.environ.get("CC", "cc"), *native.CFLAGS]).encode())
-    return _kernels(key.hexdigest())
+    return _kernels(native.source_digest(), os.environ.get("CC", "cc"))
 
 
 @functools.lru_cache(maxsize=1)
-def _kernels(key: str) -> bytes:
+def _kernels(digest: str, cc: str) -> bytes:
     with tempfile.TemporaryDirectory(prefix="fjr_kernels_") as tmp:
         out = Path(tmp) / native.SHIPPED.name
         try:

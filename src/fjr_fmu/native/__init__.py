@@ -165,6 +165,13 @@ def cache_root() -> Path:
     return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "fjr-cosim"
 
 
+def source_digest() -> str:
+    """What the compiled kernels are made of: the C sources and headers,
+    the flags and which sources are compiled."""
+    return hashlib.sha256(b"".join(p.read_bytes() for p in sorted(SOURCE.parent.glob("*.[ch]")))
+                          + " ".join(CFLAGS + [p.name for p in SOURCES]).encode()).hexdigest()[:16]
+
+
 def _compiled() -> Path | None:
     """The cached library for these C sources, compiled if need be; None
     where there is no C compiler (the Python reference then runs). A
@@ -175,10 +182,8 @@ def _compiled() -> Path | None:
     beside it when it was compiled; otherwise it is compiled anew (into a
     folder of this process's own where the cache may not be trusted)."""
     from .trust import why_untrusted
-    digest = hashlib.sha256(b"".join(p.read_bytes() for p in sorted(SOURCE.parent.glob("*.[ch]")))
-                            + " ".join(CFLAGS + [p.name for p in SOURCES]).encode()).hexdigest()[:16]
     cache = cache_root()
-    path = cache / f"kernels-{digest}.so"
+    path = cache / f"kernels-{source_digest()}.so"
     trusted = why_untrusted(cache) is None and why_untrusted(path) is None
     if trusted and path.is_file() and _sealed(path):
         return path
