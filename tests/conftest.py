@@ -22,6 +22,12 @@ _SHARED = "FJR_TEST_SESSION_CACHE"
 _WORKER = "PYTEST_XDIST_WORKER" in os.environ and _SHARED in os.environ
 _CACHE = os.environ[_SHARED] if _WORKER else tempfile.mkdtemp(prefix="fjr_test_cache_")
 os.environ["XDG_CACHE_HOME"] = os.environ[_SHARED] = _CACHE
+if "MUTANT_UNDER_TEST" in os.environ:
+    # mutmut (tools/mutate_py.py): the processes a test starts import the
+    # mutated copy this process imports, not the installed package. (Set
+    # here: mutmut records no test at all when PYTHONPATH names the copy.)
+    os.environ["PYTHONPATH"] = os.pathsep.join(
+        filter(None, [str(Path(native.__file__).parents[2]), os.environ.get("PYTHONPATH")]))
 
 
 @pytest.fixture
@@ -81,7 +87,13 @@ def kernel_trig(monkeypatch):
 
 @pytest.fixture(scope="session")
 def session_folder(request, tmp_path_factory) -> Path:
-    """A folder the session's pytest-xdist workers share: above their own."""
+    """A folder the session's pytest-xdist workers share: above their own;
+    FJR_TEST_BUILDS instead, if set: tools/mutate_py.py keeps the systems
+    built there, once and unmutated, across the hundreds of sessions of a
+    mutation run (a mutant of the build is then seen only by the tests
+    that build on their own)."""
+    if os.environ.get("FJR_TEST_BUILDS"):
+        return Path(os.environ["FJR_TEST_BUILDS"])
     root = tmp_path_factory.getbasetemp()
     return root.parent if hasattr(request.config, "workerinput") else root
 

@@ -9,9 +9,9 @@ and the survivors (``mutmut show NAME`` in the kept folder gives a diff).
     nice -n 19 python tools/mutate_py.py --layer model          # one layer
     python tools/mutate_py.py --layer model --only src/fjr_fmu/model/validated.py
 
-The compiled kernels are switched off (FJR_KERNELS=python): a mutant of a
-Python reference is then what the tests run. Not in CI (a layer takes
-minutes to an hour); tools/mutate_c.py does the C."""
+For the model the compiled kernels are switched off (FJR_KERNELS=python):
+a mutant of a Python reference is then what the tests run. Not in CI (a
+layer takes minutes to an hour); tools/mutate_c.py does the C."""
 
 from __future__ import annotations
 
@@ -28,25 +28,42 @@ from mutate_c import scratch_tree            # tools/, the script's folder
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# layer -> (its files, the tests that cover it). The layers whose tests
-# build FMUs are left out: a pythonfmu FMU built from the mutated copy would
-# carry mutmut's trampolines into another interpreter state.
-# The tests of a layer's maths, not only of its module names: the noise,
-# the plant's steps, the set-up, the kernels against their references.
-LAYERS = {
-    "model": (["src/fjr_fmu/model/*"],
-              ["tests/test_parameters.py", "tests/test_trajectory.py", "tests/test_model.py",
+# layer -> (its files, the tests that cover it). The model's tests are those
+# of its maths, not only of its module names: the noise, the plant's steps,
+# the set-up, the kernels against their references. The layers above it are
+# tested through systems of FMUs, built once per mutation run
+# (FJR_TEST_BUILDS, tests/conftest.py): what an FMU carries (model/, fmu/,
+# native/: fmu/build.py CARRIED) is not in those layers, so a mutant of
+# theirs runs in the test's own process or in the processes it starts
+# (which tests/conftest.py points at the mutated copy). fmu/ is left out:
+# its pythonfmu classes run inside the FMUs, from the vendored copy, where
+# mutmut's trampolines see another module name and never switch a mutant on.
+MODEL_TESTS = ["tests/test_parameters.py", "tests/test_trajectory.py", "tests/test_model.py",
                "tests/test_plant.py", "tests/test_controller.py", "tests/test_estimator.py",
                "tests/test_closedloop.py", "tests/test_plant_advance.py", "tests/test_noise.py",
-               "tests/test_setup.py", "tests/test_kernels.py"]),
+               "tests/test_setup.py", "tests/test_kernels.py"]
+HOST_TESTS = ["tests/test_api.py", "tests/test_bad_cli.py", "tests/test_bad_fmu.py",
+              "tests/test_bad_output.py", "tests/test_bad_parameters.py", "tests/test_bad_ssp.py",
+              "tests/test_bad_sweep.py", "tests/test_bad_systems.py", "tests/test_bad_types.py",
+              "tests/test_compiled_loop.py", "tests/test_cosim.py", "tests/test_faults.py",
+              "tests/test_fmu_cache.py", "tests/test_fmu_edges.py", "tests/test_hostile_fmus.py",
+              "tests/test_hostile_states.py", "tests/test_info.py", "tests/test_variants.py"]
+LAYERS = {
+    "model": (["src/fjr_fmu/model/*"], MODEL_TESTS),
     "cosim": (["src/fjr_fmu/cosim/ssp_read.py", "src/fjr_fmu/cosim/ssp_config.py",
                "src/fjr_fmu/cosim/ssp_xml.py", "src/fjr_fmu/cosim/ssp_archive.py",
                "src/fjr_fmu/cosim/fmu/unpack.py",
                "src/fjr_fmu/cosim/values.py", "src/fjr_fmu/cosim/rules.py",
-               "src/fjr_fmu/cosim/validate.py"],
-              ["tests/test_bad_ssp.py", "tests/test_bad_systems.py", "tests/test_bad_types.py",
-               "tests/test_cosim.py"]),
+               "src/fjr_fmu/cosim/validate.py"], HOST_TESTS),
+    "master": (["src/fjr_fmu/cosim/execution.py", "src/fjr_fmu/cosim/stepping.py",
+                "src/fjr_fmu/cosim/initial_values.py", "src/fjr_fmu/cosim/transfer.py",
+                "src/fjr_fmu/cosim/results.py", "src/fjr_fmu/cosim/output.py",
+                "src/fjr_fmu/cosim/algorithm.py", "src/fjr_fmu/cosim/compiled.py",
+                "src/fjr_fmu/cosim/errors.py", "src/fjr_fmu/cosim/fmu/cache.py",
+                "src/fjr_fmu/cosim/fmu/load.py"], HOST_TESTS),
+    "app": (["src/fjr_fmu/app/*", "src/fjr_fmu/app/sweep/*"], HOST_TESTS),
 }
+
 
 
 
@@ -81,7 +98,12 @@ def run_layer(layer: str, only: list[str], keep: bool,
     files, tests = LAYERS[layer]
     tree = scratch_tree("fjr_mutate_py_")
     configure(tree, only or files, tests, slow_too)
-    env = dict(os.environ, FJR_KERNELS="python")
+    env = dict(os.environ)
+    if layer == "model":
+        env["FJR_KERNELS"] = "python"
+    else:
+        env["FJR_TEST_BUILDS"] = str(tree / "builds")
+        (tree / "builds").mkdir()
     start = time.monotonic()
     done = subprocess.run([sys.executable, "-m", "mutmut", "run"], cwd=tree, env=env,
                           capture_output=True, text=True)
