@@ -8,7 +8,8 @@ import scipy.linalg as sl
 
 from fjr_fmu.model import arm as model
 from fjr_fmu.model.parameters import Gains, Integration, Noise, Payload, Robot, Setup, Task, Wall
-from fjr_fmu.model.validated import ParameterError, Range, describe
+from fjr_fmu.model.scenarios import Scenario, scenario
+from fjr_fmu.model.validated import POSITIVE, ParameterError, Range, Validated, describe, fail, parameter
 
 ALL = (Robot, Payload, Wall, Task, Gains, Noise, Integration)
 
@@ -57,6 +58,53 @@ def test_payload_increments_match_the_notes():
     assert Robot().with_payload(Payload(m=0.0)) == Robot()
 
 
+def test_a_cube_payload_adds_its_own_inertia_about_its_centre():
+    # dd3 is the block's inertia about joint 2: the integral of r^2 dm over
+    # a cube of side s centred at distance a2 (2-point Gauss-Legendre per
+    # axis is exact for this quadratic integrand; rounding only: rel 1e-12).
+    # dd1 - dd3 = m l1^2 and dd2 = m l1 a2 are the point-mass terms of eq 8.
+    m, a2, side, l1 = 1.2, 0.15, 0.3, 0.4
+    nodes, weights = np.polynomial.legendre.leggauss(2)
+    x, y = np.meshgrid(a2 + side / 2 * nodes, side / 2 * nodes)
+    w = np.outer(weights, weights) / 4                   # the cube's mass fractions
+    about_joint2 = m * np.sum(w * (x * x + y * y))
+    dd1, dd2, dd3 = Payload(m=m, a2=a2, side=side).inertia_increments(l1)
+    assert dd3 == pytest.approx(about_joint2, rel=1e-12)
+    assert dd1 - dd3 == pytest.approx(m * l1 * l1, rel=1e-12)
+    assert dd2 == pytest.approx(m * l1 * a2, rel=1e-12)
+
+
+# d1 - d3 = 1, d2 = d3 = 1/4, l1 = 1/2: the ends of a2's range are dyadic
+# (lo = d2 l1 / (d1 - d3) = 1/8, hi = d3 l1 / d2 = 1/2) and exact.
+DYADIC = Robot(l1=0.5, d1=1.25, d2=0.25, d3=0.25)
+
+
+@pytest.mark.parametrize("a2", [0.125, 0.5])
+def test_a_payload_at_either_end_of_its_range_leaves_a_massless_link(a2):
+    # eq 8 with the payload at a2: I2 = d3 - d2 a2 / l1 and the link-1
+    # inertia d1 - d3 - d2 l1 / a2; at an end of the range one is exactly 0,
+    # not positive, so the payload is refused; just inside, accepted.
+    r = DYADIC
+    assert min(r.d3 - r.d2 * a2 / r.l1, r.d1 - r.d3 - r.d2 * r.l1 / a2) == 0.0
+    with pytest.raises(ParameterError, match=r"Payload\.a2 = "):
+        r.with_payload(Payload(a2=a2))
+    inside = a2 * (1.01 if a2 == 0.125 else 0.99)
+    assert r.with_payload(Payload(a2=inside)).d1 > r.d1
+
+
+def test_no_payload_is_no_payload_wherever_its_a2_lies():
+    # m = 0 is no payload (Payload's doc): a2 = 0.2, outside the range for
+    # a 0.98 kg block, does not matter then.
+    assert Robot().with_payload(Payload(m=0.0, a2=0.2)) == Robot()
+
+
+def test_a_link_2_without_mass_offset_takes_a_payload_anywhere():
+    # d2 = 0: I2 = d3 and the link-1 inertia d1 - d3 do not depend on a2.
+    robot = Robot(d2=0.0)
+    assert robot.a2_consistent_range() == (0.0, float("inf"))
+    assert robot.with_payload(Payload(a2=5.0)).d3 > robot.d3
+
+
 def test_payload_position_must_give_physical_links():
     lo, hi = Robot.ideas().a2_consistent_range()
     assert lo == pytest.approx(0.044, abs=5e-4) and hi == pytest.approx(0.152, abs=5e-4)
@@ -88,6 +136,8 @@ def test_inertia_must_be_positive_definite_for_every_q2():
     with pytest.raises(ParameterError, match=r"Robot\.d1 .*positive definite"):
         Robot(d1=0.5, d2=0.216, d3=0.084)   # 0.042 - 0.007 - 0.0467 < 0
     Robot(d1=0.7, d2=0.216, d3=0.084)       # 0.0588 - 0.0071 - 0.0467 > 0
+    with pytest.raises(ParameterError, match=r"Robot\.d1 .*positive definite"):
+        Robot(d1=2.0, d2=1.0, d3=1.0)       # 2 - 1 - 1 = 0, exactly: D singular at q2 = 0
 
 
 @pytest.mark.parametrize("x_w, task", [
@@ -98,6 +148,17 @@ def test_inertia_must_be_positive_definite_for_every_q2():
 def test_wall_out_of_reach_is_refused(x_w, task):
     with pytest.raises(ParameterError, match=r"Wall\.x_w = .*out of reach"):
         Setup(wall=Wall(x_w=x_w), task=task)
+
+
+SHORT_ARM = Robot(l1=0.5, l2=0.25)           # reach (0.25, 0.75) m, both exact
+
+
+@pytest.mark.parametrize("x_w, y", [(0.15, 0.2), (0.45, 0.6)])   # 3-4-5: r = 0.25, 0.75 exactly
+def test_a_task_point_on_the_edge_of_the_workspace_is_refused(x_w, y):
+    # At r = |l1 - l2| the arm is folded, at l1 + l2 stretched: q2 = pi or 0,
+    # where the Jacobian is singular. The other point (y = 0.05) is inside.
+    with pytest.raises(ParameterError, match=r"\(y_A\) .*out of reach"):
+        Setup(robot=SHORT_ARM, wall=Wall(x_w=x_w), task=Task(y_A=y, y_B=0.05))
 
 
 def test_every_parameter_documents_symbol_unit_doc_and_range():
@@ -134,9 +195,55 @@ def test_docs_parameter_table_is_generated_from_the_code():
     (lambda: Wall(model="sticky"), "Wall.model = 'sticky' is outside the allowed range "
                                    "('rigid', 'compliant', 'none'): "
                                    + dict((r["name"], r["doc"]) for r in describe(Wall))["model"]),
+    # cross-field rules; numbers by hand: 0.4^2 + 0.3^2 = 0.25, 0.5 * 0.4 - 0.25 = -0.05
+    (lambda: Robot(d1=0.5, d2=0.3, d3=0.4),
+     "Robot.d1 = 0.5 is outside the allowed range ((0.25)/d3, inf): D(q) must be positive "
+     "definite for every q2: d1 d3 - d3^2 - d2^2 = -0.05 <= 0"),
+    (lambda: DYADIC.with_payload(Payload(a2=0.6)),
+     "Payload.a2 = 0.6 is outside the allowed range (0.125, 0.5): link 2 centre of mass must "
+     "give I2 > 0 and a positive link-1 inertia for this robot"),
+    (lambda: Setup(robot=SHORT_ARM, wall=Wall(x_w=0.6), task=Task(y_A=-0.8, y_B=0.0)),
+     "Wall.x_w = 0.6 is outside the allowed range (0.25, 0.75): task point (0.6, -0.8) (y_A) "
+     "is at distance 1 m from the base, out of reach of the arm"),
+    (lambda: Setup(robot=SHORT_ARM, wall=Wall(x_w=0.6), task=Task(y_A=0.0, y_B=0.8)),
+     "Wall.x_w = 0.6 is outside the allowed range (0.25, 0.75): task point (0.6, 0.8) (y_B) "
+     "is at distance 1 m from the base, out of reach of the arm"),
+    (lambda: fail("Probe", "x", 2, Range(0, 1)), "Probe.x = 2 is outside the allowed range [0, 1]"),
 ])
 def test_each_kind_of_refusal_says_the_whole_sentence(make, message):
     # the one sentence a user reads: owner.name = value, the range, the reason
     with pytest.raises(ParameterError) as e:
         make()
     assert str(e.value) == message
+
+
+@pytest.mark.parametrize("value, allowed, printed, inside", [
+    (1.0, Range(0.0, 1.0), "[0, 1]", True),
+    (1.0, Range(0.0, 1.0, hi_open=True), "[0, 1)", False),
+    (0.0, Range(0.0, 1.0), "[0, 1]", True),
+    (0.0, Range(0.0, 1.0, lo_open=True), "(0, 1]", False),
+])
+def test_a_range_holds_an_end_exactly_when_it_prints_it_closed(value, allowed, printed, inside):
+    assert str(allowed) == printed
+    assert (value in allowed) is inside
+
+
+def test_a_parameter_field_carries_its_default_and_metadata():
+    @dataclasses.dataclass(frozen=True)
+    class Probe(Validated):
+        x: float = parameter(2.5, "x_p", "m", "probe length", POSITIVE)
+
+    assert describe(Probe) == [{"name": "x", "default": 2.5, "symbol": "x_p", "unit": "m",
+                                "doc": "probe length", "allowed": POSITIVE}]
+    assert Probe().x == 2.5
+    with pytest.raises(ParameterError, match=r"^Probe\.x = -1\.0 .* \(0, inf\): probe length$"):
+        Probe(x=-1.0)
+
+
+def test_an_unknown_scenario_or_transform_model_names_the_choices():
+    with pytest.raises(ParameterError, match=r"^unknown scenario 'exp3'; choose one of "
+                                             r"exp1, exp1-nosmc, .*, exp2, exp2-rest, free$"):
+        scenario("exp3")
+    with pytest.raises(ParameterError, match=r"^Scenario\.transform_model = 'estimator' is not "
+                                             r"one of plant, controller$"):
+        Scenario("probe", "a bad transform model", transform_model="estimator")
