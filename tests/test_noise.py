@@ -17,6 +17,7 @@ from fjr_fmu.model.sensors import BLOCK, NoiseStateError, Sensors
 NOR_R = 3.6541528853610088      # numpy's ziggurat_nor_r: beyond it only the tail path returns
 BAD_STATE = 1                   # noise.h's FJR_RNG_BAD_STATE
 SEEDS = [0, 1, 2, 12345, 2 ** 31 - 1]
+UNIT = Noise(seed=12345, sigma_q=1.0, sigma_qd=1.0, sigma_qm=1.0, sigma_qmd=1.0, sigma_f=1.0)
 
 
 @pytest.fixture
@@ -124,8 +125,7 @@ def test_hostile_words_are_refused_without_a_crash(lib, bad, at):
 @pytest.mark.parametrize("kernels_off", [False, True])
 def test_sensors_draw_numpys_blocks_either_way(monkeypatch, kernels_off):
     monkeypatch.setattr(native, "PYTHON_ONLY", kernels_off)
-    s = Sensors(Noise(seed=12345, sigma_q=1.0, sigma_qd=1.0, sigma_qm=1.0, sigma_qmd=1.0,
-                      sigma_f=1.0))
+    s = Sensors(UNIT)
     Y = np.zeros(8)
     got = np.array([[*m.q, *m.qd, *m.qm, *m.qmd, m.f] for m in
                     (s.measure(Y, 0.0) for _ in range(2 * BLOCK + 1))])
@@ -138,6 +138,40 @@ def test_sensors_draw_numpys_blocks_either_way(monkeypatch, kernels_off):
     s.draws.cursor[0] = BLOCK
     with pytest.raises(NoiseStateError):
         s.measure(Y, 0.0)
+
+
+@pytest.mark.parametrize("seed", SEEDS + [2 ** 64 - 1])
+def test_the_python_seed_is_numpys_pcg64_state_in_eight_doubles(seed):
+    # the reference the compiled twin is held to: numpy's own PCG64(seed)
+    words = sensors.seeded(seed)
+    assert words.dtype == np.float64 and words.tolist() == numpy_words(np.random.PCG64(seed))
+    # and numpy's PCG64 set from them is the seeded one, nothing buffered
+    assert sensors._pcg64(words).state == np.random.PCG64(seed).state
+
+
+def test_words_at_the_ends_of_their_range_are_a_state():
+    sensors.check_words([0.0, 2.0 ** 32 - 1] * 4)
+    with pytest.raises(NoiseStateError) as refused:
+        sensors.check_words([0.0, 1.0, 2.0, 3.0, 4.0, 5.0, np.nan, -1.0])
+    # the refusal lists the eight words it got, so a user sees which are bad
+    listed = str(refused.value).split("got ")[1].strip("[]").split(",")
+    np.testing.assert_array_equal([float(w) for w in listed], [0, 1, 2, 3, 4, 5, np.nan, -1])
+
+
+@pytest.mark.parametrize("used", [0, BLOCK])
+def test_a_restored_cursor_at_either_end_of_the_block_draws_on(used):
+    # cursor [used, BLOCK], used in [0, BLOCK]: 0 = a drawn block, none of
+    # it used; BLOCK = all used, the next sample draws the next block.
+    s = Sensors(UNIT)
+    numpy_rng = np.random.default_rng(UNIT.seed)
+    s.draw()
+    first = numpy_rng.standard_normal((BLOCK, 9))
+    s.draws.cursor[0] = used
+    s.check_state()
+    m = s.measure(np.zeros(8), 0.0)
+    expected = first[0] if used == 0 else numpy_rng.standard_normal((BLOCK, 9))[0]
+    # unit sigmas, zero truth: the measurement is the draw, exactly
+    np.testing.assert_array_equal([*m.q, *m.qd, *m.qm, *m.qmd, m.f], expected)
 
 
 @pytest.mark.parametrize("seed", [-1, 2 ** 64, 1.5, True, "1"])
