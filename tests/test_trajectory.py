@@ -31,12 +31,28 @@ def test_force_derivatives_agree_with_finite_differences(t, k):
     assert _central_difference(lambda s: f_d(TASK, s), t, k) == pytest.approx(exact, rel=1e-5, abs=1e-6)
 
 
-def test_rest_to_rest_boundaries():
-    start, turn, end = P_d(TASK, 0.0), P_d(TASK, 1.5), P_d(TASK, 3.0)
-    assert start[0] == TASK.y_A and turn[0] == TASK.y_B and end[0] == pytest.approx(TASK.y_A, abs=1e-15)
+# (0.9 - 0.3) + 0.3 != 0.9 in doubles: there A + (B - A) s9(1) misses B by a bit
+@pytest.mark.parametrize("task", [TASK, Task(y_A=0.3, y_B=0.9)])
+def test_rest_to_rest_boundaries(task):
+    # Each move starts from its rest point exactly (start + 0); the last one
+    # arrives at A as B + (A - B), to rounding.
+    start, turn, end = P_d(task, 0.0), P_d(task, 1.5), P_d(task, 3.0)
+    assert start[0] == task.y_A and turn[0] == task.y_B and end[0] == pytest.approx(task.y_A, abs=1e-15)
     for jet in (start, turn, end):
         np.testing.assert_array_equal(jet[1:], 0.0)
-    assert np.all(X_d(TASK, 0.5, 0.7)[:, 0] == [0.5, 0, 0, 0, 0])
+    assert np.all(X_d(task, 0.5, 0.7)[:, 0] == [0.5, 0, 0, 0, 0])
+
+
+@pytest.mark.parametrize("order", [2, 4, 5])
+def test_the_desired_end_effector_jet_is_the_wall_line_and_P_d_at_any_order(order):
+    Xd = X_d(TASK, 0.5, 0.7, order)
+    np.testing.assert_array_equal(Xd[:, 0], [0.5] + [0.0] * order)
+    np.testing.assert_array_equal(Xd[:, 1], P_d(TASK, 0.7, order))
+
+
+def test_the_jets_default_to_the_fourth_derivative_the_controller_needs():
+    # relative degree 4 (module doc): value and four derivatives, alike for all
+    assert len(s9(0.5)) == len(P_d(TASK, 0.7)) == len(X_d(TASK, 0.5, 0.7)) == 5
 
 
 def test_peak_speed_is_the_notes_figure():
