@@ -41,7 +41,7 @@ ROOT = Path(__file__).resolve().parents[1]
 MODEL_TESTS = ["tests/test_parameters.py", "tests/test_trajectory.py", "tests/test_model.py",
                "tests/test_plant.py", "tests/test_controller.py", "tests/test_estimator.py",
                "tests/test_closedloop.py", "tests/test_plant_advance.py", "tests/test_noise.py",
-               "tests/test_setup.py", "tests/test_kernels.py"]
+               "tests/test_setup.py", "tests/test_kernels.py", "tests/test_jets.py"]
 HOST_TESTS = ["tests/test_api.py", "tests/test_bad_cli.py", "tests/test_bad_fmu.py",
               "tests/test_bad_output.py", "tests/test_bad_parameters.py", "tests/test_bad_ssp.py",
               "tests/test_bad_sweep.py", "tests/test_bad_systems.py", "tests/test_bad_types.py",
