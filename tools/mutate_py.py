@@ -35,9 +35,12 @@ ROOT = Path(__file__).resolve().parents[1]
 # (FJR_TEST_BUILDS, tests/conftest.py): what an FMU carries (model/, fmu/,
 # native/: fmu/build.py CARRIED) is not in those layers, so a mutant of
 # theirs runs in the test's own process or in the processes it starts
-# (which tests/conftest.py points at the mutated copy). fmu/ is left out:
-# its pythonfmu classes run inside the FMUs, from the vendored copy, where
-# mutmut's trampolines see another module name and never switch a mutant on.
+# (which tests/conftest.py points at the mutated copy). fmu/ is carried:
+# inside an FMU its code is the vendored copy (fjr_fmu_<digest>), whose
+# trampolines see another module name and never switch a mutant on, so a
+# mutant of fmu/ is tested where a test runs the classes in its own process
+# (test_description, test_hostile_states, test_noise, ...) or builds; a
+# function reached only inside FMUs counts as reached by no test.
 MODEL_TESTS = ["tests/test_parameters.py", "tests/test_trajectory.py", "tests/test_model.py",
                "tests/test_plant.py", "tests/test_controller.py", "tests/test_estimator.py",
                "tests/test_closedloop.py", "tests/test_plant_advance.py", "tests/test_noise.py",
@@ -62,6 +65,10 @@ LAYERS = {
                 "src/fjr_fmu/cosim/errors.py", "src/fjr_fmu/cosim/fmu/cache.py",
                 "src/fjr_fmu/cosim/fmu/load.py"], HOST_TESTS),
     "app": (["src/fjr_fmu/app/*", "src/fjr_fmu/app/sweep/*"], HOST_TESTS),
+    "fmu": (["src/fjr_fmu/fmu/*"],
+            HOST_TESTS + ["tests/test_description.py", "tests/test_hostile_states.py",
+                          "tests/test_noise.py", "tests/test_fast.py", "tests/test_layout.py",
+                          "tests/test_fmus.py", "tests/test_standalone.py"]),
 }
 
 
