@@ -7,9 +7,14 @@ import numpy as np
 import pytest
 
 from fjr_fmu.model import arm as model
+from fjr_fmu.model import closedloop
 from fjr_fmu.model.closedloop import simulate, tracking_errors
-from fjr_fmu.model.parameters import Noise, Task
+from fjr_fmu.model.controller import Controller
+from fjr_fmu.model.estimator import Transform
+from fjr_fmu.model.parameters import Integration, Noise, Task
+from fjr_fmu.model.plant import Plant, advance, initial_state
 from fjr_fmu.model.scenarios import SCENARIOS, scenario
+from fjr_fmu.model.sensors import Measurement
 
 # The paper's simulation figures (Figs 6-8) and experimental bounds (6.2).
 SIM_P, SIM_V, SIM_F = 0.25e-3, 1.25e-3, 0.006
@@ -175,3 +180,137 @@ def test_during_the_rest_the_controller_holds_the_preload_open_loop():
     np.testing.assert_allclose(hold, model.J(sc.controller_robot, q0[None])[0].T @ [1.0, 0.0]
                                * sc.setup.task.f0, rtol=1e-12)
     assert not np.all(r["tau"][~rest] == hold)
+
+
+# --- quick: the loop's wiring and its record, on a task of a few tens of samples
+
+# 10 um along the wall and 0.05 N more in 20 ms, and back: 40 samples.
+SHORT = Task(T_move=0.02, y_B=-0.19999, f_max=1.05)
+# A little noise on every sensor (the transform amplifies it into q'' and
+# q''', but the loop stays on the wall), and numerics other than the defaults.
+LITTLE_NOISE = Noise(sigma_q=1e-7, sigma_qd=1e-6, sigma_qm=1e-7, sigma_qmd=1e-6, sigma_f=1e-3,
+                     seed=7)
+
+
+def short(name, task=SHORT, **changes):
+    sc = SCENARIOS[name]
+    return sc.replace(setup=dataclasses.replace(sc.setup, task=task), **changes)
+
+
+# exp1-payload: the transform reads the plant through its true arm, the
+# controller keeps the nominal one, so no two parts share a robot.
+NOISY_SHORT = short("exp1-payload", noise=LITTLE_NOISE,
+                    integration=Integration(substeps=3, alpha=20.0, beta=30.0))
+
+
+@lru_cache(maxsize=None)
+def short_run():
+    return simulate(NOISY_SHORT)
+
+
+def test_the_record_is_the_loop_of_section_6_replayed_part_by_part():
+    # Notes 6's timing by hand: at t_k sense the plant, estimate, control,
+    # then hold tau_k over [t_k, t_k+1). The noise is the documented stream
+    # (numpy's default_rng(seed), nine normals a sample: q, q', qm, qm', f)
+    # scaled by the sigmas. The same parts on the same inputs give the same
+    # bits, so the record must equal the replay exactly.
+    sc, r = NOISY_SHORT, short_run()
+    h, n, wall = sc.sampling.h, sc.steps, sc.setup.wall
+    s = sc.noise
+    sigma = np.repeat([s.sigma_q, s.sigma_qd, s.sigma_qm, s.sigma_qmd, s.sigma_f], [2, 2, 2, 2, 1])
+    noise = np.random.default_rng(s.seed).standard_normal((n + 1, 9)) * sigma
+    plant = Plant.from_setup(sc.setup, sc.integration)
+    estimator = Transform(sc.setup.plant_robot, wall)
+    controller = Controller(sc.controller_robot, wall, sc.setup.task, sc.gains, h)
+    state = initial_state(sc.setup)
+    assert len(r["time"]) == n + 1
+    for k in range(n + 1):
+        f = plant.contact_force(state.Y, state.contact)
+        y = Measurement(state.q + noise[k, 0:2], state.qd + noise[k, 2:4], state.qm + noise[k, 4:6],
+                        state.qmd + noise[k, 6:8], f + noise[k, 8])
+        est = estimator.update(y)
+        out = controller.update(k * h, est.x, y.f, est.fd)
+        (x, y_), (xd, yd) = plant.end_effector(state.Y)
+        expected = {
+            "time": k * h, "q": state.q, "qd": state.qd, "qm": state.qm, "qmd": state.qmd,
+            "x": x, "y": y_, "xd": xd, "yd": yd, "f": f, "contact": float(state.contact),
+            "q_meas": y.q, "qd_meas": y.qd, "qm_meas": y.qm, "qmd_meas": y.qmd, "f_meas": y.f,
+            "q_hat": est.x[0], "qd_hat": est.x[1], "qdd_hat": est.x[2], "qddd_hat": est.x[3],
+            "f_hat": est.f, "fd_hat": est.fd,
+            "tau": out.tau, "v": out.v, "P_d": out.P_d, "f_d": out.f_d, "P_d_dot": out.P_d_dot,
+            # S_p and e_P along the wall, the last position direction
+            "S_p": out.S_p[-1], "S_f": out.S_f, "e_P": out.e_P[-1], "e_f": out.e_f}
+        assert set(r) == set(expected)
+        for key, value in expected.items():
+            np.testing.assert_array_equal(r[key][k], value, err_msg=f"{key} at t_{k}")
+        if k < n:
+            state, _ = advance(plant, state, out.tau, h)
+
+
+def test_the_record_starts_at_rest_at_A_pressing_with_the_preload():
+    # Independent of the parts: the sample times k h, the end effector of
+    # the recorded q, q' by the arm's closed-form kinematics, and the state
+    # of notes 2 at t_0 (at A on the wall, at rest, f = f0).
+    sc, r = NOISY_SHORT, short_run()
+    task, robot = sc.setup.task, sc.setup.plant_robot
+    np.testing.assert_array_equal(r["time"], np.arange(sc.steps + 1) * sc.sampling.h)
+    assert r["time"][-1] == pytest.approx(task.duration, rel=1e-12)   # k h, rounded once
+    q1, q12 = r["q"][:, 0], r["q"].sum(axis=1)
+    w1, w12 = r["qd"][:, 0], r["qd"].sum(axis=1)
+    # the kernels' sin and cos may round the last bit their own way
+    np.testing.assert_allclose(r["x"], robot.l1 * np.cos(q1) + robot.l2 * np.cos(q12), rtol=1e-13)
+    np.testing.assert_allclose(r["y"], robot.l1 * np.sin(q1) + robot.l2 * np.sin(q12), rtol=1e-13)
+    np.testing.assert_allclose(r["xd"], -robot.l1 * np.sin(q1) * w1 - robot.l2 * np.sin(q12) * w12,
+                               rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(r["yd"], robot.l1 * np.cos(q1) * w1 + robot.l2 * np.cos(q12) * w12,
+                               rtol=1e-12, atol=1e-15)
+    # inverse kinematics and the rest force's solve, each a few roundings
+    assert (r["x"][0], r["y"][0]) == pytest.approx((sc.setup.wall.x_w, task.y_A), rel=1e-12)
+    assert r["xd"][0] == r["yd"][0] == 0.0 and np.all(r["qd"][0] == 0.0)
+    assert r["f"][0] == pytest.approx(task.f0, rel=1e-12)
+    assert np.all(r["contact"] == 1.0) and r["f"].min() > 0
+
+
+@pytest.mark.parametrize("task", [SHORT, Task(T_move=1e-16)], ids=["40 samples", "no whole sample"])
+def test_simulate_samples_t0_to_tN_and_applies_the_torques_of_t0_to_tN_minus_1(monkeypatch, task):
+    # The controller also runs at t_N, its torque is not applied; progress
+    # is told (k, N) once a sample is done. A task shorter than the steps'
+    # rounding (1e-9 h) has N = 0: t_0 alone.
+    sc = short("exp2", task)
+    applied, told = [], []
+
+    def spy(plant, state, tau, h):
+        applied.append(np.array(tau))
+        return advance(plant, state, tau, h)
+
+    monkeypatch.setattr(closedloop, "advance", spy)
+    r = simulate(sc, progress=lambda k, n: told.append((k, n)))
+    n = sc.steps
+    assert told == [(k, n) for k in range(n + 1)]
+    assert all(len(v) == n + 1 for v in r.values())
+    np.testing.assert_array_equal(np.reshape(applied, (-1, 2)), r["tau"][:n])
+
+
+def test_tracking_errors_are_the_largest_deviations_from_the_desired_motion():
+    # A record made by hand at the profile's known points: A during the
+    # rest, the middle of each move (s9(1/2) = 1/2, s9'(1/2) = 630/2^8),
+    # B, and A again; the deviations, each largest at another sample and
+    # with either sign, are the errors by construction.
+    task = Task(t_rest=0.1, T_move=0.4, y_A=-0.2, y_B=0.2)
+    sc = short("exp1", task)
+    x_w, speed = sc.setup.wall.x_w, 630 / 2 ** 8 * (task.y_B - task.y_A) / task.T_move
+    dy, dyd = np.array([1e-4, -3e-4, 2e-4, 0.0, -1e-4]), np.array([0.0, 1e-3, -4e-3, 2e-3, 0.0])
+    dx, dxd = np.array([0.0, 5e-5, 0.0, -7e-5, 0.0]), np.array([0.0, 2e-4, -6e-4, 0.0, 1e-4])
+    f_d, df = np.array([1.0, 6.5, 12.0, 12.0, 12.0]), np.array([0.0, 0.01, -0.02, 0.005, 0.0])
+    tau = np.array([[0.1, -0.2], [-0.5, 0.3], [0.2, 0.1], [0.0, -0.9], [0.4, 0.2]])
+    r = {"time": np.array([0.0, 0.3, 0.5, 0.7, 0.9]),
+         "y": np.array([task.y_A, 0.0, task.y_B, 0.0, task.y_A]) + dy,
+         "yd": np.array([0.0, speed, 0.0, -speed, 0.0]) + dyd,
+         "x": x_w + dx, "xd": dxd, "f_d": f_d, "f": f_d + df, "tau": tau}
+    e = tracking_errors(sc, r)
+    assert set(e) == {"P", "V", "f", "x", "xd", "tau"}
+    # 0.3 s and 0.7 s are a rounding off the middle of a move: the desired
+    # motion there is off by ~1e-16 m, m/s, against deviations >= 5e-5
+    expected = {"P": 3e-4, "V": 4e-3, "f": 0.02, "x": 7e-5, "xd": 6e-4}
+    assert {k: e[k] for k in expected} == pytest.approx(expected, rel=1e-9)
+    np.testing.assert_array_equal(e["tau"], [0.5, 0.9])     # max |tau| of each joint
