@@ -79,7 +79,10 @@ def _textbook_filter(A, B, Qd, R, x, P, ys, us):
     return x, P, K
 
 
-@pytest.mark.parametrize("order, measured", [(4, 2), (2, 1)])   # the arm's, the force's
+# the arm's, the force's, and chains beyond the compiled step's fixed arrays
+# (n <= 4, p <= 2: they overran them, a wrong estimate or a crash; now the
+# Python reference steps them)
+@pytest.mark.parametrize("order, measured", [(4, 2), (2, 1), (4, 3), (5, 2)])
 def test_chain_filter_is_the_textbook_kalman_filter(order, measured):
     # Two channels, each its own process noise; stds not 1 or 2, so that a
     # std and its variance differ (and std * 2 from std ** 2). The filter
@@ -91,8 +94,8 @@ def test_chain_filter_is_the_textbook_kalman_filter(order, measured):
     # (I - K C) P agree in exact arithmetic; rounding on these sizes ~1e-13,
     # bound 1e-9.
     h, q_psd = 0.02, (0.4, 7.0)
-    r_std = np.array([0.3, 0.05][:measured])
-    prior_std = [99.0] * measured + [0.6, 3.0][:order - measured]
+    r_std = np.array([0.3, 0.05, 0.7][:measured])
+    prior_std = [99.0] * measured + [0.6, 3.0, 1.5][:order - measured]
     kf = ChainKF(order, measured, h, list(q_psd), r_std, prior_std)
     rng = np.random.default_rng(3)
     ys, us = rng.normal(0.0, 1.0, (31, measured, 2)), rng.normal(0.0, 20.0, (31, 2))

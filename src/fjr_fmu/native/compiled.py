@@ -112,9 +112,15 @@ def _failure(lib, b, h) -> str:
 
 # --- estimator.py -------------------------------------------------------------------
 
+KF_MAX = (4, 2)       # fjr_kf_update's fixed arrays (kernels.c): n <= 4 states, p <= 2 measured
+
+
 def kf_step(lib, kf, y, u) -> np.ndarray:
-    """ChainKF._step: fjr_kf_update, on the filter's own arrays."""
+    """ChainKF._step: fjr_kf_update, on the filter's own arrays; a chain
+    beyond the kernel's arrays steps in the Python reference."""
     ws, at = kf.ws, kf.ws.at
+    if ws.x.shape[0] > KF_MAX[0] or len(y) > KF_MAX[1]:
+        return type(kf)._step.reference(kf, y, u)
     ws.y[:] = y
     ws.u[:] = u
     lib.fjr_kf_update(ws.x.shape[0], len(y), ws.x.shape[1], at["A"], at["B"], at["Qd"], at["R"],
