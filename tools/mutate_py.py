@@ -16,7 +16,10 @@ layer takes minutes to an hour); tools/mutate_c.py does the C."""
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import os
+import random
 import re
 import shutil
 import subprocess
@@ -100,8 +103,27 @@ def results(tree: Path, env) -> dict[str, str]:
     return dict(re.findall(r"^\s*(\S+): (.+?)\s*$", out, re.M))
 
 
-def run_layer(layer: str, only: list[str], keep: bool,
-              slow_too: bool = False) -> tuple[int, int, list[str]]:
+def all_mutants(tree: Path, env) -> list[str]:
+    """Every mutant's name, as mutmut writes them (it stops at once when
+    asked for a mutant that does not exist, after writing them all)."""
+    subprocess.run([sys.executable, "-m", "mutmut", "run", "no such mutant"], cwd=tree, env=env,
+                   capture_output=True, text=True)
+    return sorted(name for meta in (tree / "mutants").rglob("*.meta")
+                  for name in json.loads(meta.read_text())["exit_code_by_key"])
+
+
+def _interval(k: int, n: int) -> str:
+    """Wilson's 95 % interval of a kill rate k/n measured on a random sample."""
+    if n == 0:
+        return ""
+    z, p = 1.96, k / n
+    mid, half = p + z * z / (2 * n), z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    low, high = (max(0.0, 100 * (mid + s * half) / (1 + z * z / n)) for s in (-1, 1))
+    return f", 95 % interval {low:.0f}-{high:.0f} %"
+
+
+def run_layer(layer: str, only: list[str], keep: bool, slow_too: bool = False,
+              sample: int = 0, seed: int = 1) -> tuple[int, int, list[str]]:
     files, tests = LAYERS[layer]
     tree = scratch_tree("fjr_mutate_py_")
     configure(tree, only or files, tests, slow_too)
@@ -112,9 +134,16 @@ def run_layer(layer: str, only: list[str], keep: bool,
         env["FJR_TEST_BUILDS"] = str(tree / "builds")
         (tree / "builds").mkdir()
     start = time.monotonic()
-    done = subprocess.run([sys.executable, "-m", "mutmut", "run"], cwd=tree, env=env,
+    names = []
+    if sample:
+        every = all_mutants(tree, env)
+        names = sorted(random.Random(seed).sample(every, min(sample, len(every))))
+        print(f"{layer}: a random sample of {len(names)} of its {len(every)} mutants (seed {seed})")
+    done = subprocess.run([sys.executable, "-m", "mutmut", "run", *names], cwd=tree, env=env,
                           capture_output=True, text=True)
     fates = results(tree, env)
+    if names:
+        fates = {n: f for n, f in fates.items() if n in set(names)}
     if done.returncode or not fates:
         tail = (done.stdout + done.stderr).replace("\r", "\n").strip().splitlines()[-5:]
         raise SystemExit(f"mutate_py: mutmut failed on layer {layer}:\n" + "\n".join(tail))
@@ -123,7 +152,10 @@ def run_layer(layer: str, only: list[str], keep: bool,
     counted = killed + len(survivors)                 # "no tests" mutants are reported apart
     untested = sum(1 for f in fates.values() if f == "no tests")
     print(f"{layer}: {killed}/{counted} killed = {100 * killed / max(counted, 1):.0f} %"
-          f" ({untested} reached by no test of the layer; {time.monotonic() - start:.0f} s)")
+          f"{_interval(killed, counted) if names else ''}"
+          f" ({untested} reached by no test of the layer, {killed}/{counted + untested} ="
+          f" {100 * killed / max(counted + untested, 1):.0f} % with them;"
+          f" {time.monotonic() - start:.0f} s)")
     if keep:
         print(f"  kept: {tree} (mutmut show NAME there)")
     else:
@@ -138,12 +170,17 @@ def main(argv=None) -> int:
     parser.add_argument("--only", action="append", default=[], metavar="GLOB",
                         help="only these files of the layer (a sample)")
     parser.add_argument("--keep", action="store_true", help="keep the scratch copy")
+    parser.add_argument("--sample", type=int, default=0, metavar="N",
+                        help="only N mutants of each layer drawn at random: an estimate, with "
+                             "its 95 %% interval, in a fraction of the time")
+    parser.add_argument("--seed", type=int, default=1, help="the sample's seed (default 1)")
     parser.add_argument("--slow-too", action="store_true",
                         help="the layer's slow tests as well (for the model, mutmut's "
                              "stats phase alone ran over 8 min here)")
     args = parser.parse_args(argv)
     for layer in args.layer or list(LAYERS):
-        _, _, survivors = run_layer(layer, args.only, args.keep, args.slow_too)
+        _, _, survivors = run_layer(layer, args.only, args.keep, args.slow_too,
+                                    args.sample, args.seed)
         print("  survivors:" if survivors else "  survivors: none")
         for name in survivors:
             print(f"    {name}")
