@@ -29,6 +29,16 @@ if "MUTANT_UNDER_TEST" in os.environ:
     os.environ["PYTHONPATH"] = os.pathsep.join(
         filter(None, [str(Path(native.__file__).parents[2]), os.environ.get("PYTHONPATH")]))
 
+    @pytest.hookimpl(hookwrapper=True)
+    def pytest_runtest_protocol(item, nextitem):
+        """A mutant that hangs a test (a sweep waiting on a worker forever)
+        ends the process, a kill: mutmut's own limit is on CPU time, which
+        a wait does not spend. No quick test takes a minute."""
+        import faulthandler
+        faulthandler.dump_traceback_later(120, exit=True)
+        yield
+        faulthandler.cancel_dump_traceback_later()
+
 
 @pytest.fixture
 def python_only(monkeypatch):
