@@ -29,13 +29,15 @@ if "MUTANT_UNDER_TEST" in os.environ:
     os.environ["PYTHONPATH"] = os.pathsep.join(
         filter(None, [str(Path(native.__file__).parents[2]), os.environ.get("PYTHONPATH")]))
 
+    _HUNG = open(Path.cwd() / "hung-tests.log", "a")       # mutmut captures stderr
+
     @pytest.hookimpl(hookwrapper=True)
     def pytest_runtest_protocol(item, nextitem):
         """A mutant that hangs a test (a sweep waiting on a worker forever)
         ends the process, a kill: mutmut's own limit is on CPU time, which
         a wait does not spend. No quick test takes a minute."""
         import faulthandler
-        faulthandler.dump_traceback_later(120, exit=True)
+        faulthandler.dump_traceback_later(120, exit=True, file=_HUNG)
         yield
         faulthandler.cancel_dump_traceback_later()
 
