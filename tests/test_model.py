@@ -1,6 +1,8 @@
 """Kinematics and dynamics: structure, and agreement with an independent
 Lagrangian derivation (tests/lagrangian.py)."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -131,3 +133,68 @@ def test_joint_jet_reproduces_the_cartesian_jet():
     X_jet = np.array([[0.5, -0.1], [0.1, 0.6], [-2.0, 3.0], [10.0, -5.0], [100.0, 40.0]])
     q0 = model.inverse_kinematics(robot, *X_jet[0])
     np.testing.assert_allclose(model.X(robot, model.joint_jet(robot, q0, X_jet)), X_jet, atol=1e-11)
+
+
+def _along(jet, t):
+    """The jet of the path sum_k jet[k] s^k / k! at s = t (a Taylor shift)."""
+    return np.array([sum(jet[j] * t ** (j - k) / math.factorial(j - k)
+                         for j in range(k, len(jet))) for k in range(len(jet))])
+
+
+def test_C_and_W_jets_are_time_derivatives_along_the_path():
+    # Along q(t) = sum_k q^(k) t^k / k! (and F(t) likewise) the first and
+    # second entries of the jets of C and W are the time derivatives of
+    # their values: central differences, step 1e-4. Truncation e^2 x'''/6
+    # and e^2 x''''/12 (measured up to 2.4e-7 with these draws), rounding
+    # 1e-16 / e^2 ~1e-8: bound 1e-6.
+    robot, rng, e = Robot(), np.random.default_rng(4), 1e-4
+    for _ in range(10):
+        q, F = rng.normal(size=(5, 2)), rng.normal(size=(3, 2))
+        C, W = model.C(robot, q), model.W(robot, q, F)
+        assert (len(C), len(W)) == (4, 3)        # one order less than q; min(4 - 2, 2)
+        values = {name: [f(t) for t in (-e, 0.0, e)] for name, f in (
+            ("C", lambda t: model.C(robot, _along(q, t)[:2])[0]),
+            ("W", lambda t: model.W(robot, _along(q, t)[:3], _along(F, t)[:1])[0]))}
+        for name, jet in (("C", C), ("W", W)):
+            before, now, after = values[name]
+            np.testing.assert_allclose(jet[0], now, atol=1e-15)
+            np.testing.assert_allclose(jet[1], (after - before) / (2 * e), atol=1e-6)
+            np.testing.assert_allclose(jet[2], (after - 2 * now + before) / (e * e), atol=1e-6)
+        # F's orders beyond q's (n - 2) change nothing: W's order is min(n - 2, m)
+        longer = np.concatenate([F, rng.normal(size=(2, 2))])
+        np.testing.assert_array_equal(model.W(robot, q, longer), W)
+
+
+def test_angles_given_as_integers_are_angles():
+    # The jets convert the angles to floats before their bytes key the
+    # cache of sines and cosines: q = [0, 1] rad as Python ints.
+    robot = Robot()
+    expected = [robot.l1 + robot.l2 * np.cos(1.0), robot.l2 * np.sin(1.0)]
+    np.testing.assert_allclose(model.X(robot, [[0, 1]])[0], expected, rtol=1e-15)   # rounding
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_the_inverse_dynamics_torque_drives_the_motors_by_eq2(robot):
+    # tau = Im qm'' + Bm qm' + K (qm - q) with qm = q + K^-1 W (eq 20 as
+    # written): eq 2 solved forward for qm'' (motor_acceleration) must give
+    # back the motor jet's qm''. To rounding of |tau| ~ 10.
+    rng = np.random.default_rng(8)
+    for _ in range(10):
+        q, F = rng.normal(size=(5, 2)), rng.normal(size=(3, 2))
+        tau, qm = model.inverse_dynamics(robot, q, F), model.motor_jet(robot, q, F)
+        np.testing.assert_allclose(model.motor_acceleration(robot, q[0], qm[0], qm[1], tau), qm[2],
+                                   atol=1e-11)
+
+
+def test_inverse_kinematics_reaches_the_whole_workspace_and_no_further():
+    # l1 = 0.5 m and l2 = 0.25 m (exact in binary): stretched the arm
+    # reaches 0.75 m and folded 0.25 m, cos q2 = +1 and -1 exactly, both
+    # in reach; a point just outside either circle is not.
+    robot = Robot(l1=0.5, l2=0.25)
+    for r, q2 in ((0.75, 0.0), (0.25, np.pi)):
+        q = model.inverse_kinematics(robot, r, 0.0)
+        assert q[1] == q2
+        np.testing.assert_allclose(model.X(robot, q[None])[0], [r, 0.0], atol=1e-15)   # a few ulp
+    for r in (0.76, 0.24):
+        with pytest.raises(ValueError, match="out of reach"):
+            model.inverse_kinematics(robot, r, 0.0)
