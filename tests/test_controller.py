@@ -230,14 +230,8 @@ def test_estimation_error_term_is_what_the_estimate_adds_to_the_command(t):
     delta, offset = _command_offset(Robot(), PAYLOAD.plant_robot, PAYLOAD, t)
     assert abs(delta[0]) > 100 and abs(delta[1]) > 10           # a real misreading
     assert delta[1] == pytest.approx(offset[1], rel=1e-7)
-    # The size of the position row; its sign: the xfail test below.
-    assert abs(delta[0]) == pytest.approx(abs(offset[0]), rel=1e-7)
-
-
-@pytest.mark.xfail(strict=True, reason="bug: delta_p = 4kp (X_hat - X)''' + ... is minus what "
-                   "the estimate adds to the command (the force row has the right sign)")
-def test_estimation_error_term_has_the_sign_of_the_command_offset():
-    delta, offset = _command_offset(Robot(), PAYLOAD.plant_robot, PAYLOAD, 0.4)
+    # (The position row had the opposite sign, and the default Kd_p, 730,
+    # was eq 52's bound with it: 722 m/s^4 where it is 1041.)
     assert delta[0] == pytest.approx(offset[0], rel=1e-7)
 
 

@@ -218,7 +218,7 @@ def switching_gains(hat: Robot, true: Robot, setup: Setup, gains: Gains,
     so S' = -pi - (I + Delta) Kd sat(S/phi) with (eq 51)
 
         I + Delta = H^-1 H_hat,   pi = H^-1 (tau_hat - g) - Gamma,
-        delta = [4kp (z''' - z_hat''') + 6kp^2 (z'' - z_hat''), 2kf (z_f' - z_hat_f')]
+        delta = [4kp (z_hat''' - z''') + 6kp^2 (z_hat'' - z''), 2kf (z_hat_f' - z_f')]
 
     (eq 48: what the estimation error puts into the equivalent control).
     Eq 52, (I + Delta) Kd >= mu + |pi|, holds row by row for all t if
@@ -254,7 +254,7 @@ def _estimation_error_term(hat, true, wall, gains, q, F, E):
     from .sensors import Measurement
     qm = model.motor_jet(true, q, F)
     est = transform(hat, wall, Measurement(q[0], q[1], qm[0], qm[1], float(F[0] @ wall.n)))
-    dX = (model.X(hat, est.x) - model.X(true, q[:4])) @ E     # z - z_hat = X_hat - X
+    dX = (model.X(true, q[:4]) - model.X(hat, est.x)) @ E     # z_hat - z = X - X_hat
     kp, kf = gains.kp, gains.kf
     delta_p = 4 * kp * dX[3] + 6 * kp ** 2 * dX[2]
     delta_f = 2 * kf * (float(F[1] @ wall.n) - est.fd)

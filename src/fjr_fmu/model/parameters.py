@@ -208,7 +208,7 @@ class Gains(Validated):
                           Range(0.0, 1e150, lo_open=True))
     phi_p: float = parameter(2.0, "phi_p", "m/s3", "position boundary-layer thickness", POSITIVE)
     phi_f: float = parameter(5.0, "phi_f", "N/s", "force boundary-layer thickness", POSITIVE)
-    Kd_p: float = parameter(730.0, "K_d,p", "m/s4", "position switching gain (0: no switching term)", NON_NEGATIVE)
+    Kd_p: float = parameter(1050.0, "K_d,p", "m/s4", "position switching gain (0: no switching term)", NON_NEGATIVE)
     Kd_f: float = parameter(400.0, "K_d,f", "N/s2", "force switching gain (0: no switching term)", NON_NEGATIVE)
 
 
