@@ -70,13 +70,18 @@ def test_model_error_with_the_true_state_meets_the_paper_simulation_figures(name
 @pytest.mark.slow
 def test_the_transform_through_the_nominal_model_is_worse_but_within_the_experimental_bounds():
     # Under the block the nominal-model transform misreads q'' and q''' by
-    # about 8 %, which by eq 71 widens the layer beyond phi_p: an order of
-    # magnitude worse than the true state, still inside the experiment's.
+    # about 8 %: an order of magnitude worse than the true state, still
+    # inside the experiment's.
+    # The misreading shows in S_p (eq 71): with the eq 52 gain the layer
+    # holds (|S_p| 1.6 against phi_p = 2), at over four times the true
+    # state's 0.35 (a factor 2 is far from either).
     true, nominal = errors("exp1-payload"), errors("exp1-payload-nominal")
     assert nominal["P"] <= EXP_P and nominal["V"] <= EXP_V, nominal
     assert nominal["P"] > 10 * true["P"] and nominal["V"] > 10 * true["V"], (true, nominal)
     late = run("exp1-payload-nominal")["time"] > 0.1
-    assert np.abs(run("exp1-payload-nominal")["S_p"][late]).max() > SCENARIOS["exp1"].gains.phi_p
+    S_p = {name: np.abs(run(name)["S_p"][late]).max()
+           for name in ("exp1-payload", "exp1-payload-nominal")}
+    assert S_p["exp1-payload-nominal"] > 2 * S_p["exp1-payload"], S_p
 
 
 @pytest.mark.slow
