@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from fjr_fmu.app.cli import main
-from systems import trivial_ssd
+from refusals import validated
+from systems import parameter_set, trivial_ssd
 
 
 def rewrite(fmu: Path, edit) -> None:
@@ -79,3 +80,27 @@ def test_validate_reports_a_bad_fmu(trivial_fmus, tmp_path, scratch, capsys, dam
     damage(fmu)
     assert main(["validate", str(fmu)]) >= 1
     assert fragment in capsys.readouterr().out
+
+
+def over_one_mb(fmu: Path) -> None:
+    with zipfile.ZipFile(fmu, "a", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("resources/blob.bin", bytes(1_000_000))       # 1 kB deflated
+
+
+@pytest.mark.parametrize("damage, fragment", [
+    (with_entity, "TrivialIntegrator.fmu: modelDescription.xml: DOCTYPE declarations (DTDs, "
+                  "entities) are not allowed"),
+    (over_one_mb, "TrivialIntegrator.fmu: unpacks to 1.6"),
+])
+def test_validate_parses_nothing_of_an_fmu_it_refuses(trivial_fmus, tmp_path, capsys, damage,
+                                                      fragment):
+    # a description with a DTD is never parsed (no entity expanded), nor an
+    # FMU over the limit read: why is its one problem, and its variables are
+    # unknown (the binding of one it lacks goes unchecked)
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, [("gain", "y", "integrator", "u", "")],
+                         bindings=parameter_set("typo", {"x_mux": 2.0}))
+    damage(folder / "resources" / "TrivialIntegrator.fmu")
+    problems, _ = validated(capsys, folder, "--max-extract-mb", "1")
+    about = [p for p in problems if "integrator" in p]
+    assert len(about) == 1 and about[0].startswith("component 'integrator': "), problems
+    assert fragment in about[0]

@@ -13,6 +13,7 @@ import pytest
 from fjr_fmu.app.cli import main
 from fjr_fmu.cosim.ssp_read import SSPError, load
 from fjr_fmu.cosim.ssp_xml import SSD_NAME
+from refusals import validated
 from systems import parameter_set, trivial_ssd
 
 
@@ -126,6 +127,17 @@ def test_a_missing_fmu_is_named(unpacked, tmp_path, scratch, capsys):
     (folder / "resources" / "FjrPlant.fmu").unlink()
     ssp = archive(folder, tmp_path / "s.ssp")
     assert "component 'plant': FMU FjrPlant.fmu is missing" in refused(ssp, tmp_path, capsys)
+
+
+def test_validate_goes_on_past_a_missing_fmu_to_the_next_components(trivial_fmus, tmp_path, capsys):
+    # the gain comes first in the SSD; the integrator's binding names a
+    # variable its FMU lacks: both are listed (and counted in the exit code)
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, [("gain", "y", "integrator", "u", "")],
+                         bindings=parameter_set("typo", {"x_mux": 2.0}))
+    (folder / "resources" / "TrivialGain.fmu").unlink()
+    problems, _ = validated(capsys, folder)
+    assert "component 'gain': FMU TrivialGain.fmu is missing" in problems
+    assert "parameter set 'typo': component 'integrator' has no variable 'x_mux'" in problems
 
 
 def test_a_model_exchange_fmu_is_refused(trivial_fmus, tmp_path, scratch, capsys):

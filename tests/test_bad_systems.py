@@ -15,8 +15,8 @@ from fjr_fmu.app.cli import main
 from fjr_fmu.cosim.results import load_csv
 from fjr_fmu.cosim.ssp_read import load
 from fjr_fmu.cosim.ssp_xml import SSD_NAME
-from refusals import one_line, refused
-from systems import trivial_ssd
+from refusals import one_line, refused, validated
+from systems import parameter_set, trivial_ssd
 
 MB = 1_000_000
 
@@ -110,6 +110,48 @@ def test_an_fmu_over_the_limit_is_refused(trivial_fmus, tmp_path, scratch, capsy
     assert "TrivialGain.fmu: unpacks to 30.6" in err and "more than the limit of 20 MB" in err
     assert main(["validate", str(folder), "--max-extract-mb", "20"]) >= 1   # not read whole
     assert "TrivialGain.fmu: unpacks to 30.6" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("large", [False, True])
+def test_a_diagnostic_the_ssd_leaves_undeclared_is_recorded_from_the_fmu(trivial_fmus, tmp_path,
+                                                                        scratch, large):
+    # the robot's diagnostics (plant.x among them) are recorded where the
+    # FMU has them (docs/running-and-results.md), declared as connectors or
+    # not: here the integrator, named plant, whose SSD does not declare x;
+    # also an FMU over the default limit that the run's raised limit lets in
+    folder = ramp(tmp_path, trivial_fmus)
+    ssd = folder / SSD_NAME
+    text = ssd.read_text()
+    declared = '<ssd:Connector name="x" kind="output"><ssc:Real/></ssd:Connector>'
+    assert text.count(declared) == 1
+    ssd.write_text(text.replace(declared, "").replace('"integrator"', '"plant"'))
+    options = []
+    if large:
+        fmu = folder / "resources" / "TrivialIntegrator.fmu"
+        with zipfile.ZipFile(fmu, "a") as z:
+            z.writestr("resources/table.bin", bytes(1000))
+        _declare_size(fmu, "resources/table.bin", 600 * MB)       # a lie: not 600 MB written
+        options = ["--max-extract-mb", "1000"]
+    out = tmp_path / "r.csv"
+    assert main(["run", str(folder), "--step-size", "0.5", "-o", str(out), *options]) == 0
+    assert out.read_text().splitlines()[0].split(",") == ["time", "gain.y", "plant.x"]
+
+
+def test_a_raised_limit_is_the_limit_of_a_model_description_too(trivial_fmus, tmp_path, capsys):
+    # the integrator's modelDescription.xml declares 600 MB (a lie: zipfile
+    # reads the bytes there are): refused at the default limit; raised, the
+    # limit lets it through, and validate finds what it finds with the
+    # declared size true (the FMUs' own problems, the binding's typo)
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, [("gain", "y", "integrator", "u", "")],
+                         bindings=parameter_set("typo", {"x_mux": 2.0}))
+    true_size = validated(capsys, folder)
+    assert "parameter set 'typo': component 'integrator' has no variable 'x_mux'" in true_size[0]
+    _declare_size(folder / "resources" / "TrivialIntegrator.fmu", "modelDescription.xml", 600 * MB)
+    problems, _ = validated(capsys, folder)
+    about = [p for p in problems if p.startswith("component 'integrator': ")]
+    assert len(about) == 1 and "TrivialIntegrator.fmu: unpacks to 600." in about[0], problems
+    assert about[0].endswith("more than the limit of 500 MB (--max-extract-mb raises it)")
+    assert validated(capsys, folder, "--max-extract-mb", "1000") == true_size
 
 
 def test_deeply_nested_folders_get_a_proper_message(trivial_fmus, tmp_path, scratch, capsys):

@@ -59,6 +59,24 @@ def test_integers_beyond_fmi2integer_are_refused_not_wrapped(trivial_fmus, tmp_p
             f"to {value}: outside fmi2Integer's range [-2147483648, 2147483647]", tmp_path)
 
 
+@pytest.mark.parametrize("item, kind", [("gain.k=fast", "a Real"), ("integrator.m=1.5", "an Integer")])
+def test_a_set_text_of_no_number_is_refused_with_the_forms_accepted(trivial_fmus, tmp_path, scratch,
+                                                                   capsys, item, kind):
+    # the forms are the contract docs/running-and-results.md states (as in
+    # an SSV file); every example the message gives must itself be taken
+    from fjr_fmu.cosim.values import typed
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, EVERY_TYPE)
+    name, _, text = item.partition("=")
+    err = refused(capsys, ["run", str(folder), "--step-size", "0.01", "--set", item],
+                  f"cannot set {name!r} to {text!r}: not {kind} value (as in an SSV file: ", tmp_path)
+    forms = err.split("as in an SSV file: ", 1)[1].rsplit(")", 1)[0]
+    if kind == "a Real":
+        for example in forms.split(", "):
+            typed("Real", example, name)
+    else:                                    # no examples: the rule, in words
+        assert "ASCII digits" in forms and "optional sign" in forms, err
+
+
 def test_an_integer_binding_beyond_fmi2integer_is_refused(trivial_fmus, tmp_path, scratch, capsys):
     binding = ('<ssd:ParameterBindings><ssd:ParameterBinding><ssd:ParameterValues>'
                '<ssv:ParameterSet version="1.0" name="wide"><ssv:Parameters>'

@@ -12,9 +12,12 @@ import pytest
 
 from fjr_fmu.app.cli import main
 from fjr_fmu.cosim.execution import Execution
+from fjr_fmu.cosim.ssp_config import UnknownName
 from fjr_fmu.cosim.ssp_read import SSPError, load
 from fjr_fmu.cosim.ssp_xml import SSD_NAME
 from fjr_fmu.model.scenarios import DEFAULT, SCENARIOS
+from refusals import validated
+from systems import parameter_set, trivial_ssd
 
 OTHERS = [n for n in SCENARIOS if n != DEFAULT]
 
@@ -107,6 +110,9 @@ def test_an_archive_unpacks_its_ssds_and_what_the_variant_read_references(system
         fmus = [f"resources/{d}.fmu" for d in ("FjrController", "FjrEstimator", "FjrPlant")]
         ssvs = [f"resources/exp1/{c}.ssv" for c in ("controller", "estimator", "plant")]
         assert files == sorted([SSD_NAME] + [f"{n}.ssd" for n in OTHERS] + fmus + ssvs)
+        with pytest.raises(UnknownName, match="unknown parameter set 'exp3'; the system's "
+                                              f"variants: {DEFAULT} \\(default\\), "):
+            config.read_variant("exp3")
         free = config.read_variant("free")           # unpacks its sets beside them
         assert free.parameters()["plant"]["wall.model"] == ("String", "none")
         assert (config.root / "resources" / "free" / "plant.ssv").is_file()
@@ -125,6 +131,42 @@ def test_validate_checks_one_variant_if_asked(system, tmp_path, capsys):
         fmu.write_bytes(z.read("resources/FjrPlant.fmu"))
     assert main(["validate", str(fmu), "--parameter-set", "exp1"]) == 1
     assert "an FMU has no variants" in capsys.readouterr().out
+
+
+def _trivial_variant(folder, name, old, new):
+    """A variant ``name`` of the trivial system in ``folder``: its SSD with one edit."""
+    text = (folder / SSD_NAME).read_text()
+    assert old in text and 'name="trivial"' in text
+    (folder / f"{name}.ssd").write_text(text.replace('name="trivial"', f'name="{name}"', 1)
+                                        .replace(old, new, 1))
+
+
+def test_validate_labels_each_variants_problems_and_checks_the_one_asked(trivial_fmus, tmp_path,
+                                                                         capsys):
+    # the variant 'other' binds a variable the integrator lacks; the
+    # default 'trivial' binds one it has
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, [("gain", "y", "integrator", "u", "")],
+                         bindings=parameter_set("limits", {"x_max": 2.0}))
+    _trivial_variant(folder, "other", '"x_max"', '"x_mux"')
+    typo = "parameter set 'limits': component 'integrator' has no variable 'x_mux'"
+    default, _ = validated(capsys, folder, "--parameter-set", "trivial")
+    assert typo not in default
+    assert validated(capsys, folder, "--parameter-set", "other")[0] == default + [typo]
+    both, _ = validated(capsys, folder)
+    # the FMUs' own problems are listed once, with the first variant using them
+    assert both == [f"variant 'trivial': {p}" for p in default] + [f"variant 'other': {typo}"]
+
+
+def test_a_broken_variant_does_not_end_the_check_of_the_next(trivial_fmus, tmp_path, capsys):
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, [("gain", "y", "integrator", "u", "")],
+                         bindings=parameter_set("limits", {"x_max": 2.0}))
+    _trivial_variant(folder, "a-broken", '<ssd:Component name="gain"', '<ssd:Component label="gain"')
+    _trivial_variant(folder, "b-typo", '"x_max"', '"x_mux"')
+    lines, _ = validated(capsys, folder)
+    broken = [line for line in lines if line.startswith("variant 'a-broken': ")]
+    assert len(broken) == 1 and "a-broken.ssd" in broken[0] and "not valid SSP 1.0" in broken[0]
+    assert ("variant 'b-typo': parameter set 'limits': component 'integrator' has no variable "
+            "'x_mux'") in lines
 
 
 # --- several bindings: SSP 1.0 applies them all, the last one wins -------------------------
@@ -172,6 +214,20 @@ def test_bindings_that_agree_are_no_warning(unpacked, tmp_path, capsys):
     assert "warning" not in capsys.readouterr().out
 
 
+def test_validate_of_one_named_set_warns_of_no_other(trivial_fmus, tmp_path, capsys):
+    # two bindings of the integrator, named low and high, disagree on x_max:
+    # the variant applies both (a warning); --parameter-set high the one set
+    low, high = (parameter_set(n, {"x_max": x}) for n, x in (("low", 1.0), ("high", 2.0)))
+    both = low.replace("</ssd:ParameterBindings>", "") + high.replace("<ssd:ParameterBindings>", "")
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, [("gain", "y", "integrator", "u", "")],
+                         bindings=both)
+    problems, warnings = validated(capsys, folder)
+    assert len(warnings) == 1 and warnings[0].startswith("warning: component 'integrator': 2 "
+                                                         "parameter bindings set 1 variable")
+    assert "the last one wins (2.0 in high)" in warnings[0]
+    assert validated(capsys, folder, "--parameter-set", "high") == (problems, [])
+
+
 # --- a system.ssp of an older fjr-cosim --------------------------------------------------
 
 def test_an_old_system_without_a_name_applies_every_binding_and_warns(unpacked, tmp_path):
@@ -185,9 +241,10 @@ def test_an_old_system_without_a_name_applies_every_binding_and_warns(unpacked, 
     named, warnings = _plant_parameters(folder, variant="exp1-payload")   # no such variant
     assert named["payload.m"] == ("Real", 0.98) and named["noise.sigma_q"] == ("Real", 0.0)
     assert warnings == []
-    with pytest.raises(SSPError, match="unknown parameter set 'exp3'; the system's variants: "
-                                       "fjr-cosim \\(default\\); parameter sets its bindings "
-                                       "name: exp2, exp1, "):
+    # each name once, in the order the components bind them
+    with pytest.raises(SSPError, match=re.escape(
+            "unknown parameter set 'exp3'; the system's variants: fjr-cosim (default); parameter "
+            f"sets its bindings name: {', '.join([DEFAULT] + OTHERS)}; did you mean ")):
         _plant_parameters(folder, variant="exp3")
 
 
