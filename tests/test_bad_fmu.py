@@ -104,3 +104,17 @@ def test_validate_parses_nothing_of_an_fmu_it_refuses(trivial_fmus, tmp_path, ca
     about = [p for p in problems if "integrator" in p]
     assert len(about) == 1 and about[0].startswith("component 'integrator': "), problems
     assert fragment in about[0]
+
+
+@pytest.mark.parametrize("damage", [corrupt, invalid_description])
+def test_a_bad_fmu_has_in_a_system_the_problems_it_has_alone_once_each(trivial_fmus, tmp_path,
+                                                                       capsys, damage):
+    # the system's validate lists what validate of the FMU lists, under the
+    # component's name: each problem once, on a line of its own
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, [("gain", "y", "integrator", "u", "")])
+    fmu = folder / "resources" / "TrivialGain.fmu"
+    damage(fmu)
+    alone, _ = validated(capsys, fmu)
+    problems, _ = validated(capsys, folder)
+    assert [p for p in problems if p.startswith("component 'gain': ")] == \
+        [f"component 'gain': {p}" for p in alone]

@@ -127,5 +127,5 @@ def _fmu_facts(fmu: Path, limit: float) -> tuple[list[str], tuple | None]:
     try:
         md = read_model_description(str(fmu))
         return found, ({v.name: v for v in md.modelVariables}, feedthrough(md))
-    except Exception as e:
-        return found + [str(e)], None
+    except Exception as e:          # what fmpy's validation, reading it too, has listed
+        return found or [f"{fmu.name}: {e}"], None
