@@ -169,6 +169,19 @@ def test_a_broken_variant_does_not_end_the_check_of_the_next(trivial_fmus, tmp_p
             "'x_mux'") in lines
 
 
+def test_an_ssd_named_empty_is_the_variant_of_its_files_stem(trivial_fmus, tmp_path, scratch, capsys):
+    # SSP 1.0 wants the name attribute but lets it be empty: the variant
+    # is then named by its file (variant_files), and that name runs it
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, [("gain", "y", "integrator", "u", "")])
+    ssd = folder / SSD_NAME
+    ssd.write_text(ssd.read_text().replace('name="trivial"', 'name=""', 1))
+    out = tmp_path / "r.csv"
+    run = ["run", str(folder), "--step-size", "0.5", "-o", str(out), "--parameter-set"]
+    assert main(run + ["nope"]) == 2
+    assert "the system's variants: SystemStructure (default)" in capsys.readouterr().err
+    assert main(run + ["SystemStructure"]) == 0, capsys.readouterr().err
+
+
 # --- several bindings: SSP 1.0 applies them all, the last one wins -------------------------
 
 def _plant_parameters(folder, **kw):

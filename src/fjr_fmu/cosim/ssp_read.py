@@ -106,7 +106,8 @@ def _read_ssd(root: Path, variants: dict[str, Path], name: str | None) -> System
     if not components:
         raise SSPError(f"{ssd_path}: the system has no components: nothing to run")
     connections = [_connection(c) for c in system.findall("ssd:Connections/ssd:Connection", NS)]
-    config = SystemConfig(doc.get("name") or system.get("name"), root, components, connections,
+    # named as variant_files names it: an empty name is the file's stem
+    config = SystemConfig(doc.get("name") or ssd_path.stem, root, components, connections,
                           variants=variants, ssd=ssd_path)
     _experiment(doc, config)
     return config
