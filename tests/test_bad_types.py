@@ -77,6 +77,28 @@ def test_a_set_text_of_no_number_is_refused_with_the_forms_accepted(trivial_fmus
         assert "ASCII digits" in forms and "optional sign" in forms, err
 
 
+@pytest.mark.parametrize("text, held", [("true", True), ("1", True), ("false", False), ("0", False),
+                                        ("yes", None)])
+def test_a_boolean_set_takes_the_texts_of_xs_boolean(trivial_fmus, tmp_path, scratch, capsys, text,
+                                                    held):
+    # the integrator's hold, unconnected, is what --set says: held, x stays
+    # 0; else x' = u = the gain's y = k u = 0.5 * 3 (docstrings of
+    # tests/trivial), 1.5 at t = 1 s; any other text is refused
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, [("gain", "y", "integrator", "u", "")])
+    argv = ["run", str(folder), "--step-size", "0.1", "--set", f"integrator.hold={text}",
+            "--record", "integrator.x"]
+    if held is None:
+        refused(capsys, argv, f"cannot set 'integrator.hold' to {text!r}: not a Boolean (true or "
+                              f"false)", tmp_path)
+        return
+    out = tmp_path / "r.csv"
+    assert main(argv + ["-o", str(out)]) == 0
+    columns, data = load_csv(out)
+    x = dict(zip(columns, data.T))["integrator.x"]
+    # Euler is exact for a constant u; 1e-12: ten roundings of 0.15 added
+    np.testing.assert_allclose(x[-1], 0.0 if held else 1.5, rtol=0, atol=1e-12)
+
+
 def test_an_integer_binding_beyond_fmi2integer_is_refused(trivial_fmus, tmp_path, scratch, capsys):
     binding = ('<ssd:ParameterBindings><ssd:ParameterBinding><ssd:ParameterValues>'
                '<ssv:ParameterSet version="1.0" name="wide"><ssv:Parameters>'
