@@ -149,7 +149,10 @@ def unpacked(system, tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def trivial_fmus(tmp_path_factory):
-    from pythonfmu.builder import FmuBuilder
+    # the product's way to the builder: after a pythonfmu FMU ran in this
+    # process, `pythonfmu` is the copy the FMU carries, without binaries
+    from fjr_fmu.fmu.build import _fmu_builder
+    FmuBuilder = _fmu_builder()
     out = tmp_path_factory.mktemp("trivial")
     here = Path(__file__).parent / "trivial"
     return {p.stem: FmuBuilder.build_FMU(here / f"{p.stem}.py", dest=out)
