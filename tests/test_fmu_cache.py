@@ -4,6 +4,7 @@ damaged entry is repaired, the opt-out works, the results do not depend on
 it, and two instances of one FMU never share a library. Every test points
 the cache at its own tmp_path (XDG_CACHE_HOME), never the user's."""
 
+import errno
 import os
 import subprocess
 import sys
@@ -268,3 +269,49 @@ def test_an_fmu_member_that_would_leave_its_folder_is_refused_before_the_cache(
             f"member {member!r} would be written outside the extraction folder", tmp_path)
     assert not list(tmp_path.rglob("escaped.txt")) and not Path("/abs/escaped.txt").exists()
     assert not cache.exists() or entries(cache) == []
+
+
+def test_an_entry_unpacked_under_umask_0_is_writable_by_no_one_else(trivial_fmus, tmp_path, cache):
+    # the cache's own check refuses a file others may write: the unpacking
+    # itself must leave none, whatever the umask the run started with
+    before = os.umask(0)
+    try:
+        folder = fmu_cache.checkout(_archives(trivial_fmus, tmp_path, 1)[0], 1e9)
+    finally:
+        os.umask(before)
+    fmu_cache.release(folder)
+    paths = [folder.parent, *folder.parent.rglob("*")]
+    assert len(paths) > 3 and not [p for p in paths if p.lstat().st_mode & 0o022]
+
+
+def test_a_damaged_entry_that_cannot_be_removed_whole_is_replaced_and_pruned_later(
+        trivial_fmus, tmp_path, cache, monkeypatch):
+    # On NFS a file another process still holds open is silly-renamed and
+    # its folder cannot be removed (EBUSY): the damaged entry moved aside
+    # stays, the run goes on with a fresh one, and once that leftover is
+    # stale and removable a later unpacking's pruning takes it.
+    first, other = _archives(trivial_fmus, tmp_path, 2)
+    fmu_cache.release(entry := fmu_cache.checkout(first, 1e9))
+    (entry.parent / fmu_cache.MARKER).unlink()                 # damaged
+    unlink = os.unlink
+
+    def busy(path, *args, **kw):
+        if os.path.basename(path) == "modelDescription.xml":
+            raise OSError(errno.EBUSY, "Device or resource busy", path)
+        return unlink(path, *args, **kw)
+    monkeypatch.setattr(os, "unlink", busy)
+    again = fmu_cache.checkout(first, 1e9)
+    monkeypatch.setattr(os, "unlink", unlink)
+    fmu_cache.release(again)
+    assert again == entry and (entry.parent / fmu_cache.MARKER).is_file()
+    leftovers = [p for p in cache.iterdir() if p.is_dir() and p.name not in entries_of(first)]
+    assert leftovers                                           # the aside, kept
+    hours_ago = time.time() - 2 * fmu_cache.STALE
+    for path in leftovers:
+        os.utime(path, (hours_ago, hours_ago))
+    fmu_cache.release(fmu_cache.checkout(other, 1e9))          # a new entry: pruning runs
+    assert entries(cache) == sorted(entries_of(first) + entries_of(other))
+
+
+def entries_of(archive: Path) -> list[str]:
+    return [f"{fmu_cache._sha256(archive)}-0"]
