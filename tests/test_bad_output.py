@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 
 from fjr_fmu.app.cli import main
-from fjr_fmu.cosim.results import MATObserver, load_csv
+from fjr_fmu.cosim.output import OutputClash
+from fjr_fmu.cosim.results import CSVObserver, MATObserver, load_csv
 from refusals import one_line
 from systems import trivial_ssd
 
@@ -62,7 +63,8 @@ def test_a_fifo_nobody_reads_is_refused_not_waited_on(trivial_fmus, tmp_path, sc
     fifo = tmp_path / "results.csv"
     os.mkfifo(fifo)
     assert main(["run", str(ramp(tmp_path, trivial_fmus)), *RAMP, "-o", str(fifo)]) == 1
-    assert "no process reads the FIFO" in one_line(capsys)
+    assert one_line(capsys) == (f"fjr-cosim run: error: cannot write results to {fifo}: "
+                                "no process reads the FIFO\n")
     assert stat.S_ISFIFO(os.lstat(fifo).st_mode)
     no_part_files(tmp_path)
 
@@ -219,6 +221,20 @@ def test_concurrent_runs_to_one_path_leave_one_whole_result(trivial_fmus, tmp_pa
             part.unlink()
 
 
+def test_a_file_another_run_wrote_meanwhile_is_kept_and_the_message_names_both(tmp_path):
+    out = tmp_path / "r.csv"
+    observer = CSVObserver(out, ["time", "x"])
+    observer.rows(np.array([[0.0, 1.0], [0.5, 2.0]]))
+    out.write_text("the other run's results\n")
+    with pytest.raises(OutputClash) as e:
+        observer.close()
+    (part,) = tmp_path.glob("r.csv.*.part")
+    assert str(e.value) == (f"{out} was written by another run while this one ran: not replaced; "
+                            f"this run's results are in {part}")
+    assert out.read_text() == "the other run's results\n"
+    assert load_csv(part)[1].tolist() == [[0.0, 1.0], [0.5, 2.0]]        # nothing lost
+
+
 # --- MAT memory ----------------------------------------------------------------------
 
 def test_the_mat_writer_keeps_memory_flat(tmp_path, scratch):
@@ -241,3 +257,5 @@ def test_the_mat_writer_keeps_memory_flat(tmp_path, scratch):
     np.testing.assert_array_equal(content["time"].ravel(), rows)
     np.testing.assert_array_equal(content["c_v_6"].ravel(), 8 * rows)
     assert [str(c[0]) for c in content["columns"].ravel()] == columns
+    # read back as the rows written: row r is r * (1 .. 8)
+    np.testing.assert_array_equal(observer.array(), rows[:, None] * np.arange(1, 9))
