@@ -189,6 +189,26 @@ def test_reading_results_drops_only_a_last_line_cut_short(tmp_path, tail, rows):
     assert data[-1].tolist() == ([2.0, 5.0, 6.0] if rows == 3 else [1.0, 3.0, 4.0])
 
 
+@pytest.mark.parametrize("extra", [0, 1], ids=["at-the-limit", "one-byte-over"])
+def test_a_header_line_of_up_to_header_limit_bytes_is_read(tmp_path, extra):
+    # HEADER_LIMIT is the longest header line load_csv reads, its newline
+    # counted; columns of 999 bytes (csv's own field limit is 128 KiB)
+    from fjr_fmu.cosim.results import HEADER_LIMIT
+    size = HEADER_LIMIT + extra - len("time\n")         # of the ",name" parts
+    names = [f"{i:04d}".ljust(999, "c") for i in range(size // 1000)]
+    names.append("r" * (size - 1000 * len(names) - 1))
+    header = ",".join(["time", *names]) + "\n"
+    assert len(header) == HEADER_LIMIT + extra
+    path = tmp_path / "r.csv"
+    path.write_text(header + ",".join(["0"] * len(header.split(","))) + "\n")
+    if extra:
+        with pytest.raises(ValueError, match=f"first line longer than {HEADER_LIMIT} bytes"):
+            load_csv(path)
+    else:
+        columns, data = load_csv(path)
+        assert columns == ["time", *names] and data.shape == (1, 1 + len(names))
+
+
 def _wait_for(folder: Path, proc, size: int = 200_000) -> Path:
     """The run's r.csv.<random>.part in ``folder`` once it holds ``size`` bytes."""
     deadline = time.time() + 120
