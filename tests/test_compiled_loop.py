@@ -34,7 +34,7 @@ class Kept:
         self.blocks.append(block.copy())
 
     def array(self):
-        return np.vstack(self.blocks)
+        return np.vstack(self.blocks) if self.blocks else np.empty((0, 0))
 
 
 def run(path, loop, **options):
@@ -185,3 +185,32 @@ def test_a_c_fmus_error_is_the_same_error_at_the_same_step(c_fmu, trivial_fmus, 
                                                      record=("decay.n",))
     assert error == expected_error and error == f"decay: {message}", error
     assert len(kept) == rows and np.array_equal(kept, expected)
+
+
+def test_more_than_four_values_not_finite_are_four_named_and_an_ellipsis(c_fmu, trivial_fmus,
+                                                                        tmp_path):
+    # five of Decay's Reals recorded, each set to inf, and x(0) = x0: six
+    # values not finite at the first read
+    folder = mixed_system(tmp_path / "sys", c_fmu, trivial_fmus)
+    bad = ("decay.k", "decay.x0", "decay.x_max", "decay.u_max", "decay.n_unreadable")
+    (_, error), (_, expected_error) = both(folder, step_size=0.01, record=bad,
+                                           overrides={name: "INF" for name in bad})
+    assert error == expected_error
+    named, _, rest = error.removeprefix("decay: ").partition(" ... is not finite")
+    assert len(named.split(", ")) == 4 and set(named.split(", ")) < {f"{n[6:]} = inf" for n in bad + ("decay.x",)}
+    assert rest.startswith(": the system diverged (at reading outputs, t = 0 s)"), error
+
+
+@pytest.mark.parametrize("loop", ["compiled", "python"])
+def test_progress_is_told_the_steps_done_of_all(trivial_fmus, tmp_path, loop):
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, TRIVIAL_LINKS[:1])
+    config = load(folder)
+    execution = Execution(config, loop=loop, step_size=0.01)         # 1 s: 100 steps
+    told = []
+    try:
+        execution.run(Kept(), progress=lambda k, n: told.append((k, n)))
+    finally:
+        execution.close()
+        config.close()
+    done = [k for k, _ in told]
+    assert {n for _, n in told} == {100} and done[-1] == 100 and done == sorted(set(done))
