@@ -283,6 +283,19 @@ def test_an_algebraic_loop_is_an_error_naming_the_components(trivial_fmus, tmp_p
 
 # --- the command line ---------------------------------------------------------------
 
+@pytest.mark.parametrize("name, hint", [
+    ("label_lenght", "; did you mean integrator.label_length?"),     # given without its component
+    ("gain.qqqq", ""),                                                # nothing close: no hint
+])
+def test_an_unknown_name_to_record_is_one_line_with_the_closest_names(trivial_fmus, tmp_path, capsys,
+                                                                      name, hint):
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, [("gain", "y", "integrator", "u", "")])
+    assert main(["run", str(folder), "--step-size", "0.01", "--record", name,
+                 "-o", str(tmp_path / "r.csv")]) == 2
+    assert capsys.readouterr().err == (f"fjr-cosim run: error: cannot record {name!r}: "
+                                       f"no such component.variable{hint}\n")
+
+
 def test_run_writes_results_and_a_summary(system, tmp_path, capsys):
     out = tmp_path / "results.csv"
     assert main(["run", str(system), "--stop-time", "0.2", "-o", str(out)]) == 0
