@@ -201,11 +201,15 @@ def test_more_than_four_values_not_finite_are_four_named_and_an_ellipsis(c_fmu, 
     assert rest.startswith(": the system diverged (at reading outputs, t = 0 s)"), error
 
 
-@pytest.mark.parametrize("loop", ["compiled", "python"])
-def test_progress_is_told_the_steps_done_of_all(trivial_fmus, tmp_path, loop):
+@pytest.mark.parametrize("loop", ["compiled", "python", "no library"])
+def test_progress_is_told_the_steps_done_of_all(trivial_fmus, tmp_path, python_only, loop):
+    # "no library": the compiled kernels off, the Python loop keeps its own position
+    if loop == "no library":
+        assert python_only(True) is None
     folder = trivial_ssd(tmp_path / "sys", trivial_fmus, TRIVIAL_LINKS[:1])
     config = load(folder)
-    execution = Execution(config, loop=loop, step_size=0.01)         # 1 s: 100 steps
+    execution = Execution(config, loop="python" if loop == "no library" else loop,
+                          step_size=0.01)                              # 1 s: 100 steps
     told = []
     try:
         execution.run(Kept(), progress=lambda k, n: told.append((k, n)))
