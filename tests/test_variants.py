@@ -275,3 +275,37 @@ def test_each_variant_runs_as_the_named_set_of_the_old_system_to_the_bit(system,
     before = _run(old, tmp_path / "old.csv", capsys, *options)
     assert variant[0] == before[0] and variant[1] == before[1]
     assert variant[2] == before[2] == ""                  # no warning: one named set each
+
+
+def test_a_system_written_afresh_holds_each_scenario_as_its_variant(unpacked, tmp_path):
+    # write_ssp from the session's FMUs, read back as a host reads it: every
+    # scenario a variant (exp2 the default), lasting its task at its sample
+    # period, the loop's components and connections, and every parameter
+    # of each FMU bound to the scenario's value of that group and field.
+    from fmpy import read_model_description
+
+    from fjr_fmu.app.system import write_ssp
+    from fjr_fmu.fmu.components import LOOP
+    from fjr_fmu.fmu.declaration import connections
+    fmus = {p.stem: p for p in (unpacked / "resources").glob("*.fmu")}
+    ssp = write_ssp(fmus, tmp_path / "system.ssp")
+    names = [DEFAULT] + [n for n in SCENARIOS if n != DEFAULT]
+    declared = {d.name: [v.name for v in read_model_description(str(fmus[d.identifier]))
+                         .modelVariables if v.causality == "parameter"] for d in LOOP}
+    for name in names:
+        sc, config = SCENARIOS[name], load(ssp, variant=name)
+        try:
+            assert config.name == name and config.default_variant == DEFAULT
+            assert sorted(config.variants) == sorted(names)
+            assert (config.stop_time, config.step_size) == (sc.setup.task.duration, sc.sampling.h)
+            assert list(config.components) == [d.name for d in LOOP]
+            assert [(c.start_element, c.start_connector, c.end_element, c.end_connector,
+                     c.factor, c.offset) for c in config.connections] == \
+                [link + (1.0, 0.0) for link in connections(LOOP)]
+            for component, given in config.parameters().items():
+                assert list(given) == declared[component]
+                for var, (_, value) in given.items():
+                    group, field = var.split(".")
+                    assert value == getattr(sc.group(group, component), field), (name, var)
+        finally:
+            config.close()
