@@ -163,7 +163,7 @@ def test_a_rest_with_the_preload_held_brings_exp2_inside_the_experimental_bounds
     # 0.3 s, the controller acting on a filter still converging from its
     # first noisy samples. Holding the preload open loop for 0.5 s first
     # (exp2-rest) brings every one of seeds 1-20 inside; without the rest 7
-    # of those 20 are outside (docs/sweeps.md: 98 of 100 inside against 55).
+    # of those 20 are outside (docs/sweeps.md: 98 of 100 inside against 46).
     def inside(name, seed):
         sc = SCENARIOS[name].replace(noise=Noise(seed=seed))
         e = tracking_errors(sc, simulate(sc))

@@ -125,12 +125,12 @@ def test_the_table_gives_median_p95_max_and_the_bounds(two_workers):
 
 def test_a_failing_run_is_a_row_and_the_next_run_is_unharmed(system, tmp_path, scratch, capsys):
     out, kept = tmp_path / "sweep.csv", tmp_path / "runs"
-    # a switching gain of 1e9 (730 nominal) drives the loop past omega_max
+    # a switching gain of 1e9 (1050 the default) drives the loop past omega_max
     # in the first step: the run fails inside the plant FMU, in fmi2DoStep
-    assert sweep(system, out, "--vary", "controller.gains.Kd_p=1e9,730", "--workers", "1",
+    assert sweep(system, out, "--vary", "controller.gains.Kd_p=1e9,1050", "--workers", "1",
                  "--keep-runs", str(kept)) == 0
     rows = {k[0]: r for k, r in rows_of_varied(out, "controller.gains.Kd_p").items()}
-    assert rows["730"]["status"] == "ok"
+    assert rows["1050"]["status"] == "ok"
     assert "the loop diverged" in rows["1e9"]["status"]
     assert "exceeds integration.omega_max" in rows["1e9"]["status"]
     assert rows["1e9"]["max |P_d - P| (m)"] == ""
@@ -140,7 +140,7 @@ def test_a_failing_run_is_a_row_and_the_next_run_is_unharmed(system, tmp_path, s
     assert "the loop diverged" in failed[-1]
     columns, data = load_csv(kept / "run-00001.csv")
     assert len(data) == round(float(STOP) / 1e-3) + 1
-    assert float(rows["730"]["max |P_d - P| (m)"]) == robot_summary(columns, data)["max |P_d - P| (m)"]
+    assert float(rows["1050"]["max |P_d - P| (m)"]) == robot_summary(columns, data)["max |P_d - P| (m)"]
 
 
 def test_monte_carlo_draws_are_reproducible_and_distinct():
