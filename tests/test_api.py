@@ -4,8 +4,10 @@ import numpy as np
 import pytest
 
 import fjr_fmu
+from fjr_fmu.app.api import RunResult
 from fjr_fmu.app.cli import main
 from fjr_fmu.cosim.results import load_csv
+from systems import parameter_set, trivial_ssd
 
 
 @pytest.mark.slow
@@ -26,6 +28,28 @@ def test_an_unknown_column_names_the_close_ones(system):
     r = fjr_fmu.run(system, stop_time=0.01)
     with pytest.raises(KeyError, match=r"did you mean plant\.y"):
         r["plant.yy"]
+
+
+def test_an_unknown_column_far_from_every_name_has_no_hint():
+    r = RunResult(["time", "plant.y"], np.zeros((1, 2)), {})
+    with pytest.raises(KeyError) as refused:
+        r["controller.tau[1]"]
+    assert refused.value.args[0] == "no column 'controller.tau[1]' in the results"
+
+
+def test_a_run_returns_every_step_of_the_parameter_set_asked_for(trivial_fmus, tmp_path):
+    # gain.y = k u = 0.5 * 3 into the integrator: x = 1.5 t (Euler is exact
+    # for a constant). Two bindings of x_max: SSP 1.0 applies both, the
+    # last wins; the older systems' named parameter set "low" is the first.
+    bindings = (parameter_set("low", {"x_max": 0.1}).removesuffix("</ssd:ParameterBindings>")
+                + parameter_set("high", {"x_max": 100.0}).removeprefix("<ssd:ParameterBindings>"))
+    folder = trivial_ssd(tmp_path / "sys", trivial_fmus, [("gain", "y", "integrator", "u", "")],
+                         bindings=bindings)
+    r = fjr_fmu.run(folder, stop_time=0.2, step_size=0.01, record=("integrator.x",))
+    assert len(r) == 21 and np.allclose(r["time"], np.linspace(0, 0.2, 21), rtol=0, atol=1e-15)
+    assert np.allclose(r["integrator.x"], 1.5 * r["time"], rtol=1e-12, atol=1e-15)   # rounding
+    with pytest.raises(Exception, match=r"x = 0\.1\d* exceeds x_max = 0\.1"):
+        fjr_fmu.run(folder, parameter_set="low", stop_time=0.2, step_size=0.01)
 
 
 def test_bad_input_is_refused_as_the_cli_refuses_it(system):
