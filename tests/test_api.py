@@ -64,6 +64,30 @@ def test_to_pandas(system):
     assert isinstance(df, pandas.DataFrame) and list(df.columns) == r.columns
 
 
+def test_sweep_is_the_cli_sweep_of_the_same_settings(tmp_path, monkeypatch):
+    # what fjr-cosim sweep is handed, read by its own parser, and the rows
+    # of the CSV it writes (a stand-in here: a real sweep takes seconds)
+    from fjr_fmu.app import cli
+    from fjr_fmu.app.cli_parser import _parser
+    handed = []
+
+    def sweep_cli(argv):
+        handed.append(argv)
+        out = argv[argv.index("-o") + 1]
+        with open(out, "w") as f:
+            f.write("plant.payload.m,status,max |P_d - P| (m)\n0.5,ok,0.25\n1.0,failed,\n")
+        return 0
+    monkeypatch.setattr(cli, "main", sweep_cli)
+    out = tmp_path / "s.csv"
+    rows = fjr_fmu.sweep("system.ssp", {"plant.payload.m": [0.5, 1.0]}, set={"plant.noise.seed": 3},
+                         samples=4, stop_time=0.2, output=out)
+    command = ("sweep system.ssp --vary plant.payload.m=0.5,1.0 --set plant.noise.seed=3 "
+               "--samples 4 --stop-time 0.2 -o").split() + [str(out)]
+    assert vars(_parser(handed[0]).parse_args(handed[0])) == vars(_parser(command).parse_args(command))
+    assert rows == [{"plant.payload.m": "0.5", "status": "ok", "max |P_d - P| (m)": 0.25},
+                    {"plant.payload.m": "1.0", "status": "failed", "max |P_d - P| (m)": ""}]
+
+
 @pytest.mark.slow
 def test_sweep_rows_are_those_of_single_runs(system, tmp_path):
     pytest.importorskip("distributed")

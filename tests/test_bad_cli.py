@@ -157,3 +157,21 @@ def test_an_unwritable_keep_runs_folder_is_refused_up_front(system, tmp_path, sc
                  "--vary", "plant.noise.seed=1:2", "--keep-runs", str(blocker / "runs")]) == 2
     assert f"--keep-runs {blocker / 'runs'}: cannot write there" in one_line(capsys)
     assert not out.exists() and blocker.read_text() == "not a folder"
+
+
+def test_the_task_warning_reads_the_parameter_sets_task_and_set(system, capsys):
+    # exp2-rest rests 0.5 s before its two 1.5 s moves and stops at 3.5 s,
+    # the end of its task; --set task.t_rest=0 ends the task at 3 s
+    from fjr_fmu.app.cli import _warn_if_the_task_is_cut
+    from fjr_fmu.cosim.ssp_read import load
+    from fjr_fmu.cosim.values import parse_overrides
+    config = load(str(system), variant="exp2-rest")
+    try:
+        _warn_if_the_task_is_cut(config, "exp2-rest", {})
+        assert capsys.readouterr().err == ""
+        _warn_if_the_task_is_cut(config, "exp2-rest", parse_overrides(["controller.task.t_rest=0"]))
+        assert capsys.readouterr().err == (
+            "fjr-cosim run: warning: the task of exp2-rest lasts 3 s (task.t_rest + 2 task.T_move), "
+            "the system stops at 3.5 s: pass --stop-time 3 to run all of it\n")
+    finally:
+        config.close()
