@@ -175,3 +175,26 @@ def test_the_task_warning_reads_the_parameter_sets_task_and_set(system, capsys):
             "the system stops at 3.5 s: pass --stop-time 3 to run all of it\n")
     finally:
         config.close()
+
+
+@pytest.mark.parametrize("argv, standalone", [(["build", "DEST"], False),
+                                              (["build", "--standalone", "DEST"], True)])
+def test_build_builds_into_dest_saying_each_file_and_warnings_apart(monkeypatch, capsys, argv,
+                                                                    standalone):
+    # the builder stood in for (a real build takes 30 s: test_cosim's slow
+    # test): what fjr-cosim build hands it and says of what it reports
+    from fjr_fmu.app import system
+    asked = []
+
+    def build_system(dest, standalone=False, progress=None, notice=None):
+        asked.append((dest, standalone))
+        progress(f"{dest}/plant.fmu")
+        if notice:
+            notice("win64: left out")
+        return f"{dest}/system.ssp"
+    monkeypatch.setattr(system, "build_system", build_system)
+    assert main(argv) == 0
+    assert asked == [("DEST", standalone)]
+    said = capsys.readouterr()
+    assert said.out == "DEST/plant.fmu\nDEST/system.ssp\n"
+    assert said.err == ("fjr-cosim build: warning: win64: left out\n" if standalone else "")
