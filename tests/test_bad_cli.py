@@ -157,3 +157,44 @@ def test_an_unwritable_keep_runs_folder_is_refused_up_front(system, tmp_path, sc
                  "--vary", "plant.noise.seed=1:2", "--keep-runs", str(blocker / "runs")]) == 2
     assert f"--keep-runs {blocker / 'runs'}: cannot write there" in one_line(capsys)
     assert not out.exists() and blocker.read_text() == "not a folder"
+
+
+def test_the_task_warning_reads_the_parameter_sets_task_and_set(system, capsys):
+    # exp2-rest rests 0.5 s before its two 1.5 s moves and stops at 3.5 s,
+    # the end of its task; --set task.t_rest=0 ends the task at 3 s
+    from fjr_fmu.app.cli import _warn_if_the_task_is_cut
+    from fjr_fmu.cosim.ssp_read import load
+    from fjr_fmu.cosim.values import parse_overrides
+    config = load(str(system), variant="exp2-rest")
+    try:
+        _warn_if_the_task_is_cut(config, "exp2-rest", {})
+        assert capsys.readouterr().err == ""
+        _warn_if_the_task_is_cut(config, "exp2-rest", parse_overrides(["controller.task.t_rest=0"]))
+        assert capsys.readouterr().err == (
+            "fjr-cosim run: warning: the task of exp2-rest lasts 3 s (task.t_rest + 2 task.T_move), "
+            "the system stops at 3.5 s: pass --stop-time 3 to run all of it\n")
+    finally:
+        config.close()
+
+
+@pytest.mark.parametrize("argv, standalone", [(["build", "DEST"], False),
+                                              (["build", "--standalone", "DEST"], True)])
+def test_build_builds_into_dest_saying_each_file_and_warnings_apart(monkeypatch, capsys, argv,
+                                                                    standalone):
+    # the builder stood in for (a real build takes 30 s: test_cosim's slow
+    # test): what fjr-cosim build hands it and says of what it reports
+    from fjr_fmu.app import system
+    asked = []
+
+    def build_system(dest, standalone=False, progress=None, notice=None):
+        asked.append((dest, standalone))
+        progress(f"{dest}/plant.fmu")
+        if notice:
+            notice("win64: left out")
+        return f"{dest}/system.ssp"
+    monkeypatch.setattr(system, "build_system", build_system)
+    assert main(argv) == 0
+    assert asked == [("DEST", standalone)]
+    said = capsys.readouterr()
+    assert said.out == "DEST/plant.fmu\nDEST/system.ssp\n"
+    assert said.err == ("fjr-cosim build: warning: win64: left out\n" if standalone else "")
