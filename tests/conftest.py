@@ -31,6 +31,18 @@ if "MUTANT_UNDER_TEST" in os.environ:
 
     _HUNG = open(Path.cwd() / "hung-tests.log", "a")       # mutmut captures stderr
 
+    def pytest_sessionstart(session):
+        """mutmut forks each mutant's session from the process that ran its
+        stats pass: the caches filled there (the package's, the tests'
+        lru_caches of whole runs) hold unmutated results. Empty them."""
+        import sys
+        here = str(Path(__file__).parent)
+        for name, module in list(sys.modules.items()):
+            if name.startswith("fjr_fmu") or (getattr(module, "__file__", None) or "").startswith(here):
+                for value in list(vars(module).values()):
+                    if callable(getattr(value, "cache_clear", None)):
+                        value.cache_clear()
+
     @pytest.hookimpl(hookwrapper=True)
     def pytest_runtest_protocol(item, nextitem):
         """A mutant that hangs a test (a sweep waiting on a worker forever)
