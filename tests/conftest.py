@@ -31,10 +31,13 @@ if "MUTANT_UNDER_TEST" in os.environ:
 
     _HUNG = open(Path.cwd() / "hung-tests.log", "a")       # mutmut captures stderr
 
-    def pytest_sessionstart(session):
-        """mutmut forks each mutant's session from the process that ran its
-        stats pass: the caches filled there (the package's, the tests'
-        lru_caches of whole runs) hold unmutated results. Empty them."""
+    @pytest.hookimpl(tryfirst=True)
+    def pytest_runtest_setup(item):
+        """Each test computes what it reads: mutmut maps a function to the
+        tests that reached it, and a run one test cached (the package's
+        and the tests' lru_caches) would hide it from the next; a mutant's
+        session is also forked from the process of the stats pass, whose
+        caches hold unmutated results. Empty them before every test."""
         import sys
         here = str(Path(__file__).parent)
         for name, module in list(sys.modules.items()):
