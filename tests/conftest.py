@@ -34,14 +34,16 @@ if "MUTANT_UNDER_TEST" in os.environ:
     @pytest.hookimpl(tryfirst=True)
     def pytest_runtest_setup(item):
         """Each test computes what it reads: mutmut maps a function to the
-        tests that reached it, and a run one test cached (the package's
-        and the tests' lru_caches) would hide it from the next; a mutant's
+        tests that reached it, and a run one test cached (the model's and
+        the tests' lru_caches) would hide it from the next; a mutant's
         session is also forked from the process of the stats pass, whose
-        caches hold unmutated results. Empty them before every test."""
+        caches hold unmutated results. Empty them before every test. (Not
+        the loaded kernels' or FMUs': their folders are the first
+        session's, removed at its end.)"""
         import sys
         here = str(Path(__file__).parent)
         for name, module in list(sys.modules.items()):
-            if name.startswith("fjr_fmu") or (getattr(module, "__file__", None) or "").startswith(here):
+            if name.startswith("fjr_fmu.model") or (getattr(module, "__file__", None) or "").startswith(here):
                 for value in list(vars(module).values()):
                     if callable(getattr(value, "cache_clear", None)):
                         value.cache_clear()
