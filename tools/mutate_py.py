@@ -70,13 +70,9 @@ LAYERS = {
                 "src/fjr_fmu/cosim/fmu/load.py"], HOST_TESTS),
     "app": (["src/fjr_fmu/app/*", "src/fjr_fmu/app/sweep/*"], HOST_TESTS),
     "fmu": (["src/fjr_fmu/fmu/*"],
-            HOST_TESTS + ["tests/test_description.py", "tests/test_hostile_states.py",
-                          "tests/test_noise.py", "tests/test_fast.py", "tests/test_layout.py",
-                          "tests/test_fmus.py", "tests/test_standalone.py"]),
+            HOST_TESTS + ["tests/test_description.py", "tests/test_noise.py", "tests/test_fast.py",
+                          "tests/test_layout.py", "tests/test_fmus.py", "tests/test_standalone.py"]),
 }
-
-
-
 
 
 def _toml_list(items) -> str:
@@ -144,7 +140,8 @@ def run_layer(layer: str, only: list[str], keep: bool, slow_too: bool = False,
                           capture_output=True, text=True)
     fates = results(tree, env)
     if names:
-        fates = {n: f for n, f in fates.items() if n in set(names)}
+        chosen = set(names)
+        fates = {n: f for n, f in fates.items() if n in chosen}
     if done.returncode or not fates:
         tail = (done.stdout + done.stderr).replace("\r", "\n").strip().splitlines()[-5:]
         raise SystemExit(f"mutate_py: mutmut failed on layer {layer}:\n" + "\n".join(tail))

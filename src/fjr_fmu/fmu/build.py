@@ -72,8 +72,6 @@ def build_all(dest: str | Path = "build", progress=None) -> list[Path]:
     return built
 
 
-
-
 def _fmu_builder():
     """pythonfmu's FmuBuilder, with the installed pythonfmu's binaries. A
     pythonfmu FMU run in this process (fjr_fmu.run, then a build) puts the
