@@ -259,3 +259,47 @@ def test_the_mat_writer_keeps_memory_flat(tmp_path, scratch):
     assert [str(c[0]) for c in content["columns"].ravel()] == columns
     # read back as the rows written: row r is r * (1 .. 8)
     np.testing.assert_array_equal(observer.array(), rows[:, None] * np.arange(1, 9))
+
+
+def test_a_run_ended_mid_way_keeps_the_rows_not_yet_handed_over_and_its_record(tmp_path, capsys):
+    # What fjr_fmu.app.guard calls when the process ends inside a run
+    # (a second Ctrl-C, SIGTERM past the grace, an FMU calling exit): the
+    # rows the stepper holds in its block are still to be written, then the
+    # file is closed as incomplete, and the run's record is beside it.
+    import json
+    from fjr_fmu.app.cli import _keeper
+    from fjr_fmu.app.sidecar import RUN_FORMAT, sidecar
+
+    class Running:                                # an execution inside its run
+        def rows_so_far(self):
+            return np.array([[0.2, 3.0], [0.3, 4.0]])
+    out = tmp_path / "r.csv"
+    observer = CSVObserver(out, ["time", "x"])
+    observer.rows(np.array([[0.0, 1.0], [0.1, 2.0]]))            # handed over before
+    record = {"format": RUN_FORMAT, "variant": "exp2", "set": {"plant.payload.m": "0.5"}}
+    _keeper(Running(), observer, record)("SIGTERM")
+    _, data = load_csv(out)
+    np.testing.assert_array_equal(data, [[0.0, 1.0], [0.1, 2.0], [0.2, 3.0], [0.3, 4.0]])
+    assert out.read_text().splitlines()[-1] == "# incomplete: SIGTERM"
+    assert json.loads(sidecar(out).read_text()) == record
+    assert f"the rows so far are in {out} (4 rows, incomplete)" in capsys.readouterr().err
+
+
+def test_a_run_record_that_cannot_be_written_is_a_warning_and_the_older_one_goes(tmp_path,
+                                                                               monkeypatch):
+    # The results are there; the record beside them names another run (an
+    # earlier one of the same output) and would title its figures wrongly.
+    from fjr_fmu.app import sidecar
+    out = tmp_path / "r.csv"
+    out.write_text("time,x\n0,1\n")
+    sidecar.sidecar(out).write_text('{"format": "fjr-cosim run settings 1", "variant": "old"}')
+
+    def full_disk(output, record):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(sidecar, "write", full_disk)
+    said = []
+    sidecar.keep_run_record(out, {"variant": "new"}, said.append)
+    assert not sidecar.sidecar(out).exists()
+    assert said == [f"cannot write {sidecar.sidecar(out)} (the run's settings, which fjr-cosim plot "
+                    f"titles the figures from): No space left on device"]
+    assert out.read_text() == "time,x\n0,1\n"                     # the results untouched
