@@ -69,9 +69,14 @@ LAYERS = {
                 "src/fjr_fmu/cosim/errors.py", "src/fjr_fmu/cosim/fmu/cache.py",
                 "src/fjr_fmu/cosim/fmu/load.py"], HOST_TESTS),
     "app": (["src/fjr_fmu/app/*", "src/fjr_fmu/app/sweep/*"], HOST_TESTS),
+    # test_description first: mutmut's check that a failing mutant fails a
+    # test (every trampoline raising) must fail in this process, not inside
+    # a pythonfmu FMU's constructor, whose vendored copy has the trampolines
+    # too: a second instantiation raising there crashed the process
     "fmu": (["src/fjr_fmu/fmu/*"],
-            HOST_TESTS + ["tests/test_description.py", "tests/test_noise.py", "tests/test_fast.py",
-                          "tests/test_layout.py", "tests/test_fmus.py", "tests/test_standalone.py"]),
+            ["tests/test_description.py"] + HOST_TESTS
+            + ["tests/test_noise.py", "tests/test_fast.py", "tests/test_layout.py",
+               "tests/test_fmus.py", "tests/test_standalone.py"]),
 }
 
 
