@@ -31,6 +31,9 @@ if "MUTANT_UNDER_TEST" in os.environ:
 
     _HUNG = open(Path.cwd() / "hung-tests.log", "a")       # mutmut captures stderr
 
+    import mutmut_vendored                 # the FMUs' package copy under the mutant too
+    mutmut_vendored.install()
+
     @pytest.hookimpl(tryfirst=True)
     def pytest_runtest_setup(item):
         """Each test computes what it reads: mutmut maps a function to the

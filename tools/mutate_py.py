@@ -39,11 +39,12 @@ ROOT = Path(__file__).resolve().parents[1]
 # native/: fmu/build.py CARRIED) is not in those layers, so a mutant of
 # theirs runs in the test's own process or in the processes it starts
 # (which tests/conftest.py points at the mutated copy). fmu/ is carried:
-# inside an FMU its code is the vendored copy (fjr_fmu_<digest>), whose
-# trampolines see another module name and never switch a mutant on, so a
-# mutant of fmu/ is tested where a test runs the classes in its own process
-# (test_description, test_hostile_states, test_noise, ...) or builds; a
-# function reached only inside FMUs counts as reached by no test.
+# inside an FMU its code is the vendored copy (fjr_fmu_<digest>), which
+# tests/mutmut_vendored.py names after fjr_fmu as the test's process imports
+# it, so the FMUs instantiated there run each mutant (those in processes a
+# test starts do not). The build (build.py, standalone.py) is a layer of its
+# own: its code runs when a system is built, which the other layers do once
+# per mutation run, so its tests build their systems in every session.
 MODEL_TESTS = ["tests/test_parameters.py", "tests/test_trajectory.py", "tests/test_model.py",
                "tests/test_plant.py", "tests/test_controller.py", "tests/test_estimator.py",
                "tests/test_closedloop.py", "tests/test_plant_advance.py", "tests/test_noise.py",
@@ -55,6 +56,10 @@ HOST_TESTS = ["tests/test_api.py", "tests/test_bad_cli.py", "tests/test_bad_fmu.
               "tests/test_fmu_cache.py", "tests/test_fmu_edges.py", "tests/test_hostile_fmus.py",
               "tests/test_hostile_states.py", "tests/test_info.py", "tests/test_variants.py",
               "tests/test_plot.py"]
+FMU_RUNTIME = ("components", "declaration", "description", "fast", "fmi", "lifecycle",
+               "snapshot", "state", "values")           # fmu/ but the build
+FMU_TESTS = ["tests/test_noise.py", "tests/test_fast.py", "tests/test_layout.py",
+             "tests/test_fmus.py", "tests/test_standalone.py"]
 LAYERS = {
     "model": (["src/fjr_fmu/model/*"], MODEL_TESTS),
     "cosim": (["src/fjr_fmu/cosim/ssp_read.py", "src/fjr_fmu/cosim/ssp_config.py",
@@ -73,11 +78,12 @@ LAYERS = {
     # test (every trampoline raising) must fail in this process, not inside
     # a pythonfmu FMU's constructor, whose vendored copy has the trampolines
     # too: a second instantiation raising there crashed the process
-    "fmu": (["src/fjr_fmu/fmu/*"],
-            ["tests/test_description.py"] + HOST_TESTS
-            + ["tests/test_noise.py", "tests/test_fast.py", "tests/test_layout.py",
-               "tests/test_fmus.py", "tests/test_standalone.py"]),
+    "fmu": ([f"src/fjr_fmu/fmu/{name}.py" for name in FMU_RUNTIME],
+            ["tests/test_description.py"] + HOST_TESTS + FMU_TESTS),
+    "build": (["src/fjr_fmu/fmu/build.py", "src/fjr_fmu/fmu/standalone.py"],
+              ["tests/test_description.py"] + FMU_TESTS + ["tests/test_cosim.py"]),
 }
+SHARED_BUILDS = ("cosim", "master", "app", "fmu")    # built once per run (FJR_TEST_BUILDS)
 
 
 def _toml_list(items) -> str:
@@ -132,7 +138,7 @@ def run_layer(layer: str, only: list[str], keep: bool, slow_too: bool = False,
     env = dict(os.environ)
     if layer == "model":
         env["FJR_KERNELS"] = "python"
-    else:
+    elif layer in SHARED_BUILDS:
         env["FJR_TEST_BUILDS"] = str(tree / "builds")
         (tree / "builds").mkdir()
     start = time.monotonic()
