@@ -1,9 +1,10 @@
 """The sweep's parts, quick, in this process and without a dask cluster
 (issue 25): a worker's run of a point (its row is what ``fjr-cosim run``
 summarises, after a reset too; a failed run is a row and the next one runs
-right; kept runs), the contact watch, a worker's chunk, and the table and
-plots of a sweep CSV written here by hand, read back from matplotlib.
-tests/test_sweep.py runs the same parts through real clusters (slow).
+right; kept runs), the contact watch, a worker's chunk, the table and
+plots of a sweep CSV written here by hand (read back from matplotlib), and the
+API's rows. tests/test_sweep.py runs the parts together through real clusters
+(slow).
 
 Expected values come from elsewhere than the code under test: a single
 run through the API (``fjr_fmu.run``, as ``fjr-cosim run`` runs it),
@@ -23,6 +24,7 @@ import numpy as np
 import pytest
 
 import fjr_fmu
+from fjr_fmu.app.summary import robot_summary
 from fjr_fmu.app.sweep import run
 from fjr_fmu.app.sweep.run import CONTACT_LOST, STATUS, WALL, ContactWatch
 from fjr_fmu.cosim.results import load_csv
@@ -254,12 +256,7 @@ def test_a_chunk_is_its_points_rows_in_order_on_the_plugins_bytes(system, worker
         [expected["4"], expected["3"], expected["4"]]
     assert sorted(p.name for p in kept.iterdir()) == ["run-00002.csv", "run-00005.csv", "run-00009.csv"]
     columns, data = load_csv(kept / "run-00002.csv")          # the point at index 2: seed 3
-    assert robot_figures(columns, data) == single(system, **{SEED[0]: "3"}).summary
-
-
-def robot_figures(columns, data):
-    from fjr_fmu.app.summary import robot_summary
-    return robot_summary(columns, data)
+    assert robot_summary(columns, data) == single(system, **{SEED[0]: "3"}).summary
 
 
 def test_each_sweeps_plugin_is_named_apart_with_the_systems_digest():
@@ -271,3 +268,338 @@ def test_each_sweeps_plugin_is_named_apart_with_the_systems_digest():
     for plugin, data in ((a, archive), (b, archive), (c, other)):
         digest = hashlib.sha256(data).hexdigest()[:16]
         assert re.fullmatch(rf"fjr-sweep-{digest}-[0-9a-f]{{12}}", plugin.name), plugin.name
+
+
+# --- the table and plots of a sweep CSV written here ----------------------------------------
+
+P, V, F = "max |P_d - P| (m)", "max |P_d' - P'| (m/s)", "max |f_d - f| (N)"
+FIGURES = [P, V, F, "max |tau[1]| (N m)", "max |tau[2]| (N m)", "min f (N)"]
+IN_MM = (1e3, 1e3, 1.0)                    # the table's units: mm, mm/s, N
+LABELS = ("P err (mm)", "P' err (mm/s)", "f err (N)")
+# the paper's bounds (docs/sweeps.md): experimental P < 4 mm, P' < 0.04 m/s;
+# simulation 0.25 mm, 1.25 mm/s, 0.006 N
+EXPERIMENT, SIMULATION = (4e-3, 0.04, None), (0.25e-3, 1.25e-3, 0.006)
+FAILED = "plant: PlantError: the loop diverged"
+NAMES = ("plant.payload.m", "plant.noise.seed")
+
+# (payload, seed, (P, P', f) or None: a failed run), in the order the runs finished;
+# the payloads not in numeric order, some figures on the bounds exactly (outside them)
+RUNS = [("10", "1", (0.10e-3, 1.0e-3, 0.005)),        # inside both bounds
+        ("10", "2", (0.25e-3, 1.0e-3, 0.005)),        # P on the simulation bound
+        ("10", "1", (4.0e-3, 0.01, 0.1)),             # P on the experimental bound
+        ("10", "2", None),
+        ("0.5", "1", (3.9e-3, 0.039, 0.2)),
+        ("0.5", "2", (1.0e-3, 0.04, 0.05)),           # P' on the experimental bound
+        ("0.5", "1", (0.2e-3, 1.2e-3, 0.0059)),
+        ("0.5", "2", (0.2e-3, 1.25e-3, 0.001)),       # P' on the simulation bound
+        ("2", "1", (0.2e-3, 1.0e-3, 0.006)),          # f on the simulation bound
+        ("2", "2", (7.0e-3, 0.05, 0.3)),
+        ("2", "1", None),
+        ("2", "2", (2.5e-3, 0.02, 0.01)),
+        ("3", "1", None)]                              # a value whose every run failed
+
+
+def write_sweep(path: Path, names, runs, record: dict | None = None) -> Path:
+    """A sweep's CSV as fjr-cosim sweep writes it: the varied values, the
+    figures (a failed run's empty), contact lost, status, wall time."""
+    with open(path, "w", newline="") as f:
+        out = csv.writer(f, lineterminator="\n")
+        out.writerow([*names, *FIGURES, CONTACT_LOST, STATUS, WALL])
+        for *values, errors in runs:
+            if errors is None:
+                out.writerow([*values, *[""] * (len(FIGURES) + 1), FAILED, "0.011"])
+            else:
+                out.writerow([*values, *map(repr, errors), "20.5", "3.25", "0.75", "0", "ok", "0.021"])
+    if record is not None:
+        Path(f"{path}.json").write_text(json.dumps(record))
+    return path
+
+
+def inside(errors, bounds) -> bool:
+    return errors is not None and all(b is None or e < b for e, b in zip(errors, bounds))
+
+
+def expected_cells(runs) -> list[str]:
+    """A table line's cells after its label, from numpy on the numbers written."""
+    done = [errors for *_, errors in runs if errors is not None]
+    cells = [str(len(runs)), str(len(runs) - len(done))]
+    for k in range(3):
+        x = np.array([e[k] for e in done]) * IN_MM[k]
+        cells += [f"{np.median(x):.4g}", "/", f"{np.percentile(x, 95):.4g}", "/", f"{x.max():.4g}"] \
+            if done else ["-"]
+    for bounds in (EXPERIMENT, SIMULATION):
+        cells.append(f"{np.mean([inside(e, bounds) for *_, e in runs]):.0%}")
+    return cells
+
+
+def table_lines(path, names) -> dict[str, list[str]]:
+    from fjr_fmu.app.sweep.report import table
+    header, *lines = table(path, names).splitlines()
+    for head in ("group", "runs", "failed", *(f"{l} med / p95 / max" for l in LABELS),
+                 "in exp bounds", "in sim bounds"):
+        assert head in header, head
+    return {line[:40].rstrip(): line[40:].split() for line in lines}
+
+
+def test_the_table_gives_each_values_median_p95_max_and_the_fractions_inside_the_bounds(tmp_path):
+    lines = table_lines(write_sweep(tmp_path / "s.csv", NAMES, RUNS), NAMES)
+    groups = {"all runs": RUNS}
+    groups.update({f"plant.payload.m = {m}": [r for r in RUNS if r[0] == m]
+                   for m in ("0.5", "2", "3", "10")})                   # in numeric order
+    groups.update({f"plant.noise.seed = {s}": [r for r in RUNS if r[1] == s] for s in ("1", "2")})
+    assert list(lines) == list(groups)
+    for label, runs in groups.items():
+        assert lines[label] == expected_cells(runs), label
+    assert lines["plant.payload.m = 3"] == ["1", "1", "-", "-", "-", "0%", "0%"]
+    assert lines["all runs"][-2:] == ["54%", "15%"]       # 7 and 2 of 13 runs, by hand
+
+
+def draws(count: int, repeat: int = 1, failed=(3, 11)) -> list[tuple]:
+    """``count`` payload values 0, 1, ..., each ``repeat`` times, in a shuffled
+    order; P = (1 + value / 10) mm and so on; the values in ``failed`` failed."""
+    order = np.random.default_rng(5).permutation(count * repeat) % count
+    return [(str(v), None if v in failed else ((1 + v / 10) * 1e-3 + k * 1e-5, 0.01 + v * 1e-3, 0.05))
+            for k, v in enumerate(order.tolist())]
+
+
+def test_more_than_20_values_make_five_quantile_bins(tmp_path):
+    runs = draws(22)
+    lines = table_lines(write_sweep(tmp_path / "s.csv", NAMES[:1], runs), NAMES[:1])
+    # the quantiles of 0..21 are 0, 4.2, 8.4, 12.6, 16.8 and 21: no value on an
+    # edge inside (where the edge's rounding would say which bin it is in)
+    bins = {"[0, 4.2]": range(0, 5), "[4.2, 8.4]": range(5, 9), "[8.4, 12.6]": range(9, 13),
+            "[12.6, 16.8]": range(13, 17), "[16.8, 21]": range(17, 22)}
+    assert list(lines) == ["all runs"] + [f"plant.payload.m = {b}" for b in bins]
+    for label, members in bins.items():
+        assert lines[f"plant.payload.m = {label}"] == \
+            expected_cells([r for r in runs if int(r[0]) in members]), label
+    lines = table_lines(write_sweep(tmp_path / "21.csv", NAMES[:1], draws(21)), NAMES[:1])
+    assert len(lines) == 1 + 5 and "plant.payload.m = [0, 4]" in lines       # 21 values: bins too
+
+
+def test_up_to_20_values_are_a_group_each_in_numeric_order(tmp_path):
+    runs = draws(20)
+    lines = table_lines(write_sweep(tmp_path / "s.csv", NAMES[:1], runs), NAMES[:1])
+    assert list(lines) == ["all runs"] + [f"plant.payload.m = {v}" for v in range(20)]
+    for v in range(20):
+        assert lines[f"plant.payload.m = {v}"] == expected_cells([r for r in runs if r[0] == str(v)])
+
+
+def test_the_varied_names_are_the_columns_before_the_figures():
+    from fjr_fmu.app.sweep.report import varied_names
+    assert varied_names([*NAMES, *FIGURES, CONTACT_LOST, STATUS, WALL]) == NAMES
+    # a system without the robot's figures: the columns before the status
+    assert varied_names(["a.x", "b.y", CONTACT_LOST, STATUS, WALL]) == ("a.x", "b.y", CONTACT_LOST)
+    assert varied_names(["a.x", F, P, STATUS]) == ("a.x",)          # before the first figure
+    with pytest.raises(ValueError, match="not a sweep's CSV: it has no status column"):
+        varied_names(["time", "plant.y"])
+
+
+@pytest.mark.parametrize("name, unit", [
+    # as fjr-cosim info and docs/scenarios-and-parameters.md give them
+    ("plant.payload.m", "kg"), ("controller.gains.kp", "1/s"), ("plant.robot.k1", "N m/rad"),
+    ("estimator.estimation.q_f1", "rad2/s7"), ("plant.wall.x_w", "m"), ("controller.gains.Kd_f", "N/s2"),
+    ("plant.noise.seed", ""),                 # unit "-": none
+    ("plant.payload.nope", ""), ("plant.nope.m", ""), ("plant.tau[1]", ""), ("k", ""),
+])
+def test_the_unit_of_a_parameter_and_its_axis_label(name, unit):
+    from fjr_fmu.app.sweep.report import axis_label, unit_of
+    assert unit_of(name) == unit
+    assert axis_label(name) == (f"{name} ({unit})" if unit else name)
+
+
+@pytest.mark.parametrize("record, title", [
+    (None, ""),
+    ({"format": "fjr-cosim sweep settings 1", "parameter set": "exp1",
+      "set": {"plant.payload.m": "0.5", "plant.noise.seed": "3"}},
+     "sweep of exp1 with plant.payload.m=0.5, plant.noise.seed=3"),
+    ({"format": "fjr-cosim sweep settings 1", "parameter set": None, "set": {}},
+     "sweep of the default variant"),
+    ({"format": "fjr-cosim run settings 1", "variant": "exp1"}, ""),      # a run's record
+])
+def test_the_title_is_the_scenario_of_the_sweeps_record(tmp_path, record, title):
+    from fjr_fmu.app.sweep.report import title_of
+    assert title_of(write_sweep(tmp_path / "s.csv", NAMES, RUNS, record)) == title
+
+
+def drawn(plot, *args, draw: bool = False) -> dict:
+    """plot(*args)'s figures as {file name: figure}, caught at savefig: not
+    drawn (what the axes hold is what is checked), unless ``draw``."""
+    pytest.importorskip("matplotlib")
+    from matplotlib.figure import Figure
+    save, figures = Figure.savefig, {}
+
+    def caught(fig, path, **kw):
+        figures[Path(path).name] = fig
+        if draw:
+            save(fig, path, **kw)
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(Figure, "savefig", caught)
+        if not draw:
+            m.setattr(Figure, "tight_layout", lambda fig, **kw: None)
+        written = plot(*args)
+    assert [p.name for p in written] == list(figures)
+    return figures
+
+
+def boxes_of(ax) -> list[tuple[float, float, float]]:
+    """(median, least, greatest) of each box of a box plot, left to right, read
+    from its lines: the box (5 points), its median (across the box), whiskers,
+    caps, fliers (the least and greatest value among them)."""
+    at = {}
+    for line in ax.get_lines():
+        x, y = np.asarray(line.get_xdata(), float), np.asarray(line.get_ydata(), float)
+        if len(x):
+            at.setdefault(round(float(x.mean())), []).append((x, y))
+    out = []
+    for position in sorted(at):
+        lines = at[position]
+        box = next(x for x, y in lines if len(x) == 5)
+        median = next(y[0] for x, y in lines if len(x) == 2 and x.min() == box.min() and x.max() == box.max())
+        values = np.concatenate([y for _, y in lines])
+        out.append((median, values.min(), values.max()) if not np.isnan(values).all() else (np.nan,) * 3)
+    return out
+
+
+def errors_of(runs, k: int) -> np.ndarray:
+    """Error figure k of the runs that finished, in the table's units."""
+    return np.array([e[k] for *_, e in runs if e is not None]) * IN_MM[k]
+
+
+def test_the_plots_hold_each_values_runs_the_heat_map_and_histograms(tmp_path):
+    from fjr_fmu.app.sweep.report import plot
+    figures = drawn(plot, write_sweep(tmp_path / "s.csv", NAMES, RUNS), NAMES, tmp_path / "figs",
+                    "sweep of exp2")
+    assert list(figures) == ["sweep-plant.payload.m.png", "sweep-plant.noise.seed.png",
+                             "sweep-heatmap.png", "sweep-histograms.png"]
+    assert {fig.get_suptitle() for fig in figures.values()} == {"sweep of exp2"}
+    for name, unit, values in (("plant.payload.m", " (kg)", ("0.5", "2", "3", "10")),
+                               ("plant.noise.seed", "", ("1", "2"))):
+        axes = figures[f"sweep-{name}.png"].axes
+        assert [(ax.get_xlabel(), ax.get_ylabel()) for ax in axes] == [(name + unit, l) for l in LABELS]
+        j = NAMES.index(name)
+        for k, ax in enumerate(axes):
+            assert [t.get_text() for t in ax.get_xticklabels()] == list(values)     # numeric order
+            expected = []
+            for v in values:
+                x = errors_of([r for r in RUNS if r[j] == v], k)
+                expected.append((np.median(x), x.min(), x.max()) if len(x) else (np.nan,) * 3)
+            # matplotlib's median of the same doubles: equal but for its rounding
+            np.testing.assert_allclose(boxes_of(ax), expected, rtol=1e-12, err_msg=f"{name} {k}")
+    heat = figures["sweep-heatmap.png"]
+    ax, bar = heat.axes
+    assert (ax.get_xlabel(), ax.get_ylabel()) == ("plant.noise.seed", "plant.payload.m (kg)")
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["1", "2"]
+    assert [t.get_text() for t in ax.get_yticklabels()] == ["0.5", "2", "3", "10"]
+    assert bar.get_ylabel() == "median P err (mm)"
+    grid = [[np.median(x) if len(x := errors_of([r for r in RUNS if r[:2] == (m, s)], 0)) else np.nan
+             for s in ("1", "2")] for m in ("0.5", "2", "3", "10")]
+    np.testing.assert_allclose(np.ma.filled(ax.get_images()[0].get_array(), np.nan), grid, rtol=1e-12)
+    histograms = figures["sweep-histograms.png"].axes
+    assert [(ax.get_xlabel(), ax.get_ylabel()) for ax in histograms] == [(l, "runs") for l in LABELS]
+    for k, ax in enumerate(histograms):
+        x = errors_of(RUNS, k)
+        counts, edges = np.histogram(x, bins=30)
+        bars = ax.patches
+        assert [b.get_height() for b in bars] == counts.tolist()
+        np.testing.assert_allclose([bars[0].get_x(), bars[-1].get_x() + bars[-1].get_width()],
+                                   [edges[0], edges[-1]], rtol=1e-12)      # x.min() to x.max()
+
+
+@pytest.mark.parametrize("count, repeat, boxes", [
+    (20, 1, True),              # up to 20 values: a box each
+    (21, 1, False),             # more, each once (draws): the runs as points
+    (21, 2, True),              # up to 50, each at least twice (a grid's): boxes
+    (50, 2, True),
+    (51, 2, False),
+    (25, 1, False)])
+def test_a_parameters_runs_are_boxes_per_value_or_points(tmp_path, count, repeat, boxes):
+    from fjr_fmu.app.sweep.report import plot
+    runs = draws(count, repeat)
+    figures = drawn(plot, write_sweep(tmp_path / "s.csv", NAMES[:1], runs), NAMES[:1], tmp_path)
+    # one parameter: no heat map
+    assert list(figures) == ["sweep-plant.payload.m.png", "sweep-histograms.png"]
+    assert {fig.get_suptitle() for fig in figures.values()} == {""}
+    for k, ax in enumerate(figures["sweep-plant.payload.m.png"].axes):
+        if boxes:
+            assert [t.get_text() for t in ax.get_xticklabels()] == [str(v) for v in range(count)]
+            assert len(boxes_of(ax)) == count
+        else:
+            (line,) = ax.get_lines()
+            finished = [r for r in runs if r[1] is not None]
+            assert line.get_marker() == "." and line.get_linestyle() == "None"
+            assert line.get_xdata().tolist() == [float(r[0]) for r in finished]
+            np.testing.assert_allclose(line.get_ydata(), errors_of(runs, k), rtol=1e-15)
+
+
+def test_three_parameters_have_no_heat_map_and_a_file_name_without_brackets(tmp_path):
+    from fjr_fmu.app.sweep.report import plot
+    names = (*NAMES, "plant.tau[1]")
+    runs = [(*r[:2], "0.5", r[2]) for r in RUNS]
+    figures = drawn(plot, write_sweep(tmp_path / "s.csv", names, runs), names, tmp_path)
+    assert list(figures) == ["sweep-plant.payload.m.png", "sweep-plant.noise.seed.png",
+                             "sweep-plant.tau_1.png", "sweep-histograms.png"]
+
+
+def test_plot_of_a_sweeps_csv_writes_the_figures_titled_from_its_record(tmp_path):
+    from fjr_fmu.app.sweep import is_sweep_csv, plot_sweep_csv
+    record = {"format": "fjr-cosim sweep settings 1", "parameter set": "exp1", "set": {}}
+    path = write_sweep(tmp_path / "s.csv", NAMES, RUNS, record)
+    assert is_sweep_csv(path)
+    figures = drawn(plot_sweep_csv, path, tmp_path / "figs", draw=True)
+    written = sorted((tmp_path / "figs").iterdir())
+    assert [p.name for p in written] == sorted(figures) == sorted(
+        ["sweep-plant.payload.m.png", "sweep-plant.noise.seed.png", "sweep-heatmap.png",
+         "sweep-histograms.png"])
+    assert all(p.read_bytes().startswith(b"\x89PNG\r\n\x1a\n") for p in written)
+    assert {fig.get_suptitle() for fig in figures.values()} == {"sweep of exp1"}
+    axes = figures["sweep-plant.payload.m.png"].axes
+    assert [ax.get_xlabel() for ax in axes] == ["plant.payload.m (kg)"] * 3     # the names read from the CSV
+
+
+def test_a_sweeps_csv_is_told_from_a_runs(tmp_path):
+    from fjr_fmu.app.sweep import is_sweep_csv
+    run_csv = tmp_path / "r.csv"
+    run_csv.write_text("time,plant.y,status\n0,1,2\n")          # a run's: starts with time
+    other = tmp_path / "o.csv"
+    other.write_text("plant.payload.m,state\n0,ok\n")
+    assert is_sweep_csv(write_sweep(tmp_path / "s.csv", NAMES, RUNS))
+    assert not is_sweep_csv(run_csv) and not is_sweep_csv(other)
+    assert not is_sweep_csv(tmp_path / "missing.csv")
+
+
+# --- the API's rows of a sweep --------------------------------------------------------------
+
+def test_the_apis_rows_keep_the_varied_values_and_status_as_texts(tmp_path, monkeypatch):
+    from fjr_fmu.app import cli
+    runs = [("10", "1", (0.1e-3, 1e-3, 0.005)), ("0.50", "2", None)]
+    monkeypatch.setattr(cli, "main", lambda argv: write_sweep(Path(argv[argv.index("-o") + 1]),
+                                                              NAMES, runs) and 0)
+    rows = fjr_fmu.sweep("system.ssp", {NAMES[0]: ["10", "0.50"], NAMES[1]: "1:2"},
+                         output=tmp_path / "s.csv")
+    assert rows == [
+        {NAMES[0]: "10", NAMES[1]: "1", P: 0.1e-3, V: 1e-3, F: 0.005, "max |tau[1]| (N m)": 20.5,
+         "max |tau[2]| (N m)": 3.25, "min f (N)": 0.75, CONTACT_LOST: 0.0, STATUS: "ok", WALL: 0.021},
+        {NAMES[0]: "0.50", NAMES[1]: "2", **dict.fromkeys(FIGURES, ""), CONTACT_LOST: "",
+         STATUS: FAILED, WALL: 0.011}]                   # "0.50" as given, not 0.5
+
+
+@pytest.mark.parametrize("said, message", [
+    ("fjr-cosim sweep: warning: slow\nfjr-cosim sweep: error: --vary plant.nope: no such\n",
+     "fjr-cosim sweep: error: --vary plant.nope: no such"),
+    ("something went wrong\n", "exit code 2"),
+])
+def test_a_failed_api_sweep_raises_the_commands_last_error(monkeypatch, said, message):
+    import sys
+    from fjr_fmu.app import cli
+    outputs = []
+
+    def refuses(argv):
+        outputs.append(Path(argv[argv.index("-o") + 1]))
+        print(said, file=sys.stderr, end="")
+        return 2
+    monkeypatch.setattr(cli, "main", refuses)
+    with pytest.raises(RuntimeError) as refused:
+        fjr_fmu.sweep("system.ssp", {"plant.nope": "1:2"})
+    assert str(refused.value) == message
+    assert not outputs[0].parent.exists()             # the temporary output went with its folder
