@@ -7,7 +7,6 @@ one seed to the next well within it), so each sweep takes seconds."""
 
 import csv
 import gc
-import itertools
 import os
 import signal
 import socket
@@ -24,9 +23,7 @@ import pytest
 from fjr_fmu.app.cli import main
 from fjr_fmu.cosim.results import load_csv
 from fjr_fmu.app.summary import robot_summary
-from fjr_fmu.app.sweep.engine import CHUNK_SECONDS, Chunks, _rows_of
-from fjr_fmu.app.sweep.run import STATUS, WALL, ContactWatch
-from fjr_fmu.app.sweep.spec import Vary, parse_vary, points
+from fjr_fmu.app.sweep.run import STATUS, WALL
 
 # every test here is an integration run (processes, a whole system): not in the quick loop
 pytestmark = pytest.mark.slow
@@ -143,24 +140,6 @@ def test_a_failing_run_is_a_row_and_the_next_run_is_unharmed(system, tmp_path, s
     assert float(rows["1050"]["max |P_d - P| (m)"]) == robot_summary(columns, data)["max |P_d - P| (m)"]
 
 
-def test_monte_carlo_draws_are_reproducible_and_distinct():
-    vary = [parse_vary("plant.payload.m=normal(1,0.1)"), parse_vary("plant.noise.seed=1,2,3")]
-    a, b = list(points(vary, 50, seed=7)), list(points(vary, 50, seed=7))
-    assert a == b and len(set(a)) == 50
-    m = np.array([float(p[0]) for p in a])
-    assert abs(m.mean() - 1) < 4 * 0.1 / np.sqrt(50)         # 4 standard errors of the mean
-    assert {p[1] for p in a} == {"1", "2", "3"}
-    assert list(points(vary, 50, seed=8)) != a
-
-
-def test_ranges_and_lists():
-    assert tuple(parse_vary("plant.noise.seed=1:4").values) == ("1", "2", "3", "4")
-    assert tuple(parse_vary("plant.payload.m=0:2:5").values) == ("0.0", "0.5", "1.0", "1.5", "2.0")
-    assert parse_vary("plant.payload.m=0:2:11").values[3] == "0.6"     # not 3 x 0.2 = 0.6000000000000001
-    assert parse_vary("plant.payload.m=0, 0.5,0.98").values == ("0", "0.5", "0.98")
-    assert parse_vary("plant.payload.m=uniform(0,2)") == Vary("plant.payload.m", distribution=("uniform", 0, 2))
-
-
 def test_fresh_states_and_fmi2reset_give_the_same_rows(system, monkeypatch, scratch):
     """A worker goes back to each instance's state as instantiated; an FMU
     that cannot give its state gets fmi2Reset: both make the same rows."""
@@ -208,57 +187,6 @@ def test_a_sweep_runs_the_variant_its_parameter_set_names(system, tmp_path, scra
         assert rows["exp1-payload"][figure] == value, figure
     # exp2 (the default) has sensor noise: a position error far above the noise-free one
     assert rows[None]["max |P_d - P| (m)"] > 10 * rows["exp1-payload"]["max |P_d - P| (m)"]
-
-
-def _chunks(runs: int, workers: int = 2) -> Chunks:
-    return Chunks(((i, (str(i),)) for i in range(runs)), workers, runs)
-
-
-def test_a_chunk_lasts_about_chunk_seconds_and_shrinks_towards_the_end():
-    chunks = _chunks(1000)
-    assert len(chunks.next()) == 1                   # no run's wall time known yet
-    for _ in range(3):
-        chunks.ran({WALL: CHUNK_SECONDS / 10})
-    chunks.ran({WALL: 100.0})                        # a first run that instantiated: the median holds
-    assert len(chunks.next()) == 10
-    sizes = []
-    while chunk := chunks.next():
-        sizes.append(len(chunk))
-    assert sum(sizes) + 11 == 1000                   # every run once
-    assert sizes[0] == 10 and sizes[-8:] == [1] * 8  # the last ones one by one: workers end together
-    assert sizes == sorted(sizes, reverse=True)
-
-
-class _Died:
-    """A future whose worker died twice (the scheduler gave up on it)."""
-
-    def result(self):
-        from distributed import KilledWorker
-        raise KilledWorker("run_on_worker-x", "tcp://127.0.0.1:1", 1)
-
-
-def test_a_chunk_whose_worker_died_twice_comes_back_as_single_runs():
-    chunks = _chunks(10)
-    chunk = tuple(itertools.islice(chunks.todo, 3))
-    assert _rows_of(_Died(), chunk, chunks) == []        # no row: each run gets its own retry
-    assert [chunks.next() for _ in range(3)] == [(p,) for p in chunk]
-    assert chunks.next() == ((3, ("3",)),)           # then the rest of the sweep
-    single = ((7, ("7",)),)
-    assert _rows_of(_Died(), single, chunks) == [(single[0], {STATUS: "its worker died twice (retried once)"})]
-
-
-def test_contact_lost_is_a_contact_made_then_broken():
-    def watch(*blocks):
-        w = ContactWatch(["time", "plant.contact"])
-        for b in blocks:
-            w.rows(np.array([[0.0, c] for c in b]))
-        return w.lost
-    assert not watch([1, 1], [1, 1])
-    assert not watch([0, 0, 1], [1])            # made late, kept
-    assert watch([1, 1], [1, 0])
-    assert watch([1, 0, 1])
-    assert watch([1], [0])
-    assert not watch([0, 0], [0])               # never made
 
 
 # --- a real scheduler and workers, as separate processes ---------------------------------

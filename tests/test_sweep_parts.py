@@ -2,8 +2,9 @@
 (issue 25): a worker's run of a point (its row is what ``fjr-cosim run``
 summarises, after a reset too; a failed run is a row and the next one runs
 right; kept runs), the contact watch, a worker's chunk, the table and
-plots of a sweep CSV written here by hand (read back from matplotlib), and the
-API's rows. tests/test_sweep.py runs the parts together through real clusters
+plots of a sweep CSV written here by hand (read back from matplotlib), the
+API's rows, the points, the chunks, the settings record and the rows on
+disk. tests/test_sweep.py runs the parts together through real clusters
 (slow).
 
 Expected values come from elsewhere than the code under test: a single
@@ -603,3 +604,277 @@ def test_a_failed_api_sweep_raises_the_commands_last_error(monkeypatch, said, me
         fjr_fmu.sweep("system.ssp", {"plant.nope": "1:2"})
     assert str(refused.value) == message
     assert not outputs[0].parent.exists()             # the temporary output went with its folder
+
+
+# --- the points: draws, ranges ---------------------------------------------------------------
+
+def test_a_draw_from_values_takes_each_about_as_often():
+    from collections import Counter
+
+    from fjr_fmu.app.sweep.spec import FloatRange, IntegerRange, Vary
+    for values, texts in ((("1", "2", "3"), {"1", "2", "3"}), (IntegerRange(5, 7), {"5", "6", "7"}),
+                          (FloatRange(0.0, 1.0, 3), {"0.0", "0.5", "1.0"})):
+        rng = np.random.default_rng(11)
+        counts = Counter(Vary("plant.x", values).pick(rng) for _ in range(3000))
+        assert set(counts) == texts
+        # binomial(3000, 1/3): standard deviation 25.8; 5 of them
+        assert all(abs(n - 1000) < 5 * 25.8 for n in counts.values()), counts
+
+
+@pytest.mark.parametrize("kind, a, b, low, high, mean, sd", [
+    ("normal", 10.0, 0.5, -np.inf, np.inf, 10.0, 0.5),
+    ("uniform", 2.0, 3.0, 2.0, 3.0, 2.5, 1 / np.sqrt(12)),
+])
+def test_a_draw_from_a_distribution_is_a_floats_text(kind, a, b, low, high, mean, sd):
+    from fjr_fmu.app.sweep.spec import Vary
+    vary = Vary("plant.payload.m", distribution=(kind, a, b))
+    texts = [vary.pick(np.random.default_rng(3)) for _ in range(2)]
+    assert texts[0] == texts[1]                       # the same seed, the same draw
+    rng = np.random.default_rng(4)
+    texts = [vary.pick(rng) for _ in range(2000)]
+    assert all(repr(float(t)) == t for t in texts)   # as --set takes a double, to the bit
+    x = np.array([float(t) for t in texts])
+    assert low <= x.min() and x.max() <= high
+    assert abs(x.mean() - mean) < 4 * sd / np.sqrt(len(x))          # 4 standard errors
+    assert abs(x.std() - sd) < 0.1 * sd                                # 2000 draws: within 10 %
+
+
+def test_monte_carlo_draws_are_reproducible_and_distinct():
+    from fjr_fmu.app.sweep.spec import parse_vary, points
+    vary = [parse_vary("plant.payload.m=normal(1,0.1)"), parse_vary("plant.noise.seed=1,2,3")]
+    a, b = list(points(vary, 50, seed=7)), list(points(vary, 50, seed=7))
+    assert a == b and len(set(a)) == 50
+    m = np.array([float(p[0]) for p in a])
+    assert abs(m.mean() - 1) < 4 * 0.1 / np.sqrt(50)         # 4 standard errors of the mean
+    assert {p[1] for p in a} == {"1", "2", "3"}
+    assert list(points(vary, 50, seed=8)) != a
+
+
+def test_ranges_and_lists():
+    from fjr_fmu.app.sweep.spec import Vary, parse_vary
+    assert tuple(parse_vary("plant.noise.seed=1:4").values) == ("1", "2", "3", "4")
+    assert tuple(parse_vary("plant.payload.m=0:2:5").values) == ("0.0", "0.5", "1.0", "1.5", "2.0")
+    assert parse_vary("plant.payload.m=0:2:11").values[3] == "0.6"     # not 3 x 0.2 = 0.6000000000000001
+    assert parse_vary("plant.payload.m=0, 0.5,0.98").values == ("0", "0.5", "0.98")
+    assert parse_vary("plant.payload.m=uniform(0,2)") == Vary("plant.payload.m",
+                                                              distribution=("uniform", 0, 2))
+
+
+def test_a_grid_is_the_product_the_last_variable_fastest():
+    from fjr_fmu.app.sweep.spec import parse_vary, points, run_count
+    varies = [parse_vary("a.x=1:2"), parse_vary("b.y=0.5,0.25"), parse_vary("c.z=0:1:3")]
+    expected = [(x, y, z) for x in ("1", "2") for y in ("0.5", "0.25") for z in ("0.0", "0.5", "1.0")]
+    assert list(points(varies, None, seed=0)) == expected
+    assert run_count(varies, None) == 12 and run_count(varies, 5) == 5
+    assert len(list(points(varies, 4, seed=0))) == 4
+    assert list(points([], None, seed=0)) == [()]
+
+
+# --- the chunks of runs ----------------------------------------------------------------------
+
+def chunks_of(runs: int, workers: int = 2):
+    from fjr_fmu.app.sweep.engine import Chunks
+    return Chunks(((i, (str(i),)) for i in range(runs)), workers, runs)
+
+
+def test_a_chunk_lasts_about_half_a_second_and_shrinks_towards_the_end():
+    chunks = chunks_of(1000)
+    assert len(chunks.next()) == 1                   # no run's wall time known yet
+    for _ in range(3):
+        chunks.ran({WALL: 0.05})
+    chunks.ran({WALL: 100.0})                        # a first run that instantiated: the median holds
+    chunks.ran({STATUS: "its worker died twice (retried once)"})      # no wall time: not counted
+    assert len(chunks.next()) == 10                  # 0.5 s of 0.05 s runs
+    sizes = []
+    while chunk := chunks.next():
+        sizes.append(len(chunk))
+    assert sum(sizes) + 11 == 1000                   # every run once
+    assert sizes[0] == 10 and sizes[-8:] == [1] * 8  # the last ones one by one: workers end together
+    assert sizes == sorted(sizes, reverse=True)
+
+
+@pytest.mark.parametrize("walls, workers, left, size", [
+    ([0.001], 2, 1000, 125),         # 500 runs last 0.5 s, but 1/8 of 1000 left (2 in flight x 2 workers)
+    ([0.001], 1, 1000, 250),
+    ([0.001], 3, 120000, 500),
+    ([0.0], 2, 1000, 125),           # runs of no measurable time: the share
+    ([10.0], 2, 1000, 1),            # slow runs: one at a time
+    ([0.001], 2, 3, 1),              # few left: one at a time
+    ([0.01] * 64 + [0.1] * 32, 1, 10 ** 6, 9),       # the median of the last 64: 0.055 s
+    ([0.1] * 100 + [0.01] * 33, 1, 10 ** 6, 50),
+])
+def test_a_chunks_size(walls, workers, left, size):
+    from fjr_fmu.app.sweep.engine import Chunks
+    chunks = Chunks(iter([]), workers, left)
+    for wall in walls:
+        chunks.ran({WALL: wall})
+    assert chunks.size() == size
+
+
+def test_a_chunk_whose_worker_died_twice_comes_back_as_single_runs():
+    import itertools
+
+    from fjr_fmu.app.sweep.engine import _rows_of
+    chunks = chunks_of(10)
+    chunk = tuple(itertools.islice(chunks.todo, 3))
+    assert _rows_of(Died(), chunk, chunks) == []        # no row: each run gets its own retry
+    assert [chunks.next() for _ in range(3)] == [(p,) for p in chunk]
+    assert chunks.next() == ((3, ("3",)),)           # then the rest of the sweep
+    single_run = ((7, ("7",)),)
+    assert _rows_of(Died(), single_run, chunks) == [
+        (single_run[0], {STATUS: "its worker died twice (retried once)"})]
+
+
+class Died:
+    """A future whose worker died twice (the scheduler gave up on it)."""
+
+    def result(self):
+        from distributed import KilledWorker
+        raise KilledWorker("run_on_worker-x", "tcp://127.0.0.1:1", 1)
+
+
+class Done:
+    def __init__(self, result):
+        self.value = result
+
+    def result(self):
+        if isinstance(self.value, BaseException):
+            raise self.value
+        return self.value
+
+
+def test_a_finished_chunks_rows_go_with_its_points_and_an_error_is_each_points_row():
+    from fjr_fmu.app.sweep.engine import _rows_of
+    chunk = ((4, ("4",)), (9, ("9",)))
+    rows = [{STATUS: "ok", WALL: 0.1}, {STATUS: "failed", WALL: 0.2}]
+    assert _rows_of(Done(rows), chunk, chunks_of(0)) == list(zip(chunk, rows))
+    error = OSError("the connection\n  was lost")
+    assert _rows_of(Done(error), chunk, chunks_of(0)) == [
+        (point, {STATUS: "the connection; was lost"}) for point in chunk]
+    assert _rows_of(Done(OSError()), chunk[:1], chunks_of(0)) == [(chunk[0], {STATUS: "OSError"})]
+
+
+def test_the_progress_line_without_a_terminal_at_the_first_row_and_the_last(capsys):
+    from fjr_fmu.app.sweep.engine import Progress
+    progress = Progress(4)
+    progress.skip()                                   # one done by an earlier session
+    for ok in (True, False, True):
+        progress.count(ok)
+    progress.end()
+    assert capsys.readouterr().err == ("2/4 runs, 0 failed, time left: estimating  \n"
+                                       "4/4 runs, 1 failed, 0 s left  \n")
+
+
+# --- the settings record beside the rows -----------------------------------------------------
+
+def test_the_record_holds_what_the_rows_depend_on(tmp_path):
+    from fjr_fmu.app.sweep.record import check_resumable, differences, record_of, write
+    settings = run.Settings("exp1", (("plant.payload.m", "0.5"),), 0.3, None, "jacobi", ("plant.f",))
+    record = record_of(b"the archive", settings, 0.3, 0.001, ["plant.noise.seed", STATUS])
+    assert record == {"format": "fjr-cosim sweep settings 1",
+                      "system sha256": hashlib.sha256(b"the archive").hexdigest(),
+                      "parameter set": "exp1", "set": {"plant.payload.m": "0.5"}, "stop time": 0.3,
+                      "step size": 0.001, "algorithm": "jacobi", "recorded": ["plant.f"],
+                      "columns": ["plant.noise.seed", STATUS]}
+    out = tmp_path / "s.csv"
+    write(out, record)
+    assert json.loads(Path(f"{out}.json").read_text()) == record and differences(out, record) == []
+    check_resumable(out, record)                          # the same sweep: no word
+    other = {**record, "set": {}, "stop time": 0.5, "parameter set": None,
+             "recorded": ["a", "b", "c", "d", "e"], "columns": ["x", "y"]}
+    assert differences(out, other) == [
+        "--parameter-set: exp1 there, the default here", "--set: plant.payload.m=0.5 there, none here",
+        "--stop-time: 0.3 there, 0.5 here", "the recorded signals: plant.f there, 5 of them here",
+        f"the columns: plant.noise.seed,{STATUS} there, x,y here"]
+
+
+@pytest.mark.parametrize("text, found", [
+    (None, "it has no s.csv.json (the settings of the sweep that wrote it)"),
+    ("{not json", "its s.csv.json cannot be read ("),
+    ('{"format": "fjr-cosim run settings 1"}', "its s.csv.json is not a record of fjr-cosim sweep's"),
+    ('["fjr-cosim sweep settings 1"]', "its s.csv.json is not a record of fjr-cosim sweep's"),
+])
+def test_a_missing_or_foreign_record_is_a_difference(tmp_path, text, found):
+    from fjr_fmu.app.sweep.record import check_resumable, differences
+    from fjr_fmu.app.sweep.spec import SpecError
+    out = tmp_path / "s.csv"
+    if text is not None:
+        Path(f"{out}.json").write_text(text)
+    (said,) = differences(out, {"format": "fjr-cosim sweep settings 1"})
+    assert said.startswith(found), said
+    with pytest.raises(SpecError, match=rf"--resume: {re.escape(str(out))} is not this sweep's, "
+                                        rf"its rows would mix: {re.escape(found)}"):
+        check_resumable(out, {"format": "fjr-cosim sweep settings 1"})
+
+
+# --- the rows on disk --------------------------------------------------------------------------
+
+def test_rows_are_whole_lines_floats_to_the_bit_a_missing_figure_empty(tmp_path):
+    from fjr_fmu.app.sweep.rows import RowFile, read_rows
+    out = tmp_path / "s.csv"
+    writer = RowFile.create(out)
+    writer.header(["a.x", P, STATUS])
+    writer.rows([{"a.x": "0.1", P: 0.1 + 0.2, STATUS: "ok"}, {"a.x": "2", STATUS: "failed, badly"}])
+    writer.rows([])
+    assert writer.count == 2
+    writer.close()
+    assert out.read_text() == f'a.x,{P},status\n0.1,0.30000000000000004,ok\n2,,"failed, badly"\n'
+    header, rows = read_rows(out)
+    assert header == ["a.x", P, STATUS]
+    assert list(rows) == [["0.1", "0.30000000000000004", "ok"], ["2", "", "failed, badly"]]
+
+
+def test_a_new_file_without_rows_goes_with_its_companions_an_older_one_stays(tmp_path):
+    from fjr_fmu.app.sweep.rows import RowFile
+    out, record = tmp_path / "s.csv", tmp_path / "s.csv.json"
+    writer = RowFile.create(out)
+    writer.companions.append(record)
+    record.write_text("{}")
+    writer.header(["a.x", STATUS])
+    writer.close()
+    assert list(tmp_path.iterdir()) == []
+    out.write_text("a.x,status\n")
+    record.write_text("{}")
+    RowFile.resume(out).close()                        # resumed, no row: nothing goes
+    assert out.read_text() == "a.x,status\n" and record.exists()
+
+
+@pytest.mark.parametrize("whole, cut", [
+    (b"a.x,status\n1,ok\n", b"2,o"),
+    (b"a.x,status\n1,ok\n", "2,\u00e9".encode()[:-1]),           # inside a UTF-8 character
+    (b"a.x,status\n1," + b"k" * 70_000 + b"\n", b"2," + b"9" * 140_000),   # lines past 64 KiB
+    (b"", b"a.x,sta"),                                           # not even a header
+    (b"a.x,status\n1,ok\n", b""),
+])
+def test_a_last_line_cut_short_is_dropped_and_cut_off_before_a_resume(tmp_path, whole, cut):
+    from fjr_fmu.app.sweep.rows import RowFile, read_rows
+    out = tmp_path / "s.csv"
+    out.write_bytes(whole + cut)
+    header, rows = read_rows(out)
+    lines = whole.decode().splitlines()
+    assert header == (lines[0].split(",") if lines else [])
+    assert list(rows) == [line.split(",") for line in lines[1:]]
+    writer = RowFile.resume(out)
+    writer.cut_unfinished()
+    writer.close()
+    assert out.read_bytes() == whole
+
+
+def test_a_line_that_is_not_utf8_is_an_error_naming_it(tmp_path):
+    from fjr_fmu.app.sweep.rows import read_rows
+    out = tmp_path / "s.csv"
+    out.write_bytes(b"a.x,status\n1,ok\n2,\xff\n")
+    header, rows = read_rows(out)
+    with pytest.raises(ValueError, match=rf"{re.escape(str(out))}, line 3: not UTF-8"):
+        list(rows)
+
+
+def test_the_runs_done_count_each_points_rows(tmp_path):
+    from fjr_fmu.app.sweep.rows import done_runs
+    from fjr_fmu.app.sweep.spec import SpecError
+    out = tmp_path / "s.csv"
+    out.write_text("a.x,b.y,status\n1,2,ok\n1,3,ok\n1,2,failed\n")
+    assert done_runs(out, ["a.x", "b.y", STATUS], ("a.x", "b.y")) == {("1", "2"): 2, ("1", "3"): 1}
+    # the file's first columns, as many as this sweep varies
+    with pytest.raises(SpecError, match=r"has other columns than this sweep \(a\.x,b\.y,status \.\.\.\)"):
+        done_runs(out, ["a.x", "b.y", "c.z", STATUS], ("a.x", "b.y", "c.z"))
