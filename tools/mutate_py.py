@@ -54,7 +54,7 @@ HOST_TESTS = ["tests/test_api.py", "tests/test_bad_cli.py", "tests/test_bad_fmu.
               "tests/test_compiled_loop.py", "tests/test_cosim.py", "tests/test_faults.py",
               "tests/test_fmu_cache.py", "tests/test_fmu_edges.py", "tests/test_hostile_fmus.py",
               "tests/test_hostile_states.py", "tests/test_info.py", "tests/test_variants.py",
-              "tests/test_plot.py"]
+              "tests/test_plot.py", "tests/test_sweep_parts.py"]
 LAYERS = {
     "model": (["src/fjr_fmu/model/*"], MODEL_TESTS),
     "cosim": (["src/fjr_fmu/cosim/ssp_read.py", "src/fjr_fmu/cosim/ssp_config.py",
