@@ -223,6 +223,7 @@ def lost(*blocks, columns=("time", "plant.y", "plant.contact", "plant.f")) -> in
     (([0, 0], [0, 1, 1]), 0),                 # made in a later block, kept
     (([1, 1], [1, 0]), 1),                    # made, lost in a later block
     (([0, 1], [0, 0]), 1),                    # made late, lost as the next block starts
+    (([1, 1], [0, 1]), 1),                    # lost as a block starts, made again in it
     (([1, 0, 1],), 1),                        # lost inside the first block (made again after)
     (([0, 1, 0],), 1),
     (([0], [0, 1, 0]), 1),                    # made and lost inside a later block
