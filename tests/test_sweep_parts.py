@@ -390,8 +390,10 @@ def test_up_to_20_values_are_a_group_each_in_numeric_order(tmp_path):
 def test_the_varied_names_are_the_columns_before_the_figures():
     from fjr_fmu.app.sweep.report import varied_names
     assert varied_names([*NAMES, *FIGURES, CONTACT_LOST, STATUS, WALL]) == NAMES
-    # a system without the robot's figures: the columns before the status
-    assert varied_names(["a.x", "b.y", CONTACT_LOST, STATUS, WALL]) == ("a.x", "b.y", CONTACT_LOST)
+    # a system without the robot's figures: every sweep writes contact lost, status, wall time
+    assert varied_names(["a.x", "b.y", CONTACT_LOST, STATUS, WALL]) == ("a.x", "b.y")
+    # a system with the torques alone: its figures are the torques'
+    assert varied_names(["a.x", *FIGURES[3:5], CONTACT_LOST, STATUS, WALL]) == ("a.x",)
     assert varied_names(["a.x", F, P, STATUS]) == ("a.x",)          # before the first figure
     with pytest.raises(ValueError, match="not a sweep's CSV: it has no status column"):
         varied_names(["time", "plant.y"])
@@ -541,6 +543,20 @@ def test_three_parameters_have_no_heat_map_and_a_file_name_without_brackets(tmp_
     figures = drawn(plot, write_sweep(tmp_path / "s.csv", names, runs), names, tmp_path)
     assert list(figures) == ["sweep-plant.payload.m.png", "sweep-plant.noise.seed.png",
                              "sweep-plant.tau_1.png", "sweep-histograms.png"]
+
+
+def test_a_sweep_of_a_system_without_the_robots_figures_plots_nothing_and_tables_its_runs(tmp_path):
+    # as fjr-cosim sweep writes it for any other system: no figure column
+    from fjr_fmu.app.sweep.report import plot_sweep_csv, table
+    path = tmp_path / "s.csv"
+    path.write_text(f"gain.k,integrator.x0,{CONTACT_LOST},{STATUS},{WALL}\n"
+                    f"0.5,0,0,ok,0.01\n1.0,0,0,ok,0.01\n1.0,1,,{FAILED},0.01\n")
+    assert drawn(plot_sweep_csv, path, tmp_path / "figs") == {}
+    lines = table(path, ("gain.k", "integrator.x0")).splitlines()
+    assert [line[:40].rstrip() for line in lines[1:]] == [
+        "all runs", "gain.k = 0.5", "gain.k = 1.0", "integrator.x0 = 0", "integrator.x0 = 1"]
+    assert [line[40:].split()[:2] for line in lines[1:]] == [["3", "1"], ["1", "0"], ["2", "1"],
+                                                            ["2", "0"], ["1", "1"]]
 
 
 def test_plot_of_a_sweeps_csv_writes_the_figures_titled_from_its_record(tmp_path):

@@ -15,6 +15,9 @@ import numpy as np
 
 # the labels of the error figures (as printed, and the sweep's columns)
 P_ERR, V_ERR, F_ERR = "max |P_d - P| (m)", "max |P_d' - P'| (m/s)", "max |f_d - f| (N)"
+TAU_MAX, F_MIN = "max |tau[{n}]| (N m)", "min f (N)"
+# every figure a summary can give, in its order
+FIGURES = (P_ERR, V_ERR, F_ERR, TAU_MAX.format(n=1), TAU_MAX.format(n=2), F_MIN)
 
 COLUMNS = {"P_d": "controller.P_d", "y": "plant.y", "P_d_dot": "controller.P_d_dot",
            "yd": "plant.yd", "f_d": "controller.f_d",
@@ -69,9 +72,9 @@ class RobotSummary:
             out[F_ERR] = float(self.max["f"])
         for n in (1, 2):
             if self.has(f"tau{n}"):
-                out[f"max |tau[{n}]| (N m)"] = float(self.max[f"tau{n}"])
+                out[TAU_MAX.format(n=n)] = float(self.max[f"tau{n}"])
         if self.has("f"):
-            out["min f (N)"] = float(self.min_f)
+            out[F_MIN] = float(self.min_f)
         return out
 
 

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..summary import F_ERR, P_ERR, V_ERR
+from ..summary import F_ERR, FIGURES, P_ERR, V_ERR
 from .rows import read_rows
-from .run import STATUS
+from .run import CONTACT_LOST, STATUS
 
 # The paper's bounds on the error figures (RobotSummary's labels)
 EXPERIMENT_BOUNDS = {P_ERR: 4e-3, V_ERR: 0.04}
@@ -32,11 +32,11 @@ BINS = 5
 
 def varied_names(header: list[str]) -> tuple[str, ...]:
     """The varied parameters of a sweep CSV: the columns before its first
-    figure (a row is the varied values, then the figures, then status)."""
-    from .run import STATUS
-    known = [c for c in list(ERRORS) + [STATUS] if c in header]
-    if not known:
+    figure (a row is the varied values, then the figures the system's
+    columns give, if any, then contact lost, status, wall time)."""
+    if STATUS not in header:
         raise ValueError("not a sweep's CSV: it has no status column")
+    known = [c for c in FIGURES + (CONTACT_LOST, STATUS) if c in header]
     return tuple(header[:min(header.index(c) for c in known)])
 
 
@@ -160,9 +160,11 @@ def plot(path: Path, names: tuple[str, ...], outdir: str | Path, title: str = ""
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     s = Sweep(Path(path), names)
+    written = []
+    if not s.errors:                # a system without the robot's error figures: nothing to draw
+        return written
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
-    written = []
 
     def save(fig, name):
         if title:
