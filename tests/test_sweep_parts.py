@@ -387,6 +387,21 @@ def test_up_to_20_values_are_a_group_each_in_numeric_order(tmp_path):
         assert lines[f"plant.payload.m = {v}"] == expected_cells([r for r in runs if r[0] == str(v)])
 
 
+def test_more_than_20_texts_that_are_no_numbers_are_a_group_and_a_box_each(tmp_path):
+    # a String parameter of another system (a file name, say): nothing to bin or plot along
+    from fjr_fmu.app.sweep.report import plot
+    names = ("setup.name",)
+    runs = [(f"case-{v}", e) for v, e in draws(51, 2)]
+    path = write_sweep(tmp_path / "s.csv", names, runs)
+    lines = table_lines(path, names)
+    order = list(dict.fromkeys(v for v, _ in runs))             # as the rows first name them
+    assert list(lines) == ["all runs"] + [f"setup.name = {v}" for v in order]
+    assert lines[f"setup.name = {order[0]}"] == expected_cells([r for r in runs if r[0] == order[0]])
+    figures = drawn(plot, path, names, tmp_path)
+    for ax in figures["sweep-setup.name.png"].axes:
+        assert [t.get_text() for t in ax.get_xticklabels()] == order and len(boxes_of(ax)) == 51
+
+
 def test_the_varied_names_are_the_columns_before_the_figures():
     from fjr_fmu.app.sweep.report import varied_names
     assert varied_names([*NAMES, *FIGURES, CONTACT_LOST, STATUS, WALL]) == NAMES

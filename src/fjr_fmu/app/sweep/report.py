@@ -3,7 +3,7 @@ bounds, and the plots, both read from the sweep's CSV (so they cover the
 rows of earlier, resumed sessions too).
 
 For each varied parameter the runs are grouped by its value (by quantile
-bins of five when it takes more than MAX_GROUPS values, as draws do); each
+bins of five when it takes more than MAX_GROUPS numbers, as draws do); each
 group gives the median, 95th percentile and max of each error figure over
 its runs that finished, and the fraction of its runs inside the paper's
 experimental bounds (P < 4 mm, P' < 0.04 m/s) and simulation bounds
@@ -112,15 +112,25 @@ class Sweep:
             pass
         return [(v, texts == v) for v in distinct]
 
+    def numeric(self, j: int) -> bool:
+        """Whether parameter j's values are numbers (not a String's texts)."""
+        try:
+            self.values[:, j].astype(float)
+        except ValueError:
+            return False
+        return True
+
     def boxes(self, j: int) -> bool:
-        """Box plots per value: few values, or a grid's (each value several runs)."""
+        """Box plots per value: few values, or a grid's (each value several
+        runs), or texts (no axis to plot them along)."""
         n = len(set(self.values[:, j]))
-        return n <= MAX_GROUPS or (n <= MAX_BOXES and len(self.values) >= 2 * n)
+        return n <= MAX_GROUPS or (n <= MAX_BOXES and len(self.values) >= 2 * n) or not self.numeric(j)
 
     def groups(self, j: int) -> list[tuple[str, np.ndarray]]:
-        """(label, mask) per value of parameter j, or per quantile bin."""
+        """(label, mask) per value of parameter j, or per quantile bin of
+        more than MAX_GROUPS numbers."""
         texts = self.values[:, j]
-        if len(set(texts)) <= MAX_GROUPS:
+        if len(set(texts)) <= MAX_GROUPS or not self.numeric(j):
             return self.per_value(j)
         x = texts.astype(float)
         edges = np.quantile(x, np.linspace(0, 1, BINS + 1))
