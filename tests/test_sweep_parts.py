@@ -692,6 +692,58 @@ def test_ranges_and_lists():
                                                               distribution=("uniform", 0, 2))
 
 
+@pytest.mark.parametrize("start, stop, count, texts", [
+    (0.0, 2.0, 11, ["0.0", "0.2", "0.4", "0.6", "0.8", "1.0", "1.2", "1.4", "1.6", "1.8", "2.0"]),
+    (1.0, 3.0, 5, ["1.0", "1.5", "2.0", "2.5", "3.0"]),
+    (2.0, 0.0, 5, ["2.0", "1.5", "1.0", "0.5", "0.0"]),          # downwards
+    (-1.0, 1.0, 2, ["-1.0", "1.0"]),
+    (0.5, 0.5, 1, ["0.5"]),
+])
+def test_a_float_range_holds_the_texts_of_its_values_and_no_other(start, stop, count, texts):
+    from fjr_fmu.app.sweep.spec import FloatRange
+    r = FloatRange(start, stop, count)
+    assert len(r) == count and list(r) == texts and r[-1] == texts[-1] and r[-count] == texts[0]
+    for k in (count, -count - 1):
+        with pytest.raises(IndexError):
+            r[k]
+    assert all(t in r for t in texts)
+    step = (stop - start) / max(count - 1, 1)
+    # between its values, past its ends, its values written otherwise, no number
+    others = [repr(start + step * (k + 0.5)) for k in range(-2, count + 1)] + \
+        [repr(start - step), repr(stop + step), repr(start - 2 * step), f"{float(texts[0]):e}", "0.60", "x", None]
+    assert not [t for t in others if t in r and t not in texts]
+
+
+def test_0_to_2_in_11_holds_0_6_not_three_times_0_2():
+    from fjr_fmu.app.sweep.spec import FloatRange
+    assert "0.6" in FloatRange(0.0, 2.0, 11) and "0.6000000000000001" not in FloatRange(0.0, 2.0, 11)
+
+
+@pytest.mark.parametrize("first, last", [(1, 4), (-3, 2), (7, 7)])
+def test_an_integer_range_holds_the_texts_of_its_integers_and_no_other(first, last):
+    from fjr_fmu.app.sweep.spec import IntegerRange
+    r = IntegerRange(first, last)
+    texts = [str(k) for k in range(first, last + 1)]
+    assert len(r) == len(texts) and list(r) == texts and r[-1] == str(last)
+    for k in (len(texts), -len(texts) - 1):
+        with pytest.raises(IndexError):
+            r[k]
+    assert all(t in r for t in texts)
+    for t in (str(first - 1), str(last + 1), f"0{first}" if first >= 0 else f"-0{-first}", f"{first}.0",
+              " 1", "x", None):
+        assert t not in r, t
+    assert len(IntegerRange(5, 1)) == 0 and list(IntegerRange(5, 1)) == []
+
+
+def test_a_point_is_in_the_grid_of_its_varies():
+    from fjr_fmu.app.sweep.spec import in_grid, parse_vary
+    varies = [parse_vary("a.x=1:3"), parse_vary("b.y=0.5,0.25"), parse_vary("c.z=0:1:3")]
+    assert in_grid(varies, ("2", "0.25", "0.5")) and in_grid(varies, ("1", "0.5", "1.0"))
+    for point in [("4", "0.25", "0.5"), ("2", "0.3", "0.5"), ("2", "0.25", "0.25"), ("2", "0.25"),
+                  ("2", "0.25", "0.5", "1")]:
+        assert not in_grid(varies, point), point
+
+
 def test_a_grid_is_the_product_the_last_variable_fastest():
     from fjr_fmu.app.sweep.spec import parse_vary, points, run_count
     varies = [parse_vary("a.x=1:2"), parse_vary("b.y=0.5,0.25"), parse_vary("c.z=0:1:3")]
