@@ -200,6 +200,23 @@ def test_closing_a_worker_system_frees_each_fresh_state(worker, monkeypatch):
     assert system.execution is None and not Path(system.folder).exists()
 
 
+def test_a_state_that_cannot_be_freed_or_an_instance_past_fmi2fatal_does_not_stop_the_close(
+        worker, monkeypatch):
+    assert run.run_point(worker, SETTINGS, 0, SEED, ("1",))[STATUS] == "ok"
+    system = run._local.system
+    freed = []
+
+    def refuses(state):
+        freed.append(state)
+        raise RuntimeError("fmi2FreeFMUstate failed")
+    plant, *others = system.execution.slaves
+    plant.fatal = True                        # after fmi2Fatal no call may reach the instance
+    for slave in system.execution.slaves:
+        monkeypatch.setattr(slave.fmu, "freeFMUstate", refuses)
+    run._drop_system()
+    assert len(freed) == 2 and not Path(system.folder).exists()
+
+
 # --- the contact watch ---------------------------------------------------------------------
 
 def lost(*blocks, columns=("time", "plant.y", "plant.contact", "plant.f")) -> int:
@@ -410,8 +427,9 @@ def test_the_varied_names_are_the_columns_before_the_figures():
     # a system with the torques alone: its figures are the torques'
     assert varied_names(["a.x", *FIGURES[3:5], CONTACT_LOST, STATUS, WALL]) == ("a.x",)
     assert varied_names(["a.x", F, P, STATUS]) == ("a.x",)          # before the first figure
-    with pytest.raises(ValueError, match="not a sweep's CSV: it has no status column"):
+    with pytest.raises(ValueError) as refused:
         varied_names(["time", "plant.y"])
+    assert str(refused.value) == "not a sweep's CSV: it has no status column"
 
 
 @pytest.mark.parametrize("name, unit", [
@@ -669,6 +687,29 @@ def test_a_draw_from_a_distribution_is_a_floats_text(kind, a, b, low, high, mean
     assert low <= x.min() and x.max() <= high
     assert abs(x.mean() - mean) < 4 * sd / np.sqrt(len(x))          # 4 standard errors
     assert abs(x.std() - sd) < 0.1 * sd                                # 2000 draws: within 10 %
+
+
+@pytest.mark.parametrize("spec", ["normal(0.98,0)", "uniform(0.98,0.98)"])
+def test_a_distribution_of_one_value_draws_it(spec):
+    from fjr_fmu.app.sweep.spec import parse_vary
+    vary = parse_vary(f"plant.payload.m={spec}")
+    rng = np.random.default_rng(1)
+    assert {vary.pick(rng) for _ in range(20)} == {"0.98"}
+
+
+@pytest.mark.parametrize("spec, message", [
+    ("normal(1)", "normal() takes two numbers"),
+    ("uniform(1,2,3)", "uniform() takes two numbers"),
+    ("normal(a,1)", "'a,1' is not a list of numbers"),
+    ("normal(INF,1)", "the numbers must be finite"),
+    ("0:1e400:3", "the numbers must be finite"),              # beyond a double
+    ("uniform(1,NaN)", "the numbers must be finite"),
+])
+def test_a_bad_range_or_distribution_is_refused_naming_the_spec(spec, message):
+    from fjr_fmu.app.sweep.spec import SpecError, parse_vary
+    with pytest.raises(SpecError) as refused:
+        parse_vary(f"plant.payload.m = {spec}")
+    assert str(refused.value) == f"--vary plant.payload.m={spec}: {message}"
 
 
 def test_monte_carlo_draws_are_reproducible_and_distinct():
