@@ -3,7 +3,7 @@ bounds, and the plots, both read from the sweep's CSV (so they cover the
 rows of earlier, resumed sessions too).
 
 For each varied parameter the runs are grouped by its value (by quantile
-bins of five when it takes more than MAX_GROUPS values, as draws do); each
+bins of five when it takes more than MAX_GROUPS numbers, as draws do); each
 group gives the median, 95th percentile and max of each error figure over
 its runs that finished, and the fraction of its runs inside the paper's
 experimental bounds (P < 4 mm, P' < 0.04 m/s) and simulation bounds
@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..summary import F_ERR, P_ERR, V_ERR
+from ..summary import F_ERR, FIGURES, P_ERR, V_ERR
 from .rows import read_rows
-from .run import STATUS
+from .run import CONTACT_LOST, STATUS
 
 # The paper's bounds on the error figures (RobotSummary's labels)
 EXPERIMENT_BOUNDS = {P_ERR: 4e-3, V_ERR: 0.04}
@@ -32,11 +32,11 @@ BINS = 5
 
 def varied_names(header: list[str]) -> tuple[str, ...]:
     """The varied parameters of a sweep CSV: the columns before its first
-    figure (a row is the varied values, then the figures, then status)."""
-    from .run import STATUS
-    known = [c for c in list(ERRORS) + [STATUS] if c in header]
-    if not known:
+    figure (a row is the varied values, then the figures the system's
+    columns give, if any, then contact lost, status, wall time)."""
+    if STATUS not in header:
         raise ValueError("not a sweep's CSV: it has no status column")
+    known = [c for c in FIGURES + (CONTACT_LOST, STATUS) if c in header]
     return tuple(header[:min(header.index(c) for c in known)])
 
 
@@ -112,15 +112,25 @@ class Sweep:
             pass
         return [(v, texts == v) for v in distinct]
 
+    def numeric(self, j: int) -> bool:
+        """Whether parameter j's values are numbers (not a String's texts)."""
+        try:
+            self.values[:, j].astype(float)
+        except ValueError:
+            return False
+        return True
+
     def boxes(self, j: int) -> bool:
-        """Box plots per value: few values, or a grid's (each value several runs)."""
+        """Box plots per value: few values, or a grid's (each value several
+        runs), or texts (no axis to plot them along)."""
         n = len(set(self.values[:, j]))
-        return n <= MAX_GROUPS or (n <= MAX_BOXES and len(self.values) >= 2 * n)
+        return n <= MAX_GROUPS or (n <= MAX_BOXES and len(self.values) >= 2 * n) or not self.numeric(j)
 
     def groups(self, j: int) -> list[tuple[str, np.ndarray]]:
-        """(label, mask) per value of parameter j, or per quantile bin."""
+        """(label, mask) per value of parameter j, or per quantile bin of
+        more than MAX_GROUPS numbers."""
         texts = self.values[:, j]
-        if len(set(texts)) <= MAX_GROUPS:
+        if len(set(texts)) <= MAX_GROUPS or not self.numeric(j):
             return self.per_value(j)
         x = texts.astype(float)
         edges = np.quantile(x, np.linspace(0, 1, BINS + 1))
@@ -160,9 +170,11 @@ def plot(path: Path, names: tuple[str, ...], outdir: str | Path, title: str = ""
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     s = Sweep(Path(path), names)
+    written = []
+    if not s.errors:                # a system without the robot's error figures: nothing to draw
+        return written
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
-    written = []
 
     def save(fig, name):
         if title:
