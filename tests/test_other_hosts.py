@@ -412,9 +412,9 @@ def test_a_freed_state_or_another_fmus_is_refused_and_the_instance_goes_on(fmus)
     controller.free()
 
 
-def test_the_state_format_refuses_well_formed_states_that_do_not_fit():
-    # A re-signed state (the checksum recomputed) gets past the checksum:
-    # the fields themselves are checked against the instance.
+def _controller_and_its_state():
+    """An initialised controller run in this process, its serialised
+    state and that state's fields by name."""
     from fjr_fmu.fmu import build
     from fjr_fmu.fmu import state
     cls = build.slave_classes()["FjrController"]
@@ -425,10 +425,30 @@ def test_the_state_format_refuses_well_formed_states_that_do_not_fit():
     snapshot = inst._get_fmu_state()
     good = cls._fmu_state_to_bytes(snapshot)
     fields = state.decode(good, "FjrController", snapshot["guid"])
+    return cls, inst, snapshot["guid"], good, {n: v for n, (_, v) in fields.items()}
 
-    def signed(items, fmu="FjrController", guid=snapshot["guid"]):
+
+def _refused_saying(cls, inst, data, fragment, stage="reading a serialised FMU state"):
+    """fmi2SetFMUstate of ``data`` (bytes as fmi2DeSerializeFMUstate gets
+    them, or a live state) fails (fmi2Error), logging which step failed and why."""
+    snapshot = cls._fmu_state_from_bytes(data) if isinstance(data, bytes) else data
+    inst.log_queue.clear()
+    inst._set_fmu_state(snapshot)
+    assert inst.values["status"] == 3, fragment
+    message = inst.log_queue[-1].msg
+    assert message.startswith(f"fit: {stage} failed: ") and fragment in message, (fragment, message)
+    if isinstance(data, bytes):
+        assert snapshot.snapshot is None
+
+
+def test_the_state_format_refuses_well_formed_states_that_do_not_fit():
+    # A re-signed state (the checksum recomputed) gets past the checksum:
+    # the fields themselves are checked against the instance.
+    from fjr_fmu.fmu import state
+    cls, inst, guid, good, items = _controller_and_its_state()
+
+    def signed(items, fmu="FjrController", guid=guid):
         return state.encode(fmu, guid, items)
-    items = {n: v for n, (_, v) in fields.items()}
     cases = {
         "a state of FjrPlant": signed(items, fmu="FjrPlant"),
         "with GUID {x}": signed(items, guid="{x}"),
@@ -443,15 +463,43 @@ def test_the_state_format_refuses_well_formed_states_that_do_not_fit():
     for version in ("format version 3", "format version 1"):
         cases[version] += state.hashlib.sha256(cases[version]).digest()
     for fragment, data in cases.items():
-        serialized = cls._fmu_state_from_bytes(data)
-        inst.log_queue.clear()
-        inst._set_fmu_state(serialized)
-        assert inst.values["status"] == 3, fragment
-        assert fragment in inst.log_queue[-1].msg, (fragment, inst.log_queue[-1].msg)
-        assert serialized.snapshot is None
+        _refused_saying(cls, inst, data, fragment)
     inst._set_fmu_state(cls._fmu_state_from_bytes(good))
     assert inst.values["status"] == 0
     assert dataclasses.is_dataclass(inst.group("gains"))
+
+
+def test_a_state_that_is_no_fjr_state_or_has_more_or_fewer_fields_is_refused_saying_so():
+    # What a host that hands back the wrong bytes reads in the log: which
+    # check failed, not only that one did.
+    from fjr_fmu.fmu import state
+    cls, inst, guid, good, items = _controller_and_its_state()
+    body = good[:-32]
+
+    def resigned(body):
+        return body + state.hashlib.sha256(body).digest()
+    model = sorted(n for n in items if n.startswith("model."))
+    header = "not an fjr-cosim FMU state (no FJRSTATE header)"
+    cases = [
+        (b"", header),
+        (state.MAGIC + b"\x02\x00", header),                 # the header, but shorter than a checksum
+        (b"x" * len(good), header),                           # as long as a state, another format
+        (resigned(body + b"\0\0\0"), "3 bytes after the last field"),
+        (resigned(state.MAGIC + b"\x02"), "truncated: the format version needs 2 bytes at offset 8"),
+        (state.encode("FjrController", guid, {n: v for n, v in items.items() if n != model[0]}),
+         f"fields do not match this FMU's state: missing {[model[0]]}, unexpected []"),
+        (state.encode("FjrController", guid, {**items, "model.evil": 1.0}),
+         "fields do not match this FMU's state: missing [], unexpected ['model.evil']"),
+    ]
+    for data, fragment in cases:
+        _refused_saying(cls, inst, data, fragment)
+    # a live state of another FMU (the shim refuses its handle before Python sees it)
+    from fjr_fmu.fmu import build
+    plant = build.slave_classes()["FjrPlant"](instance_name="other", resources=None)
+    _refused_saying(cls, inst, plant._get_fmu_state(), "not a state of this FMU",
+                    stage="restoring an FMU state")
+    inst._set_fmu_state(cls._fmu_state_from_bytes(good))
+    assert inst.values["status"] == 0                           # and the instance still takes its own
 
 
 # --- a C host: what its machine and its paths are -------------------------------------
