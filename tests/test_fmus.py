@@ -430,6 +430,32 @@ def test_a_read_of_a_wrong_value_reference_is_fmi2_error_and_the_instance_goes_o
     inst.free()
 
 
+@pytest.mark.parametrize("name", NAMES)
+def test_a_set_of_a_wrong_value_reference_is_fmi2_error_and_the_instance_goes_on(fmus, name):
+    # pythonfmu's own setters raise on another type or an unknown reference,
+    # which its library reports as fmi2Fatal, its interpreter left unstable:
+    # the host crashed at a later call (as the standalone FMUs, which say the same)
+    logs = []
+    inst = Instance(fmus[name], logs=logs).initialize()
+    real = next(v for v in inst.md.modelVariables if v.type == "Real" and v.causality == "input")
+    before = inst.fmu.getReal([real.valueReference])
+    sets = [(inst.fmu.setReal, [99999], [1.0], "Real", "99999"),
+            (inst.fmu.setReal, [real.valueReference, 2 ** 32 - 1], [1.0, 1.0], "Real", str(2 ** 32 - 1)),
+            (inst.fmu.setInteger, [real.valueReference], [1], "Integer", str(real.valueReference)),
+            (inst.fmu.setBoolean, [real.valueReference], [True], "Boolean", str(real.valueReference)),
+            (inst.fmu.setString, [real.valueReference], ["1"], "String", str(real.valueReference))]
+    for set_, vrs, values, kind, named in sets:
+        logs.clear()
+        with pytest.raises(FMICallException, match="status 3"):
+            set_(vrs, values)
+        assert [m for s, m in logs if s == 3] == [
+            f"instance: setting variables failed: no {kind} variable has the value reference {named}"], logs
+    assert inst.fmu.getReal([real.valueReference]) == before      # nothing of a refused set landed
+    for _ in range(3):
+        inst.step()                                                # the instance is still usable
+    inst.free()
+
+
 def test_the_status_variable_reads_the_last_failed_call_whatever_is_read_with_it(fmus):
     # after a failed doStep the host may still read (FMI 2.0's error state);
     # a read, good or refused, is not the call the status variable reports

@@ -696,3 +696,23 @@ def test_gauss_seidel_in_any_order_with_no_initial_transfer_runs(fmus, scenario,
     for fmu, _, _ in slaves.values():
         fmu.terminate()
         fmu.freeInstance()
+
+
+def test_a_host_without_the_shim_reading_or_setting_a_boolean_gets_an_error_and_goes_on():
+    # The FMUs have no Boolean variable. A host that loads pythonfmu's
+    # library itself (the win64 binaries) reaches the slave's getter and
+    # setter: an error logged naming the reference and the status variable
+    # at 3, never pythonfmu's fmi2Fatal of a getter or setter that raises.
+    cls, inst, _, _, _ = _controller_and_its_state()
+    real = inst.values.vr["gains.Kd_p"]
+    inst.log_queue.clear()
+    assert inst.get_boolean([real, real]) == [False, False]
+    assert inst.values["status"] == 3
+    assert inst.log_queue[-1].msg == (f"fit: reading variables failed: no Boolean variable has "
+                                      f"the value reference {real}, {real}")
+    inst.values["status"] = 0
+    inst.set_boolean([real], [True])
+    assert inst.values["status"] == 3
+    assert inst.log_queue[-1].msg == (f"fit: setting variables failed: no Boolean variable has "
+                                      f"the value reference {real}")
+    assert inst.group("gains").Kd_p == 1050.0                  # unchanged: the default

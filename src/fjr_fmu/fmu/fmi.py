@@ -225,23 +225,32 @@ class Component(FastPath, Snapshots, Lifecycle, Fmi2Slave):
                              f"{', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''}")
 
     def set_real(self, vrs, values):
-        if not self._real_vrs.issuperset(vrs):
-            return super().set_real(vrs, values)
-        if self._guard("setting variables", self._check_settable, vrs) and \
+        if self._settable(vrs, self._real_vrs, "Real") and \
                 self._guard("setting variables", self._check_finite, vrs, values):
             self.values.reals[vrs] = values
 
     def set_integer(self, vrs, values):
-        if self._guard("setting variables", self._check_settable, vrs):
+        if self._settable(vrs, self._integer_vrs, "Integer"):
             super().set_integer(vrs, values)
 
     def set_string(self, vrs, values):
-        if self._guard("setting variables", self._check_settable, vrs):
+        if self._settable(vrs, self._string_vrs, "String"):
             super().set_string(vrs, values)
 
     def set_boolean(self, vrs, values):
-        if self._guard("setting variables", self._check_settable, vrs):
+        if self._settable(vrs, self._boolean_vrs, "Boolean"):
             super().set_boolean(vrs, values)
+
+    def _settable(self, vrs, known: frozenset, kind: str) -> bool:
+        """Whether every one of ``vrs`` is a variable of type ``kind`` that
+        may be set now, else an error logged (the status variable at 3)
+        naming the references or the fixed parameters. pythonfmu's own
+        setters raise on another type or an unknown reference, which its
+        library answers with fmi2Fatal, its interpreter left unstable (the
+        host crashed at a later call), as for a read (:meth:`_readable`)."""
+        return (known.issuperset(vrs)
+                or self._guard("setting variables", self._check_known, vrs, known, kind)) \
+            and self._guard("setting variables", self._check_settable, vrs)
 
     def _check_finite(self, vrs, values) -> None:
         """Every parameter is a finite number (parameters.Validated): a NaN
