@@ -239,6 +239,9 @@ def test_plot_of_a_huge_single_line_reads_a_bounded_header(tmp_path, capsys):
     with open(csv, "wb") as f:                   # 50 MB, no line break
         f.write(b"a," * (25 * MB))
     import tracemalloc
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot  # noqa: F401  (its import and font list, tens of MB, are not the read measured)
     tracemalloc.start()
     assert main(["plot", str(csv), "-o", str(tmp_path / "figures")]) == 1
     peak = tracemalloc.get_traced_memory()[1]
