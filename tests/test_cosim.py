@@ -352,8 +352,13 @@ def test_build_says_one_line_per_fmu_as_it_is_written(tmp_path, capsys, monkeypa
     assert said.out.splitlines() == [str(dest / f"{n}.fmu") for n in build.SLAVES] + \
         [str(dest / "system.ssp")]
     assert said.err == ""
-    # the standalone build: the same, and a platform left out a warning on
-    # stderr (its compilers and binaries left out: a build takes 30 s)
+
+
+def test_a_standalone_build_says_one_line_per_fmu_and_a_platform_left_out(tmp_path, capsys,
+                                                                         monkeypatch):
+    # as the build above, and a platform left out a warning on stderr (its
+    # compilers and binaries stood in for: a real build takes 30 s)
+    from fjr_fmu.fmu import standalone
     left_out = "win64: no x86_64-w64-mingw32-gcc (Debian package gcc-mingw-w64-x86-64): left out"
     monkeypatch.setattr(standalone, "compilers", lambda: {"linux64": "cc"})
     monkeypatch.setattr(standalone, "missing_platforms", lambda: [left_out])
