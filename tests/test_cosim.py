@@ -344,7 +344,7 @@ def test_run_with_plot_draws_the_figures(system, tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_build_says_one_line_per_fmu_as_it_is_written(tmp_path, capsys, monkeypatch):
+def test_build_says_one_line_per_fmu_as_it_is_written(tmp_path, capsys):
     from fjr_fmu.fmu import build
     dest = tmp_path / "build"
     assert main(["build", str(dest)]) == 0
