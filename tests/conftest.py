@@ -51,6 +51,36 @@ if "MUTANT_UNDER_TEST" in os.environ:
                     if callable(getattr(value, "cache_clear", None)):
                         value.cache_clear()
 
+    _SET_UP = {}      # a module- or class-scoped fixture -> the functions its setup reached
+
+    @pytest.hookimpl(hookwrapper=True)
+    def pytest_fixture_setup(fixturedef, request):
+        """mutmut credits the functions a fixture's setup reaches to the
+        test that set it up, and runs only the credited tests for their
+        mutants: a module's fixture (test_plot's figures, test_description's
+        compiled tables) serves every later test of the module with what it
+        made, so each test using it is credited too (in the stats pass; not
+        the session's builds, which no mutant's session makes again)."""
+        from mutmut.mutation.trampoline import get_mutant_under_test
+        from mutmut.state import state
+        if get_mutant_under_test() != "stats" or fixturedef.scope in ("function", "session"):
+            yield
+            return
+        outer, state()._stats = state()._stats, set()
+        try:
+            yield
+        finally:
+            _SET_UP[fixturedef] = set(state()._stats)
+            state()._stats = outer | _SET_UP[fixturedef]
+
+    @pytest.hookimpl(tryfirst=True)
+    def pytest_runtest_teardown(item, nextitem):
+        if _SET_UP:
+            from mutmut.state import state
+            for fixturedefs in item._fixtureinfo.name2fixturedefs.values():
+                for fixturedef in fixturedefs:
+                    state()._stats.update(_SET_UP.get(fixturedef, ()))
+
     @pytest.hookimpl(hookwrapper=True)
     def pytest_runtest_protocol(item, nextitem):
         """A mutant that hangs a test (a sweep waiting on a worker forever)
