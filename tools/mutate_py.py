@@ -84,21 +84,26 @@ LAYERS = {
               ["tests/test_description.py"] + FMU_TESTS + ["tests/test_cosim.py"]),
 }
 SHARED_BUILDS = ("cosim", "master", "app", "fmu")    # built once per run (FJR_TEST_BUILDS)
+BUILD_SECONDS = 20      # mutmut's timeout_constant for the build layer: limits of >= 600 s CPU
 
 
 def _toml_list(items) -> str:
     return "[" + ", ".join(f'"{i}"' for i in items) + "]"
 
 
-def configure(tree: Path, files: list[str], tests: list[str], slow_too: bool = False) -> None:
+def configure(tree: Path, files: list[str], tests: list[str], slow_too: bool = False,
+              timeout_constant: float | None = None) -> None:
     """The layer's files and tests into the copy's [tool.mutmut]; with
-    ``slow_too`` its slow tests as well (no -m "not slow")."""
+    ``slow_too`` its slow tests as well (no -m "not slow"); mutmut's
+    ``timeout_constant`` (s, added to a mutant's tests' time before its
+    limits are set) if given."""
     path = tree / "pyproject.toml"
     text = path.read_text()
     if "[tool.mutmut]" not in text:
         raise SystemExit("mutate_py: pyproject.toml has no [tool.mutmut] section")
+    extra = f"timeout_constant = {timeout_constant}\n" if timeout_constant is not None else ""
     text = text.replace("[tool.mutmut]\n", f"[tool.mutmut]\nonly_mutate = {_toml_list(files)}\n"
-                        f"pytest_add_cli_args_test_selection = {_toml_list(tests)}\n", 1)
+                        f"pytest_add_cli_args_test_selection = {_toml_list(tests)}\n{extra}", 1)
     if slow_too:
         text = text.replace(', "-m", "not slow"]', "]", 1)
     path.write_text(text)
@@ -134,7 +139,11 @@ def run_layer(layer: str, only: list[str], keep: bool, slow_too: bool = False,
               sample: int = 0, seed: int = 1) -> tuple[int, int, list[str]]:
     files, tests = LAYERS[layer]
     tree = scratch_tree("fjr_mutate_py_")
-    configure(tree, only or files, tests, slow_too)
+    # a build layer's session builds its systems first, which mutmut's
+    # limits (from the tests' own times) do not count: 18 of a sample's 28
+    # kills were its CPU limit, not a test
+    configure(tree, only or files, tests, slow_too, BUILD_SECONDS if layer not in SHARED_BUILDS
+              and layer != "model" else None)
     env = dict(os.environ)
     if layer == "model":
         env["FJR_KERNELS"] = "python"
