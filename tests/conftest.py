@@ -59,11 +59,13 @@ if "MUTANT_UNDER_TEST" in os.environ:
         test that set it up, and runs only the credited tests for their
         mutants: a module's fixture (test_plot's figures, test_description's
         compiled tables) serves every later test of the module with what it
-        made, so each test using it is credited too (in the stats pass; not
-        the session's builds, which no mutant's session makes again)."""
+        made, so each test using it is credited too (in the stats pass; a
+        session's fixtures too where each session builds its systems, the
+        build layer's, not where they are shared: FJR_TEST_BUILDS)."""
         from mutmut.mutation.trampoline import get_mutant_under_test
         from mutmut.state import state
-        if get_mutant_under_test() != "stats" or fixturedef.scope in ("function", "session"):
+        shared = fixturedef.scope == "session" and os.environ.get("FJR_TEST_BUILDS")
+        if get_mutant_under_test() != "stats" or fixturedef.scope == "function" or shared:
             yield
             return
         outer, state()._stats = state()._stats, set()
