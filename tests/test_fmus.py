@@ -178,11 +178,26 @@ def test_each_fmu_carries_the_code_it_runs(fmus, name, tmp_path):
     assert vendored + "model/plant.py" in names and vendored + "fmu/fmi.py" in names
     assert not any(n.startswith((vendored + "app/", vendored + "cosim/")) for n in names)
     assert f"binaries/linux64/{name}.so" in names and f"binaries/linux64/{name}_pythonfmu.so" in names
+    # the compiled kernels once, where the carried package loads them (native.SHIPPED):
+    # no other shared library of the source tree (a developer's build) rides along
+    libraries = [n for n in names if n.endswith((".so", ".dll")) and n.startswith("resources/")]
+    assert libraries == [vendored + "native/fjr_kernels.so"], libraries
     with zipfile.ZipFile(fmus[name]) as z:
         z.extractall(tmp_path)
     check_own_code(f"fjr_fmu_{source_hash()}", str(tmp_path / "resources"))
     with pytest.raises(ComponentError, match="runs the package 'fjr_fmu', but carries fjr_fmu_"):
         check_own_code("fjr_fmu", str(tmp_path / "resources"))      # an installed copy
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_the_default_experiment_is_the_default_scenarios_task_at_its_sample_time(fmus, name):
+    # what a host that honours DefaultExperiment runs (exp2: 3 s at h = 1 ms)
+    from fjr_fmu.model.scenarios import DEFAULT, SCENARIOS
+    experiment = _md_root(fmus[name]).find("DefaultExperiment")
+    assert experiment is not None
+    assert {k: float(v) for k, v in experiment.attrib.items()} == {
+        "startTime": 0.0, "stopTime": SCENARIOS[DEFAULT].setup.task.duration,
+        "stepSize": SCENARIOS[DEFAULT].sampling.h}
 
 
 # --- standalone and behaviour -------------------------------------------------
