@@ -509,3 +509,39 @@ def test_a_state_restored_in_initialisation_mode_then_started_is_treated_alike(u
         seen.append((h.statuses, h.logs, rows))
         h.free()
     assert seen[1] == seen[0]
+
+
+def _fake_compiler(folder: Path, name: str, says: str = "", code: int = 0) -> Path:
+    """An executable ``name`` in ``folder`` that writes ``says`` to stderr and exits ``code``."""
+    path = folder / name
+    path.write_text(f"#!/bin/sh\nprintf '%s\\n' '{says}' >&2\nexit {code}\n")
+    path.chmod(0o755)
+    return path
+
+
+def test_the_compilers_are_the_commands_found_on_the_path(tmp_path, monkeypatch):
+    linux, windows = standalone.PLATFORMS["linux64"][0], standalone.PLATFORMS["win64"][0]
+    monkeypatch.setenv("PATH", str(tmp_path))
+    assert standalone.compilers() == {}
+    _fake_compiler(tmp_path, linux)
+    assert standalone.compilers() == {"linux64": linux}
+    _fake_compiler(tmp_path, windows)
+    assert standalone.compilers() == {"linux64": linux, "win64": windows}
+
+
+def test_a_build_without_a_c_compiler_or_whose_shim_fails_says_which(tmp_path, monkeypatch):
+    from fjr_fmu.fmu import build
+    monkeypatch.setattr(standalone, "compilers", lambda: {})
+    with pytest.raises(BuildError) as no_compiler:
+        standalone.build_all_standalone(tmp_path / "out")
+    assert str(no_compiler.value) == (f"no C compiler ({standalone.PLATFORMS['linux64'][0]}) found: "
+                                      f"apt-get install gcc")
+    monkeypatch.setenv("CC", "no-such-cc-here")
+    with pytest.raises(BuildError) as missing:
+        build.compile_shim("FjrPlant", 0)
+    assert str(missing.value) == ("no C compiler (no-such-cc-here) found: the FMU binary is a small "
+                                  "C shim (apt-get install gcc)")
+    monkeypatch.setenv("CC", str(_fake_compiler(tmp_path, "cc", "fjr_shim.c:1: error: nope", 1)))
+    with pytest.raises(BuildError) as failed:
+        build.compile_shim("FjrPlant", 0)
+    assert str(failed.value) == "compiling the FMU shim failed: fjr_shim.c:1: error: nope"
