@@ -545,3 +545,26 @@ def test_a_build_without_a_c_compiler_or_whose_shim_fails_says_which(tmp_path, m
     with pytest.raises(BuildError) as failed:
         build.compile_shim("FjrPlant", 0)
     assert str(failed.value) == "compiling the FMU shim failed: fjr_shim.c:1: error: nope"
+
+
+def test_the_source_hash_changes_with_a_carried_files_name_or_contents(tmp_path, monkeypatch):
+    # The FMU's package copy is named by it (fjr_fmu_<hash>): two FMUs of
+    # different code must never share a name in one process's sys.modules.
+    from fjr_fmu.fmu import build
+    package, slaves = tmp_path / "pkg", tmp_path / "fmus"
+    for name in build.CARRIED:
+        path = package / name if name.endswith(".py") else package / name / "a.py"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("x = 1\n")
+    slaves.mkdir()
+    (slaves / "slave.py").write_text("y = 2\n")
+    monkeypatch.setattr(build, "PACKAGE", package)
+    monkeypatch.setattr(build, "SLAVES_DIR", slaves)
+    first = build.source_hash()
+    assert build.source_hash() == first and len(first) == 12
+    carried = package / build.CARRIED[1] / "a.py"
+    carried.rename(carried.with_name("b.py"))                    # the same bytes, another name
+    renamed = build.source_hash()
+    assert renamed != first
+    carried.with_name("b.py").write_text("x = 2\n")
+    assert build.source_hash() not in (first, renamed)
