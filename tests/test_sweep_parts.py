@@ -17,6 +17,7 @@ import gc
 import hashlib
 import json
 import re
+import threading
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -160,6 +161,8 @@ def test_kept_runs_are_the_runs_time_series_and_never_replaced(system, worker, t
     columns, data = load_csv(kept / "run-00007.csv")
     assert columns == r.columns
     assert np.array_equal(data.view(np.int64), r.data.view(np.int64))       # the same doubles
+    text = (kept / "run-00007.csv").read_text()
+    assert "#" not in text and len(text.splitlines()) == len(r.data) + 1    # complete: no marker
     failed = run.run_point(worker, settings, 12, KD_P, (DIVERGES,))
     lines = (kept / "run-00012.csv").read_text().splitlines()
     assert len(lines) == 3 and lines[-1] == f"# incomplete: {failed[STATUS]}"   # header, t = 0, why
@@ -168,6 +171,59 @@ def test_kept_runs_are_the_runs_time_series_and_never_replaced(system, worker, t
     assert "run-00007.csv" in clash[STATUS] and "exists (not replaced)" in clash[STATUS]
     assert (kept / "run-00007.csv").read_bytes() == before
     assert sorted(p.name for p in kept.iterdir()) == ["run-00007.csv", "run-00012.csv"]
+
+
+def test_a_point_runs_the_parameter_set_and_step_size_of_the_sweep(system, worker):
+    # exp1-payload: no noise, the transform; a step of 2 ms (the SSD's is 1 ms)
+    settings = run.Settings("exp1-payload", FIXED, STOP, 0.002, "gauss-seidel", tuple(DIAGNOSTICS))
+    row = run.run_point(worker, settings, 0, SEED, ("4",))
+    r = fjr_fmu.run(system, parameter_set="exp1-payload", stop_time=STOP, step_size=0.002,
+                    set={**dict(FIXED), SEED[0]: "4"})
+    assert len(r.data) == round(STOP / 0.002) + 1
+    assert {k: v for k, v in row.items() if k != WALL} == row_of(r)
+    assert row_of(r)[P] < row_of(single(system, **{SEED[0]: "4"}))[P] / 10   # not exp2's noisy run
+
+
+def test_a_later_point_restores_each_fresh_state_without_fmi2reset(worker, monkeypatch):
+    assert run.run_point(worker, SETTINGS, 0, SEED, ("3",))[STATUS] == "ok"
+    calls = []
+    for slave in run._local.system.execution.slaves:
+        fmu = slave.fmu
+        monkeypatch.setattr(fmu, "reset", lambda fmu=fmu: calls.append(("reset", fmu)))
+        restore = fmu.setFMUstate
+        monkeypatch.setattr(fmu, "setFMUstate", lambda state, restore=restore, fmu=fmu: (
+            calls.append(("restore", fmu)), restore(state))[1])
+    assert run.run_point(worker, SETTINGS, 1, SEED, ("4",))[STATUS] == "ok"
+    # fmi2SetFMUstate of the state as instantiated: 0.13 ms for the three, fmi2Reset 1.9 ms
+    assert sorted(what for what, _ in calls) == ["restore"] * 3
+
+
+def test_a_new_worker_threads_first_point_runs_on_a_system_of_its_own(system, worker):
+    rows, mine = [], run._system(worker, SETTINGS)
+
+    def first_point():
+        try:
+            rows.append(run.run_point(worker, SETTINGS, 0, SEED, ("4",)))
+        finally:
+            rows.append(run._local.system)
+            run._drop_system()
+    thread = threading.Thread(target=first_point)
+    thread.start()
+    thread.join()
+    (row, theirs) = rows
+    assert {k: v for k, v in row.items() if k != WALL} == row_of(single(system, **{SEED[0]: "4"}))
+    assert theirs is not mine and run._local.system is mine and Path(mine.folder).is_dir()
+
+
+def test_the_plugins_bytes_are_hashed_once_per_thread_not_at_every_run(worker, monkeypatch):
+    hashed = []
+    sha256 = hashlib.sha256
+    monkeypatch.setattr(run, "hashlib", SimpleNamespace(sha256=lambda data: (hashed.append(len(data)),
+                                                                            sha256(data))[1]))
+    system = run._system(worker, SETTINGS)
+    for _ in range(3):                    # the same bytes object (the plugin's) and settings
+        assert run._system(worker, SETTINGS) is system
+    assert len(hashed) == 1
 
 
 def test_a_thread_keeps_one_system_per_archive_and_settings(worker, unpacked, monkeypatch):
@@ -354,9 +410,9 @@ def expected_cells(runs) -> list[str]:
 def table_lines(path, names) -> dict[str, list[str]]:
     from fjr_fmu.app.sweep.report import table
     header, *lines = table(path, names).splitlines()
-    for head in ("group", "runs", "failed", *(f"{l} med / p95 / max" for l in LABELS),
-                 "in exp bounds", "in sim bounds"):
-        assert head in header, head
+    assert header.split() == ["group", "runs", "failed",
+                              *" ".join(f"{l} med / p95 / max" for l in LABELS).split(),
+                              "in", "exp", "bounds", "in", "sim", "bounds"]
     return {line[:40].rstrip(): line[40:].split() for line in lines}
 
 
@@ -417,6 +473,31 @@ def test_more_than_20_texts_that_are_no_numbers_are_a_group_and_a_box_each(tmp_p
     figures = drawn(plot, path, names, tmp_path)
     for ax in figures["sweep-setup.name.png"].axes:
         assert [t.get_text() for t in ax.get_xticklabels()] == order and len(boxes_of(ax)) == 51
+
+
+def test_numbers_beside_texts_are_binned_and_plotted_as_numbers(tmp_path):
+    from fjr_fmu.app.sweep.report import plot
+    names = ("setup.name", "plant.payload.m")
+    runs = [(f"case-{k % 21}", v, e) for k, (v, e) in enumerate(draws(22))]
+    path = write_sweep(tmp_path / "s.csv", names, runs)
+    lines = table_lines(path, names)
+    assert [l for l in lines if l.startswith("plant.payload.m")] == [
+        f"plant.payload.m = {b}" for b in ("[0, 4.2]", "[4.2, 8.4]", "[8.4, 12.6]", "[12.6, 16.8]",
+                                           "[16.8, 21]")]
+    assert len([l for l in lines if l.startswith("setup.name")]) == 21
+    figures = drawn(plot, path, names, tmp_path)
+    assert "sweep-heatmap.png" not in figures                 # 21 texts: too many rows for a heat map
+    (line,) = figures["sweep-plant.payload.m.png"].axes[0].get_lines()      # 22 draws: points
+    assert line.get_xdata().tolist() == [float(r[1]) for r in runs if r[2] is not None]
+
+
+def test_a_label_past_40_characters_is_cut_the_columns_stay(tmp_path):
+    names = ("estimator.estimation.prior_qddd",)
+    runs = [("1000.125", (1e-3, 0.01, 0.05)), ("1000.25", None)]
+    lines = table_lines(write_sweep(tmp_path / "s.csv", names, runs), names)
+    assert list(lines) == ["all runs", "estimator.estimation.prior_qddd = 1000.1",
+                           "estimator.estimation.prior_qddd = 1000.2"]        # 40 characters
+    assert lines["estimator.estimation.prior_qddd = 1000.1"] == expected_cells(runs[:1])
 
 
 def test_the_varied_names_are_the_columns_before_the_figures():
@@ -503,6 +584,7 @@ def errors_of(runs, k: int) -> np.ndarray:
     return np.array([e[k] for *_, e in runs if e is not None]) * IN_MM[k]
 
 
+@pytest.mark.filterwarnings("error")            # a cell whose runs all failed: no numpy warning
 def test_the_plots_hold_each_values_runs_the_heat_map_and_histograms(tmp_path):
     from fjr_fmu.app.sweep.report import plot
     figures = drawn(plot, write_sweep(tmp_path / "s.csv", NAMES, RUNS), NAMES, tmp_path / "figs",
@@ -528,6 +610,8 @@ def test_the_plots_hold_each_values_runs_the_heat_map_and_histograms(tmp_path):
     assert (ax.get_xlabel(), ax.get_ylabel()) == ("plant.noise.seed", "plant.payload.m (kg)")
     assert [t.get_text() for t in ax.get_xticklabels()] == ["1", "2"]
     assert [t.get_text() for t in ax.get_yticklabels()] == ["0.5", "2", "3", "10"]
+    bottom, top = ax.get_ylim()
+    assert bottom < top                       # the first row at the bottom: payloads upwards
     assert bar.get_ylabel() == "median P err (mm)"
     grid = [[np.median(x) if len(x := errors_of([r for r in RUNS if r[:2] == (m, s)], 0)) else np.nan
              for s in ("1", "2")] for m in ("0.5", "2", "3", "10")]
@@ -569,6 +653,15 @@ def test_a_parameters_runs_are_boxes_per_value_or_points(tmp_path, count, repeat
             np.testing.assert_allclose(line.get_ydata(), errors_of(runs, k), rtol=1e-15)
 
 
+def test_a_heat_map_has_a_row_for_each_of_20_values(tmp_path):
+    from fjr_fmu.app.sweep.report import plot
+    runs = [(v, s, e) for (v, e), s in zip(draws(20, 2), ["1", "2"] * 20)]
+    figures = drawn(plot, write_sweep(tmp_path / "s.csv", NAMES, runs), NAMES, tmp_path)
+    ax = figures["sweep-heatmap.png"].axes[0]
+    assert [t.get_text() for t in ax.get_yticklabels()] == [str(v) for v in range(20)]
+    assert ax.get_images()[0].get_array().shape == (20, 2)
+
+
 def test_three_parameters_have_no_heat_map_and_a_file_name_without_brackets(tmp_path):
     from fjr_fmu.app.sweep.report import plot
     names = (*NAMES, "plant.tau[1]")
@@ -597,8 +690,8 @@ def test_plot_of_a_sweeps_csv_writes_the_figures_titled_from_its_record(tmp_path
     record = {"format": "fjr-cosim sweep settings 1", "parameter set": "exp1", "set": {}}
     path = write_sweep(tmp_path / "s.csv", NAMES, RUNS, record)
     assert is_sweep_csv(path)
-    figures = drawn(plot_sweep_csv, path, tmp_path / "figs", draw=True)
-    written = sorted((tmp_path / "figs").iterdir())
+    figures = drawn(plot_sweep_csv, path, tmp_path / "figs" / "of" / "the sweep", draw=True)
+    written = sorted((tmp_path / "figs" / "of" / "the sweep").iterdir())
     assert [p.name for p in written] == sorted(figures) == sorted(
         ["sweep-plant.payload.m.png", "sweep-plant.noise.seed.png", "sweep-heatmap.png",
          "sweep-histograms.png"])
@@ -698,6 +791,19 @@ def test_a_distribution_of_one_value_draws_it(spec):
 
 
 @pytest.mark.parametrize("spec, message", [
+    ("normal(1,-0.5)", "the standard deviation -0.5 is negative"),
+    ("uniform(2,1)", "the upper end 1 is below the lower end 2"),
+    ("0,,1", "an empty value in the list"),
+    ("0,1,0", "a value is listed twice"),
+    ("a\nb,c", "a value holds a line break"),
+    ("x:2", "'x' is not an integer"),
+    ("1:2.5", "'2.5' is not an integer"),
+    ("0:1:x", "'x' is not an integer"),
+    ("1:1:2", "START = STOP gives one value 2 times"),
+    ("0:2:1", "a COUNT of 1 gives START alone: give START:START:1, or a list"),
+    ("1:2:3:4", "a range is FIRST:LAST (integers) or START:STOP:COUNT"),
+    ("5:1", "the range is empty"),
+    ("0:2:0", "the range is empty"),
     ("normal(1)", "normal() takes two numbers"),
     ("uniform(1,2,3)", "uniform() takes two numbers"),
     ("normal(a,1)", "'a,1' is not a list of numbers"),
@@ -710,6 +816,26 @@ def test_a_bad_range_or_distribution_is_refused_naming_the_spec(spec, message):
     with pytest.raises(SpecError) as refused:
         parse_vary(f"plant.payload.m = {spec}")
     assert str(refused.value) == f"--vary plant.payload.m={spec}: {message}"
+
+
+@pytest.mark.parametrize("item", ["plant.payload.m", "plant.payload.m=", "payload=1", " =1"])
+def test_a_vary_without_a_component_variable_or_spec_is_refused(item):
+    from fjr_fmu.app.sweep.spec import SpecError, parse_vary
+    with pytest.raises(SpecError) as refused:
+        parse_vary(item)
+    assert str(refused.value) == f"--vary {item!r}: expected COMPONENT.VARIABLE=SPEC"
+
+
+@pytest.mark.parametrize("item, name, values", [
+    ("plant.payload.m=0.5:0.5:1", "plant.payload.m", ("0.5",)),            # START:START:1
+    ("a.b=2:3", "a.b", ("2", "3")),
+    ("setup.filter = key=value,other", "setup.filter", ("key=value", "other")),   # texts with '='
+    ("setup.name=Xa,bX", "setup.name", ("Xa", "bX")),
+])
+def test_a_vary_reads_its_name_and_values(item, name, values):
+    from fjr_fmu.app.sweep.spec import parse_vary
+    vary = parse_vary(item)
+    assert vary.name == name and tuple(vary.values) == values and vary.distribution is None
 
 
 def test_monte_carlo_draws_are_reproducible_and_distinct():
@@ -750,8 +876,9 @@ def test_a_float_range_holds_the_texts_of_its_values_and_no_other(start, stop, c
     assert all(t in r for t in texts)
     step = (stop - start) / max(count - 1, 1)
     # between its values, past its ends, its values written otherwise, no number
-    others = [repr(start + step * (k + 0.5)) for k in range(-2, count + 1)] + \
-        [repr(start - step), repr(stop + step), repr(start - 2 * step), f"{float(texts[0]):e}", "0.60", "x", None]
+    others = [repr(start + step * (k + 0.5)) for k in range(-2, count + 1)] + [
+        repr(start - step), repr(stop + step), repr(start - 2 * step), f"{float(texts[0]):e}", "0.60",
+        "x", None]
     assert not [t for t in others if t in r and t not in texts]
 
 
@@ -845,6 +972,9 @@ def test_a_chunk_whose_worker_died_twice_comes_back_as_single_runs():
     assert _rows_of(Died(), chunk, chunks) == []        # no row: each run gets its own retry
     assert [chunks.next() for _ in range(3)] == [(p,) for p in chunk]
     assert chunks.next() == ((3, ("3",)),)           # then the rest of the sweep
+    pair = ((5, ("5",)), (6, ("6",)))
+    assert _rows_of(Died(), pair, chunks) == [] and [chunks.next() for _ in range(2)] == [
+        (p,) for p in pair]                          # two runs: each retried on its own too
     single_run = ((7, ("7",)),)
     assert _rows_of(Died(), single_run, chunks) == [
         (single_run[0], {STATUS: "its worker died twice (retried once)"})]
@@ -879,6 +1009,50 @@ def test_a_finished_chunks_rows_go_with_its_points_and_an_error_is_each_points_r
     assert _rows_of(Done(OSError()), chunk[:1], chunks_of(0)) == [(chunk[0], {STATUS: "OSError"})]
 
 
+class Terminal:
+    """stderr as a terminal: what is written, and where it was flushed."""
+
+    def __init__(self):
+        self.text, self.flushed = "", []
+
+    def isatty(self):
+        return True
+
+    def write(self, text):
+        self.text += text
+
+    def flush(self):
+        self.flushed.append(len(self.text))
+
+
+@pytest.mark.parametrize("tty, interval", [(True, 0.2), (False, 10.0)])
+def test_the_progress_line_comes_every_interval_and_at_the_end(monkeypatch, capsys, tty, interval):
+    import sys
+
+    from fjr_fmu.app.sweep import engine
+    terminal = Terminal()
+    if tty:
+        monkeypatch.setattr(sys, "stderr", terminal)
+    clock = iter([100.0, 100.0, 100.0 + interval / 2, 100.0 + interval, 100.0 + interval * 1.5,
+                  100.0 + interval * 1.75])
+    monkeypatch.setattr(engine.time, "perf_counter", lambda: next(clock))
+    progress = engine.Progress(5)                  # its start: the first time
+    for ok in (True, True, False, True, True):     # rows at 100, +1/2, +1, +3/2, +7/4 intervals
+        progress.count(ok)
+    progress.end()
+    shown = terminal.text if tty else capsys.readouterr().err
+    # past 2 s of rows an estimate: 2 runs in the 10 s after the first row, 2 to go
+    middle = "time left: estimating" if tty else "10 s left"
+    lines = ["1/5 runs, 0 failed, time left: estimating  ", f"3/5 runs, 1 failed, {middle}  ",
+             "5/5 runs, 1 failed, 0 s left  "]
+    if tty:                                        # one line, rewritten in place, ended at the end
+        assert shown == "".join("\r" + line for line in lines) + "\n"
+        assert terminal.flushed[:3] == [len("".join("\r" + l for l in lines[:k])) for k in (1, 2, 3)]
+    else:
+        assert shown == "".join(line + "\n" for line in lines)
+    assert capsys.readouterr().out == ""
+
+
 def test_the_progress_line_without_a_terminal_at_the_first_row_and_the_last(capsys):
     from fjr_fmu.app.sweep.engine import Progress
     progress = Progress(4)
@@ -894,6 +1068,7 @@ def test_the_progress_line_without_a_terminal_at_the_first_row_and_the_last(caps
 
 def test_the_record_holds_what_the_rows_depend_on(tmp_path):
     from fjr_fmu.app.sweep.record import check_resumable, differences, record_of, write
+    from fjr_fmu.app.sweep.spec import SpecError
     settings = run.Settings("exp1", (("plant.payload.m", "0.5"),), 0.3, None, "jacobi", ("plant.f",))
     record = record_of(b"the archive", settings, 0.3, 0.001, ["plant.noise.seed", STATUS])
     assert record == {"format": "fjr-cosim sweep settings 1",
@@ -911,6 +1086,14 @@ def test_the_record_holds_what_the_rows_depend_on(tmp_path):
         "--parameter-set: exp1 there, the default here", "--set: plant.payload.m=0.5 there, none here",
         "--stop-time: 0.3 there, 0.5 here", "the recorded signals: plant.f there, 5 of them here",
         f"the columns: plant.noise.seed,{STATUS} there, x,y here"]
+    other = {**record, "set": {"a.x": "1", "b.y": "2"}, "recorded": ["a", "b", "c", "d"]}
+    assert differences(out, other) == ["--set: plant.payload.m=0.5 there, a.x=1 b.y=2 here",
+                                       "the recorded signals: plant.f there, a,b,c,d here"]
+    with pytest.raises(SpecError) as refused:
+        check_resumable(out, other)
+    assert str(refused.value) == (f"--resume: {out} is not this sweep's, its rows would mix: "
+                                  "--set: plant.payload.m=0.5 there, a.x=1 b.y=2 here; "
+                                  "the recorded signals: plant.f there, a,b,c,d here")
 
 
 @pytest.mark.parametrize("text, found", [
@@ -941,12 +1124,69 @@ def test_rows_are_whole_lines_floats_to_the_bit_a_missing_figure_empty(tmp_path)
     writer.header(["a.x", P, STATUS])
     writer.rows([{"a.x": "0.1", P: 0.1 + 0.2, STATUS: "ok"}, {"a.x": "2", STATUS: "failed, badly"}])
     writer.rows([])
-    assert writer.count == 2
+    writer.rows([{"a.x": "3", P: 1e-300, STATUS: "ok"}])
+    assert writer.count == 3
     writer.close()
-    assert out.read_text() == f'a.x,{P},status\n0.1,0.30000000000000004,ok\n2,,"failed, badly"\n'
+    assert out.read_bytes() == (f'a.x,{P},status\n0.1,0.30000000000000004,ok\n2,,"failed, badly"\n'
+                                f'3,1e-300,ok\n').encode()            # newlines alone, no \r
     header, rows = read_rows(out)
     assert header == ["a.x", P, STATUS]
-    assert list(rows) == [["0.1", "0.30000000000000004", "ok"], ["2", "", "failed, badly"]]
+    assert list(rows) == [["0.1", "0.30000000000000004", "ok"], ["2", "", "failed, badly"],
+                          ["3", "1e-300", "ok"]]
+
+
+def test_a_new_file_is_made_with_its_folders_not_executable_and_never_twice(tmp_path):
+    import os
+    import stat
+
+    from fjr_fmu.app.sweep.rows import RowFile
+    out = tmp_path / "a" / "b" / "s.csv"
+    writer = RowFile.create(out)
+    try:
+        assert stat.S_IMODE(os.stat(out).st_mode) & 0o111 == 0          # rw for its owner, no x
+        with pytest.raises(FileExistsError):
+            RowFile.create(out)                      # O_EXCL: never two new sweeps in one file
+    finally:
+        writer.header(["a.x", STATUS])
+        writer.rows([{"a.x": "1", STATUS: "ok"}])
+        writer.close()
+    assert out.read_text() == "a.x,status\n1,ok\n"
+
+
+def test_a_file_a_session_writes_is_refused_to_a_second_and_free_after(tmp_path):
+    from fjr_fmu.app.sweep.rows import RowFile
+    from fjr_fmu.app.sweep.spec import SpecError
+    out = tmp_path / "s.csv"
+    out.write_text("a.x,status\n")
+    first = RowFile.resume(out)
+    with pytest.raises(SpecError) as refused:
+        RowFile.resume(out)
+    assert str(refused.value) == f"{out}: another sweep is writing it (it holds the file's lock)"
+    first.close()
+    RowFile.resume(out).close()
+
+
+def test_a_file_that_cannot_be_made_or_opened_says_where(tmp_path):
+    from fjr_fmu.app.sweep.rows import RowFile
+    for open_it, path in ((RowFile.create, Path("/sys/fjr-sweep.csv")),       # refused even to root
+                          (RowFile.resume, tmp_path / "missing.csv")):
+        with pytest.raises(OSError) as refused:
+            open_it(path)
+        assert str(refused.value).startswith(f"cannot write the sweep to {path}: "), refused.value
+
+
+def test_closing_a_new_file_without_rows_when_it_or_its_record_went_meanwhile(tmp_path):
+    from fjr_fmu.app.sweep.rows import RowFile
+    out, record, gone = tmp_path / "s.csv", tmp_path / "s.csv.json", tmp_path / "gone.json"
+    writer = RowFile.create(out)
+    writer.companions += [gone, record]
+    record.write_text("{}")
+    writer.close()
+    assert list(tmp_path.iterdir()) == []            # the record went though another was missing
+    writer = RowFile.create(out)
+    out.unlink()                                     # someone removed it meanwhile
+    writer.close()
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_a_new_file_without_rows_goes_with_its_companions_an_older_one_stays(tmp_path):
@@ -969,6 +1209,7 @@ def test_a_new_file_without_rows_goes_with_its_companions_an_older_one_stays(tmp
     (b"a.x,status\n1,ok\n", "2,\u00e9".encode()[:-1]),           # inside a UTF-8 character
     (b"a.x,status\n1," + b"k" * 70_000 + b"\n", b"2," + b"9" * 140_000),   # lines past 64 KiB
     (b"", b"a.x,sta"),                                           # not even a header
+    (b"a.x,status\n1,k\n", b"2," + b"9" * ((1 << 16) - 3)),      # the last newline a block back
     (b"a.x,status\n1,ok\n", b""),
 ])
 def test_a_last_line_cut_short_is_dropped_and_cut_off_before_a_resume(tmp_path, whole, cut):
@@ -990,8 +1231,13 @@ def test_a_line_that_is_not_utf8_is_an_error_naming_it(tmp_path):
     out = tmp_path / "s.csv"
     out.write_bytes(b"a.x,status\n1,ok\n2,\xff\n")
     header, rows = read_rows(out)
-    with pytest.raises(ValueError, match=rf"{re.escape(str(out))}, line 3: not UTF-8"):
+    with pytest.raises(ValueError) as refused:
         list(rows)
+    assert str(refused.value) == f"{out}, line 3: not UTF-8 (the file was changed)"
+    out.write_bytes(b"a.x,\xffstatus\n1,ok\n")
+    with pytest.raises(ValueError) as refused:
+        read_rows(out)
+    assert str(refused.value) == f"{out}, line 1: not UTF-8 (the file was changed)"
 
 
 def test_the_runs_done_count_each_points_rows(tmp_path):
