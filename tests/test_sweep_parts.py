@@ -452,6 +452,14 @@ def test_more_than_20_values_make_five_quantile_bins(tmp_path):
     assert len(lines) == 1 + 5 and "plant.payload.m = [0, 4]" in lines       # 21 values: bins too
 
 
+def test_quantile_bins_that_ties_leave_empty_are_no_groups(tmp_path):
+    # 100 runs at 0, one at each of 1..20: the quantiles 0, 0, 0, 0, 0, 20
+    runs = [("0", (1e-3, 0.01, 0.05))] * 100 + [(str(v), (2e-3, 0.01, 0.05)) for v in range(1, 21)]
+    lines = table_lines(write_sweep(tmp_path / "s.csv", NAMES[:1], runs), NAMES[:1])
+    assert list(lines) == ["all runs", "plant.payload.m = [0, 20]"]
+    assert lines["plant.payload.m = [0, 20]"] == expected_cells(runs)
+
+
 def test_up_to_20_values_are_a_group_each_in_numeric_order(tmp_path):
     runs = draws(20)
     lines = table_lines(write_sweep(tmp_path / "s.csv", NAMES[:1], runs), NAMES[:1])

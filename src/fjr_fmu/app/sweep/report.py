@@ -135,7 +135,9 @@ class Sweep:
         x = texts.astype(float)
         edges = np.quantile(x, np.linspace(0, 1, BINS + 1))
         which = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, BINS - 1)
-        return [(f"[{edges[b]:.3g}, {edges[b + 1]:.3g}]", which == b) for b in range(BINS)]
+        # ties (a value many runs share) make edges equal and bins empty: no group
+        return [(f"[{edges[b]:.3g}, {edges[b + 1]:.3g}]", which == b) for b in range(BINS)
+                if (which == b).any()]
 
 
 def table(path: Path, names: tuple[str, ...]) -> str:
