@@ -693,6 +693,15 @@ def test_a_sweep_of_a_system_without_the_robots_figures_plots_nothing_and_tables
                                                             ["2", "0"], ["1", "1"]]
 
 
+def test_plot_of_a_sweeps_csv_without_rows_says_so(tmp_path, capsys):
+    # a client killed (kill -9) after the header, before a chunk finished, leaves this file
+    from fjr_fmu.app.cli import main
+    path = write_sweep(tmp_path / "s.csv", NAMES, [])
+    assert main(["plot", str(path), "-o", str(tmp_path / "figs")]) == 1
+    assert capsys.readouterr().err == f"fjr-cosim plot: error: {path}: no runs to plot\n"
+    assert not (tmp_path / "figs").exists()
+
+
 def test_plot_of_a_sweeps_csv_writes_the_figures_titled_from_its_record(tmp_path):
     from fjr_fmu.app.sweep import is_sweep_csv, plot_sweep_csv
     record = {"format": "fjr-cosim sweep settings 1", "parameter set": "exp1", "set": {}}

@@ -172,6 +172,8 @@ def plot(path: Path, names: tuple[str, ...], outdir: str | Path, title: str = ""
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     s = Sweep(Path(path), names)
+    if not len(s.ok):               # a header alone (a client killed before a chunk finished)
+        raise ValueError(f"{path}: no runs to plot")
     written = []
     if not s.errors:                # a system without the robot's error figures: nothing to draw
         return written
