@@ -135,7 +135,9 @@ class Sweep:
         x = texts.astype(float)
         edges = np.quantile(x, np.linspace(0, 1, BINS + 1))
         which = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, BINS - 1)
-        return [(f"[{edges[b]:.3g}, {edges[b + 1]:.3g}]", which == b) for b in range(BINS)]
+        # ties (a value many runs share) make edges equal and bins empty: no group
+        return [(f"[{edges[b]:.3g}, {edges[b + 1]:.3g}]", which == b) for b in range(BINS)
+                if (which == b).any()]
 
 
 def table(path: Path, names: tuple[str, ...]) -> str:
@@ -170,6 +172,8 @@ def plot(path: Path, names: tuple[str, ...], outdir: str | Path, title: str = ""
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     s = Sweep(Path(path), names)
+    if not len(s.ok):               # a header alone (a client killed before a chunk finished)
+        raise ValueError(f"{path}: no runs to plot")
     written = []
     if not s.errors:                # a system without the robot's error figures: nothing to draw
         return written
