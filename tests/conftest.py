@@ -51,7 +51,7 @@ if "MUTANT_UNDER_TEST" in os.environ:
                     if callable(getattr(value, "cache_clear", None)):
                         value.cache_clear()
 
-    _SET_UP = {}      # a module- or class-scoped fixture -> the functions its setup reached
+    _SET_UP = {}      # a fixture of wider scope than a test -> the functions its setup reached
 
     @pytest.hookimpl(hookwrapper=True)
     def pytest_fixture_setup(fixturedef, request):
