@@ -428,6 +428,12 @@ def _controller_and_its_state():
     return cls, inst, snapshot["guid"], good, {n: v for n, (_, v) in fields.items()}
 
 
+def _resigned(body: bytes) -> bytes:
+    """A serialised state's body with its checksum (SHA-256) recomputed."""
+    from fjr_fmu.fmu import state
+    return body + state.hashlib.sha256(body).digest()
+
+
 def _refused_saying(cls, inst, data, fragment, stage="reading a serialised FMU state"):
     """fmi2SetFMUstate of ``data`` (bytes as fmi2DeSerializeFMUstate gets
     them, or a live state) fails (fmi2Error), logging which step failed and why."""
@@ -457,11 +463,9 @@ def test_the_state_format_refuses_well_formed_states_that_do_not_fit():
         "field t0 is a str": signed({**items, "t0": "0"}),
         "unexpected fields ['evil']": signed({**items, "evil": 1}),
         "model.kernel.state has shape (2,)": signed({**items, "model.kernel.state": np.zeros(2)}),
-        "format version 3": good[:8] + b"\x03\x00" + good[10:-32],
-        "format version 1": good[:8] + b"\x01\x00" + good[10:-32],    # had numpy generators
+        "format version 3": _resigned(good[:8] + b"\x03\x00" + good[10:-32]),
+        "format version 1": _resigned(good[:8] + b"\x01\x00" + good[10:-32]),  # had numpy generators
     }
-    for version in ("format version 3", "format version 1"):
-        cases[version] += state.hashlib.sha256(cases[version]).digest()
     for fragment, data in cases.items():
         _refused_saying(cls, inst, data, fragment)
     inst._set_fmu_state(cls._fmu_state_from_bytes(good))
@@ -476,16 +480,14 @@ def test_a_state_that_is_no_fjr_state_or_has_more_or_fewer_fields_is_refused_say
     cls, inst, guid, good, items = _controller_and_its_state()
     body = good[:-32]
 
-    def resigned(body):
-        return body + state.hashlib.sha256(body).digest()
     model = sorted(n for n in items if n.startswith("model."))
     header = "not an fjr-cosim FMU state (no FJRSTATE header)"
     cases = [
         (b"", header),
         (state.MAGIC + b"\x02\x00", header),                 # the header, but shorter than a checksum
         (b"x" * len(good), header),                           # as long as a state, another format
-        (resigned(body + b"\0\0\0"), "3 bytes after the last field"),
-        (resigned(state.MAGIC + b"\x02"), "truncated: the format version needs 2 bytes at offset 8"),
+        (_resigned(body + b"\0\0\0"), "3 bytes after the last field"),
+        (_resigned(state.MAGIC + b"\x02"), "truncated: the format version needs 2 bytes at offset 8"),
         (state.encode("FjrController", guid, {n: v for n, v in items.items() if n != model[0]}),
          f"fields do not match this FMU's state: missing {[model[0]]}, unexpected []"),
         (state.encode("FjrController", guid, {**items, "model.evil": 1.0}),
