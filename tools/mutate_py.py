@@ -142,8 +142,7 @@ def run_layer(layer: str, only: list[str], keep: bool, slow_too: bool = False,
     # a build layer's session builds its systems first, which mutmut's
     # limits (from the tests' own times) do not count: 18 of a sample's 28
     # kills were its CPU limit, not a test
-    configure(tree, only or files, tests, slow_too, BUILD_SECONDS if layer not in SHARED_BUILDS
-              and layer != "model" else None)
+    configure(tree, only or files, tests, slow_too, BUILD_SECONDS if layer == "build" else None)
     env = dict(os.environ)
     if layer == "model":
         env["FJR_KERNELS"] = "python"
